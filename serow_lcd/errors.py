@@ -1,0 +1,13 @@
+"""The one error type the CLI turns into a one-line message and a non-zero exit."""
+
+
+class SerowError(Exception):
+    """A user-facing error: the message names the file, topic or field and what is wrong."""
+
+
+class LogError(SerowError):
+    """A log that cannot be read or used."""
+
+
+class ConfigError(SerowError):
+    """A robot, scenario or model configuration that cannot be used."""

@@ -1,0 +1,229 @@
+"""Robot model: Pinocchio kinematics plus a per-robot config.
+
+Knows nothing about logs. For joint positions ``q_j`` (the actuated joints, in the model's order,
+``Robot.joint_names``) it gives each foot's pose in the base frame with its Jacobian with respect to
+``q_j``, and the base-to-IMU transform (TALOS's IMU moves with the torso joints).
+"""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import pinocchio as pin
+import yaml
+
+from .errors import ConfigError
+
+CONFIG_DIR = Path(__file__).parent / "configs" / "robots"
+GRAVITY = 9.81
+
+
+def model_dir() -> Path:
+    """Directory of example-robot-data's robot descriptions (installed with the package, never downloaded)."""
+    import example_robot_data as erd
+
+    return Path(erd.getModelPath("talos_data/robots/talos_reduced.urdf"))
+
+
+@dataclass
+class FootConfig:
+    name: str
+    sole_frame: str
+    ft_frame: str
+    imu_frame: Optional[str] = None
+    contact: str = "flat"  # "flat" (6-D contact) or "point" (3-D contact)
+    length_m: float = 0.2
+    width_m: float = 0.1
+
+
+@dataclass
+class RobotConfig:
+    """A per-robot configuration (YAML or JSON file; see ``serow_lcd/configs/robots/talos.yaml``)."""
+
+    name: str
+    urdf: str
+    srdf: Optional[str]
+    base_frame: str
+    imu_frame: str
+    R_frame_imu: np.ndarray
+    feet: dict
+    topics: dict
+    joint_map: dict = field(default_factory=dict)
+    noise: dict = field(default_factory=dict)
+    contact: dict = field(default_factory=dict)
+    reference_posture: Optional[str] = None
+    source: str = ""
+
+    @classmethod
+    def load(cls, name_or_path: str | os.PathLike) -> "RobotConfig":
+        """Load a config by robot name (``talos``, ``icub``...) or by file path."""
+        p = Path(name_or_path)
+        if not p.suffix:
+            p = CONFIG_DIR / f"{name_or_path}.yaml"
+        if not p.is_file():
+            known = ", ".join(sorted(x.stem for x in CONFIG_DIR.glob("*.yaml")))
+            raise ConfigError(f"{name_or_path}: no such robot config (known robots: {known})")
+        try:
+            text = p.read_text()
+            raw = json.loads(text) if p.suffix == ".json" else yaml.safe_load(text)
+        except (OSError, ValueError, yaml.YAMLError) as e:
+            raise ConfigError(f"{p}: cannot parse robot config: {str(e).splitlines()[0]}") from None
+        if not isinstance(raw, dict):
+            raise ConfigError(f"{p}: robot config must be a mapping")
+        for key in ("name", "urdf", "base_frame", "imu", "feet", "topics"):
+            if key not in raw:
+                raise ConfigError(f"{p}: robot config lacks the field '{key}'")
+        feet = {}
+        for fname, f in raw["feet"].items():
+            for key in ("sole_frame", "ft_frame"):
+                if key not in f:
+                    raise ConfigError(f"{p}: foot '{fname}' lacks the field '{key}'")
+            feet[fname] = FootConfig(name=fname, **f)
+        R = np.asarray(raw["imu"].get("R_frame_imu", np.eye(3)), dtype=float)
+        if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
+            raise ConfigError(f"{p}: imu.R_frame_imu is not a 3x3 rotation matrix")
+        return cls(name=raw["name"], urdf=raw["urdf"], srdf=raw.get("srdf"), base_frame=raw["base_frame"],
+                   imu_frame=raw["imu"]["frame"], R_frame_imu=R, feet=feet, topics=raw["topics"],
+                   joint_map=raw.get("joint_map") or {}, noise=raw.get("noise") or {},
+                   contact=raw.get("contact") or {}, reference_posture=raw.get("reference_posture"),
+                   source=str(p))
+
+    def resolve(self, rel: str) -> Path:
+        """A model file path: absolute, relative to the config file, or inside example-robot-data."""
+        p = Path(rel)
+        if p.is_absolute():
+            return p
+        near = Path(self.source).parent / p
+        if self.source and near.is_file():
+            return near
+        return model_dir() / p
+
+
+@dataclass
+class FootKinematics:
+    """One foot's kinematics for given joint positions, in the base frame.
+
+    ``R_bf`` (3,3), ``p_bf`` (3,) m: sole pose in the base frame; ``J_bf`` (6, nj): d[p_bf; theta_bf]/dq_j
+    with the linear rows first and the angular rows in the base frame (a small joint change dq moves the
+    sole by ``J[:3] @ dq`` and rotates it by ``exp(J[3:] @ dq) @ R_bf``)."""
+
+    R_bf: np.ndarray
+    p_bf: np.ndarray
+    J_bf: np.ndarray
+
+
+class Robot:
+    """Pinocchio model of a floating-base robot from a :class:`RobotConfig`."""
+
+    def __init__(self, config: RobotConfig | str = "talos"):
+        self.config = config if isinstance(config, RobotConfig) else RobotConfig.load(config)
+        cfg = self.config
+        urdf = cfg.resolve(cfg.urdf)
+        if not urdf.is_file():
+            raise ConfigError(f"{cfg.source}: URDF not found: {urdf}")
+        self.model = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
+        self.data = self.model.createData()
+        for frame in [cfg.base_frame, cfg.imu_frame] + [f.sole_frame for f in cfg.feet.values()] + \
+                [f.ft_frame for f in cfg.feet.values()] + [f.imu_frame for f in cfg.feet.values() if f.imu_frame]:
+            if not self.model.existFrame(frame):
+                raise ConfigError(f"{cfg.source}: frame '{frame}' is not in {urdf.name}")
+        self.joint_names = [n for n in self.model.names[2:]]  # skip 'universe' and the free flyer
+        for j in self.model.joints[2:]:
+            if j.nq != 1 or j.nv != 1:
+                raise ConfigError(f"{cfg.source}: joint {j.shortname()} is not 1-dof; only 1-dof joints are supported")
+        self.nj = len(self.joint_names)
+        self.mass_kg = float(pin.computeTotalMass(self.model))
+        self.weight_n = self.mass_kg * GRAVITY
+        self._q_ref = pin.neutral(self.model)
+        if cfg.srdf and cfg.reference_posture:
+            srdf = cfg.resolve(cfg.srdf)
+            pin.loadReferenceConfigurations(self.model, str(srdf), False)
+            if cfg.reference_posture in self.model.referenceConfigurations:
+                self._q_ref = self.model.referenceConfigurations[cfg.reference_posture].copy()
+        self._base_id = self.model.getFrameId(cfg.base_frame)
+        self._imu_id = self.model.getFrameId(cfg.imu_frame)
+        self._sole_ids = {k: self.model.getFrameId(f.sole_frame) for k, f in cfg.feet.items()}
+        self._q = pin.neutral(self.model)
+
+    # ----- joint bookkeeping
+    @property
+    def feet(self) -> list[str]:
+        return list(self.config.feet.keys())
+
+    def reference_joints(self) -> np.ndarray:
+        """Joint positions of the reference posture (``half_sitting`` for TALOS), (nj,) rad."""
+        return self._q_ref[7:].copy()
+
+    def joint_index(self, log_names) -> np.ndarray:
+        """For joint names as a log writes them, their index in ``joint_names`` (after the joint map).
+        Raises ConfigError naming the first joint the robot does not have."""
+        names = [self.config.joint_map.get(n, n) for n in log_names]
+        lookup = {n: i for i, n in enumerate(self.joint_names)}
+        out = []
+        for raw, n in zip(log_names, names):
+            if n not in lookup:
+                raise ConfigError(f"joint '{raw}' is not a joint of robot '{self.config.name}'")
+            out.append(lookup[n])
+        return np.asarray(out, dtype=int)
+
+    def full_q(self, q_j: np.ndarray, p_wb=(0.0, 0.0, 0.0), quat_wb=(0.0, 0.0, 0.0, 1.0)) -> np.ndarray:
+        """Pinocchio configuration (nq,) from the base pose and joint positions (nj,)."""
+        q = np.empty(self.model.nq)
+        q[:3] = p_wb
+        q[3:7] = quat_wb
+        q[7:] = q_j
+        return q
+
+    # ----- kinematics in the base frame
+    def _fk(self, q_j: np.ndarray, jacobians: bool) -> None:
+        self._q[7:] = q_j
+        self._q[:7] = (0, 0, 0, 0, 0, 0, 1)
+        if jacobians:
+            pin.computeJointJacobians(self.model, self.data, self._q)
+        else:
+            pin.forwardKinematics(self.model, self.data, self._q)
+        pin.updateFramePlacements(self.model, self.data)
+
+    def _M_b_inv(self):
+        return self.data.oMf[self._base_id].inverse()
+
+    def foot_kinematics(self, q_j: np.ndarray, jacobians: bool = True) -> dict:
+        """Every foot's sole pose in the base frame (and its Jacobian wrt ``q_j``): ``{foot: FootKinematics}``."""
+        self._fk(np.asarray(q_j, dtype=float), jacobians)
+        bMo = self._M_b_inv()
+        R_bo = bMo.rotation
+        out = {}
+        for k, fid in self._sole_ids.items():
+            M = bMo * self.data.oMf[fid]
+            J = None
+            if jacobians:
+                Jw = pin.getFrameJacobian(self.model, self.data, fid, pin.LOCAL_WORLD_ALIGNED)[:, 6:]
+                # with the free flyer fixed, the base frame moves only if base_frame is not on the root joint
+                Jb = pin.getFrameJacobian(self.model, self.data, self._base_id, pin.LOCAL_WORLD_ALIGNED)[:, 6:]
+                p_of = self.data.oMf[fid].translation - self.data.oMf[self._base_id].translation
+                Jlin = Jw[:3] - Jb[:3] + _skew(p_of) @ Jb[3:]
+                Jang = Jw[3:] - Jb[3:]
+                J = np.vstack([R_bo @ Jlin, R_bo @ Jang])
+            out[k] = FootKinematics(R_bf=M.rotation.copy(), p_bf=M.translation.copy(), J_bf=J)
+        return out
+
+    def imu_pose(self, q_j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Base-to-IMU transform ``(R_bi, p_bi)``: the IMU sensor frame (including the config's mounting
+        rotation) in the base frame, for joint positions ``q_j``."""
+        self._fk(np.asarray(q_j, dtype=float), False)
+        M = self._M_b_inv() * self.data.oMf[self._imu_id]
+        return M.rotation @ self.config.R_frame_imu, M.translation.copy()
+
+    def frame_pose_world(self, frame: str, q: np.ndarray) -> pin.SE3:
+        """World pose of any frame for a full configuration ``q`` (nq,)."""
+        pin.forwardKinematics(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        return self.data.oMf[self.model.getFrameId(frame)].copy()
+
+
+def _skew(v) -> np.ndarray:
+    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
