@@ -170,6 +170,17 @@ class Robot:
             out.append(lookup[n])
         return np.asarray(out, dtype=int)
 
+    def required_joints(self) -> list[str]:
+        """Joints on the chains from the base to every sole, F/T and IMU frame: a log must carry them."""
+        need = set()
+        frames = [self.config.imu_frame] + [f.sole_frame for f in self.config.feet.values()]
+        for fr in frames:
+            jid = self.model.frames[self.model.getFrameId(fr)].parentJoint
+            for j in self.model.supports[jid]:
+                if j >= 2:
+                    need.add(self.model.names[j])
+        return [n for n in self.joint_names if n in need]
+
     def full_q(self, q_j: np.ndarray, p_wb=(0.0, 0.0, 0.0), quat_wb=(0.0, 0.0, 0.0, 1.0)) -> np.ndarray:
         """Pinocchio configuration (nq,) from the base pose and joint positions (nj,)."""
         q = np.empty(self.model.nq)

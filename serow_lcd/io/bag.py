@@ -1,0 +1,453 @@
+"""ROS bags (ROS1 ``.bag``, ROS2 ``.mcap`` and ROS2 sqlite3 directories) to and from a :class:`Log`.
+
+Reading goes through ``rosbags.highlevel.AnyReader``, so bags written by other tools read like ours.
+Stamps are the message header stamps. Topic names come from the robot config (``topics:``).
+
+Storage by path: ``*.bag`` ROS1; ``*.mcap`` a single ROS2 MCAP file (as ``ros2 bag`` writes inside its
+directory; a directory holding ``metadata.yaml`` reads too); any other path is a ROS2 bag directory with
+sqlite3 storage.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import LogError
+from ..log import BaseStateStream, ImuStream, JointStream, LabelStream, Log, PoseStream, WrenchStream
+
+T_IMU = "sensor_msgs/msg/Imu"
+T_JOINTS = "sensor_msgs/msg/JointState"
+T_WRENCH = "geometry_msgs/msg/WrenchStamped"
+T_POSE = "geometry_msgs/msg/PoseStamped"
+T_ODOM = "nav_msgs/msg/Odometry"
+T_LABEL = "geometry_msgs/msg/Vector3Stamped"
+T_META = "std_msgs/msg/String"
+META_TOPIC = "/serow_lcd/meta"  # one JSON string with Log.meta
+
+
+def storage_of(path: Path) -> str:
+    """``ros1``, ``mcap`` or ``sqlite3`` from a path (see the module docstring)."""
+    suffix = path.suffix.lower()
+    if suffix == ".bag":
+        return "ros1"
+    if suffix == ".mcap":
+        return "mcap"
+    if path.is_dir():
+        meta = path / "metadata.yaml"
+        if meta.is_file() and "mcap" in meta.read_text(errors="replace"):
+            return "mcap"
+    return "sqlite3"
+
+
+def role_topics(topics: dict, feet) -> dict:
+    """``{role: (topic, msgtype, required)}`` for a config's ``topics`` mapping and foot names."""
+    out = {
+        "base_imu": (topics["base_imu"], T_IMU, True),
+        "joints": (topics["joint_states"], T_JOINTS, True),
+    }
+    for foot in feet:
+        out[f"ft/{foot}"] = (topics["ft"][foot], T_WRENCH, True)
+        if topics.get("foot_imu", {}).get(foot):
+            out[f"foot_imu/{foot}"] = (topics["foot_imu"][foot], T_IMU, False)
+        if topics.get("labels", {}).get(foot):
+            out[f"labels/{foot}"] = (topics["labels"][foot], T_LABEL, False)
+    if topics.get("mocap"):
+        out["mocap"] = (topics["mocap"], T_POSE, False)
+    if topics.get("ground_truth"):
+        out["ground_truth"] = (topics["ground_truth"], T_ODOM, False)
+    return out
+
+
+# --------------------------------------------------------------------------------------------- reading
+def _stamp_ns(header) -> int:
+    return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
+
+
+def _vec(v) -> tuple:
+    return (v.x, v.y, v.z)
+
+
+def _quat(q) -> tuple:
+    return (q.x, q.y, q.z, q.w)
+
+
+class _Collector:
+    """Decodes the messages of one role into arrays."""
+
+    WIDTH = {T_IMU: 6, T_WRENCH: 6, T_POSE: 7, T_ODOM: 13, T_LABEL: 3}
+
+    def __init__(self, role: str, topic: str, msgtype: str, count: int):
+        self.role, self.topic, self.msgtype = role, topic, msgtype
+        self.n = 0
+        self.t = np.empty(count, dtype=np.int64)
+        # preallocated: a 10-minute 500 Hz log must fit in ~1 GB
+        self.vals = None if msgtype == T_JOINTS else np.empty((count, self.WIDTH[msgtype]))
+        self.count = count
+        self.names = None
+        self.frame_id = ""
+
+    def _row(self, row) -> None:
+        if self.n >= self.count:  # more messages than the index said: grow
+            self.count = max(2 * self.count, 16)
+            self.t = np.resize(self.t, self.count)
+            self.vals = np.resize(self.vals, (self.count, self.vals.shape[1]))
+        self.vals[self.n] = row
+
+    def add(self, msg) -> None:
+        mt = self.msgtype
+        if mt == T_IMU:
+            self.frame_id = msg.header.frame_id
+            self._row(_vec(msg.angular_velocity) + _vec(msg.linear_acceleration))
+        elif mt == T_WRENCH:
+            self.frame_id = msg.header.frame_id
+            self._row(_vec(msg.wrench.force) + _vec(msg.wrench.torque))
+        elif mt == T_POSE:
+            self.frame_id = msg.header.frame_id
+            self._row(_vec(msg.pose.position) + _quat(msg.pose.orientation))
+        elif mt == T_ODOM:
+            self.frame_id = msg.header.frame_id
+            p = msg.pose.pose
+            tw = msg.twist.twist
+            self._row(_vec(p.position) + _quat(p.orientation) + _vec(tw.linear) + _vec(tw.angular))
+        elif mt == T_LABEL:
+            self._row(_vec(msg.vector))
+        elif mt == T_JOINTS:
+            names = tuple(msg.name)
+            n = len(names)
+            if self.names is None:
+                self.names = names
+                self.vals = np.empty((self.count, 3 * n))
+            elif names != self.names:
+                raise LogError(f"topic {self.topic}: field 'name' changes between messages "
+                               f"(message {self.n}); every JointState must list the same joints")
+            pos = np.asarray(msg.position, dtype=float)
+            vel = np.asarray(msg.velocity, dtype=float) if len(msg.velocity) else np.zeros(n)
+            eff = np.asarray(msg.effort, dtype=float) if len(msg.effort) else np.zeros(n)
+            for field, arr in (("position", pos), ("velocity", vel), ("effort", eff)):
+                if arr.shape != (n,):
+                    raise LogError(f"topic {self.topic}: field '{field}' has {arr.shape[0]} values for {n} "
+                                   f"joint names (message {self.n})")
+            self._row(np.concatenate([pos, vel, eff]))
+        self.t[self.n] = _stamp_ns(msg.header)
+        self.n += 1
+
+
+def _check_stream(path: Path, topic: str, t: np.ndarray, values: np.ndarray, fields: list[str]) -> None:
+    """Non-finite values and stamps that go backwards or repeat: a one-line LogError."""
+    if values.size:
+        bad = ~np.isfinite(values)
+        if bad.any():
+            i, j = np.argwhere(bad)[0]
+            raise LogError(f"{path}: topic {topic}: field '{fields[j] if j < len(fields) else j}' is not finite "
+                           f"(message {i}, value {values[i, j]})")
+    d = np.diff(t)
+    if (d < 0).any():
+        i = int(np.argmax(d < 0)) + 1
+        raise LogError(f"{path}: topic {topic}: header stamps go backwards at message {i} "
+                       f"({t[i - 1] * 1e-9:.9f} s -> {t[i] * 1e-9:.9f} s)")
+    if (d == 0).any():
+        i = int(np.argmax(d == 0)) + 1
+        raise LogError(f"{path}: topic {topic}: duplicate header stamp at message {i} ({t[i] * 1e-9:.9f} s)")
+
+
+_FIELDS = {
+    T_IMU: ["angular_velocity.x", "angular_velocity.y", "angular_velocity.z",
+            "linear_acceleration.x", "linear_acceleration.y", "linear_acceleration.z"],
+    T_WRENCH: ["wrench.force.x", "wrench.force.y", "wrench.force.z",
+               "wrench.torque.x", "wrench.torque.y", "wrench.torque.z"],
+    T_POSE: ["pose.position.x", "pose.position.y", "pose.position.z", "pose.orientation.x",
+             "pose.orientation.y", "pose.orientation.z", "pose.orientation.w"],
+    T_ODOM: ["pose.pose.position.x", "pose.pose.position.y", "pose.pose.position.z",
+             "pose.pose.orientation.x", "pose.pose.orientation.y", "pose.pose.orientation.z",
+             "pose.pose.orientation.w", "twist.twist.linear.x", "twist.twist.linear.y", "twist.twist.linear.z",
+             "twist.twist.angular.x", "twist.twist.angular.y", "twist.twist.angular.z"],
+    T_LABEL: ["vector.x (label)", "vector.y (mu)", "vector.z (normal force)"],
+}
+
+
+def _quat_rotate(q_xyzw: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate vectors v (N,3) by unit quaternions q (N,4) xyzw."""
+    u, w = q_xyzw[:, :3], q_xyzw[:, 3:4]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def _build(path: Path, c: _Collector):
+    t = c.t[:c.n]
+    vals = c.vals[:c.n]
+    if c.msgtype == T_JOINTS:
+        n = len(c.names or ())
+        fields = [f"{k}[{nm}]" for k in ("position", "velocity", "effort") for nm in (c.names or ())]
+    else:
+        fields = _FIELDS[c.msgtype]
+    _check_stream(path, c.topic, t, vals, fields)
+    if c.msgtype in (T_POSE, T_ODOM):
+        qn = np.linalg.norm(vals[:, 3:7], axis=1)
+        if len(qn) and np.any(np.abs(qn - 1.0) > 1e-3):
+            i = int(np.argmax(np.abs(qn - 1.0) > 1e-3))
+            raise LogError(f"{path}: topic {c.topic}: orientation quaternion is not unit length "
+                           f"(message {i}, norm {qn[i]:.4f})")
+        off = np.abs(qn - 1.0) > 1e-12  # renormalise only where needed: round trips stay bit-exact
+        vals[off, 3:7] /= qn[off, None]
+    if c.msgtype == T_IMU:
+        return ImuStream(t_ns=t, omega=vals[:, :3], accel=vals[:, 3:], frame_id=c.frame_id)
+    if c.msgtype == T_WRENCH:
+        return WrenchStream(t_ns=t, force=vals[:, :3], torque=vals[:, 3:], frame_id=c.frame_id)
+    if c.msgtype == T_POSE:
+        return PoseStream(t_ns=t, p_wb=vals[:, :3], quat_wb=vals[:, 3:7], frame_id=c.frame_id or "world")
+    if c.msgtype == T_ODOM:
+        # nav_msgs/Odometry: twist in the child (base) frame; the Log keeps v_wb in the world frame
+        v_wb = _quat_rotate(vals[:, 3:7], vals[:, 7:10])
+        return BaseStateStream(t_ns=t, p_wb=vals[:, :3], quat_wb=vals[:, 3:7], v_wb=v_wb, omega_b=vals[:, 10:13],
+                               frame_id=c.frame_id or "world")
+    if c.msgtype == T_LABEL:
+        lab = vals[:, 0]
+        if len(lab) and (np.any(lab != np.round(lab)) or np.any((lab < 0) | (lab > 2))):
+            i = int(np.argmax((lab != np.round(lab)) | (lab < 0) | (lab > 2)))
+            raise LogError(f"{path}: topic {c.topic}: field 'vector.x' must be a contact label 0, 1 or 2 "
+                           f"(message {i}, value {lab[i]})")
+        return LabelStream(t_ns=t, label=lab.astype(np.int8), mu=vals[:, 1], f_normal=vals[:, 2])
+    n = len(c.names or ())
+    return JointStream(t_ns=t, names=c.names or (), q=vals[:, :n], v=vals[:, n:2 * n], tau=vals[:, 2 * n:])
+
+
+def open_reader(path: Path):
+    """An opened ``AnyReader`` for a bag path, with every failure turned into a one-line LogError."""
+    from rosbags.highlevel import AnyReader
+
+    if not path.exists():
+        raise LogError(f"{path}: no such file or directory")
+    if path.is_file() and path.stat().st_size == 0:
+        raise LogError(f"{path}: empty file")
+    st = storage_of(path)
+    try:
+        reader = AnyReader([path])
+        reader.open()
+    except Exception as e:  # rosbags raises many types for corrupt input
+        first = (str(e).splitlines() or [type(e).__name__])[0]
+        kind = {"ros1": "ROS1 bag", "mcap": "MCAP bag", "sqlite3": "ROS2 bag directory"}[st]
+        raise LogError(f"{path}: not a readable {kind} (empty, truncated or corrupt): {first}") from None
+    return reader
+
+
+def read_bag(path, config="talos", robot=None) -> Log:
+    """Read a bag into a :class:`Log`, validating it (see ``docs/log-format.md``).
+
+    ``config`` is a robot name, config path or :class:`RobotConfig`; ``robot`` (a :class:`Robot`), when
+    given, is used to check joint names (a log joint the robot does not have is an error)."""
+    import json
+
+    from ..robot import RobotConfig
+
+    path = Path(path)
+    cfg = config if isinstance(config, RobotConfig) else (robot.config if robot is not None else RobotConfig.load(config))
+    roles = role_topics(cfg.topics, list(cfg.feet))
+    reader = open_reader(path)
+    try:
+        by_topic = {}
+        for conn in reader.connections:
+            by_topic.setdefault(conn.topic, []).append(conn)
+        collectors = {}
+        for role, (topic, msgtype, required) in roles.items():
+            conns = by_topic.get(topic)
+            if not conns:
+                if required:
+                    raise LogError(f"{path}: required topic {topic} ({role}) is missing")
+                continue
+            if conns[0].msgtype != msgtype:
+                raise LogError(f"{path}: topic {topic} has message type {conns[0].msgtype}, expected {msgtype}")
+            collectors[topic] = _Collector(role, topic, msgtype, sum(c.msgcount for c in conns))
+        meta = {}
+        wanted = [c for c in reader.connections if c.topic in collectors or c.topic == META_TOPIC]
+        try:
+            for conn, _t, raw in reader.messages(connections=wanted):
+                msg = reader.deserialize(raw, conn.msgtype)
+                if conn.topic == META_TOPIC:
+                    meta = json.loads(msg.data)
+                else:
+                    collectors[conn.topic].add(msg)
+        except LogError:
+            raise
+        except Exception as e:
+            first = (str(e).splitlines() or [type(e).__name__])[0]
+            raise LogError(f"{path}: truncated or corrupt bag while reading messages: {first}") from None
+    finally:
+        reader.close()
+
+    streams = {}
+    for topic, c in collectors.items():
+        if c.n == 0:
+            if roles[c.role][2]:
+                raise LogError(f"{path}: required topic {topic} ({c.role}) has no messages")
+            continue
+        streams[c.role] = _build(path, c)
+    joints = streams["joints"]
+    if not joints.names:
+        raise LogError(f"{path}: topic {roles['joints'][0]}: field 'name' is empty")
+    if robot is not None:
+        from ..errors import ConfigError
+        try:
+            robot.joint_index(joints.names)
+        except ConfigError as e:
+            raise LogError(f"{path}: topic {roles['joints'][0]}: {e}") from None
+    names = tuple(cfg.joint_map.get(n, n) for n in joints.names)
+    joints = JointStream(t_ns=joints.t_ns, names=names, q=joints.q, v=joints.v, tau=joints.tau)
+    feet = list(cfg.feet)
+    meta = dict(meta)
+    meta.setdefault("source", str(path))
+    return Log(
+        base_imu=streams["base_imu"], joints=joints,
+        ft={f: streams[f"ft/{f}"] for f in feet},
+        foot_imu={f: streams[f"foot_imu/{f}"] for f in feet if f"foot_imu/{f}" in streams},
+        mocap=streams.get("mocap"), ground_truth=streams.get("ground_truth"),
+        labels={f: streams[f"labels/{f}"] for f in feet if f"labels/{f}" in streams},
+        meta=meta,
+    )
+
+
+# --------------------------------------------------------------------------------------------- writing
+class _MsgFactory:
+    """Builds rosbags message objects for one storage (ROS1 headers carry ``seq``)."""
+
+    def __init__(self, typestore, ros1: bool):
+        self.ts, self.ros1 = typestore, ros1
+        T = typestore.types
+        self.Header, self.Time = T["std_msgs/msg/Header"], T["builtin_interfaces/msg/Time"]
+        self.V3, self.Q, self.Pt = T["geometry_msgs/msg/Vector3"], T["geometry_msgs/msg/Quaternion"], T["geometry_msgs/msg/Point"]
+        self.T = T
+        self.cov9 = np.zeros(9)
+        self.cov36 = np.zeros(36)
+        self.cov_unknown = np.array([-1.0] + [0.0] * 8)
+
+    def header(self, t_ns: int, frame_id: str, seq: int):
+        stamp = self.Time(sec=int(t_ns // 1_000_000_000), nanosec=int(t_ns % 1_000_000_000))
+        if self.ros1:
+            return self.Header(seq=seq, stamp=stamp, frame_id=frame_id)
+        return self.Header(stamp=stamp, frame_id=frame_id)
+
+    def v3(self, a):
+        return self.V3(x=float(a[0]), y=float(a[1]), z=float(a[2]))
+
+    def quat(self, q):
+        return self.Q(x=float(q[0]), y=float(q[1]), z=float(q[2]), w=float(q[3]))
+
+    def pose(self, p, q):
+        return self.T["geometry_msgs/msg/Pose"](position=self.T["geometry_msgs/msg/Point"](x=float(p[0]), y=float(p[1]), z=float(p[2])),
+                                                orientation=self.quat(q))
+
+
+def _messages(log: Log, roles: dict, f: _MsgFactory):
+    """Yield ``(topic, msgtype, t_ns, msg)`` for every sample of the log."""
+    T = f.T
+    s = log.streams()
+    for role, (topic, msgtype, _req) in roles.items():
+        st = s.get(role)
+        if st is None:
+            continue
+        t = st.t_ns
+        if msgtype == T_IMU:
+            Imu = T[T_IMU]
+            for i in range(len(t)):
+                yield topic, msgtype, t[i], Imu(
+                    header=f.header(t[i], st.frame_id, i), orientation=f.Q(x=0.0, y=0.0, z=0.0, w=1.0),
+                    orientation_covariance=f.cov_unknown, angular_velocity=f.v3(st.omega[i]),
+                    angular_velocity_covariance=f.cov9, linear_acceleration=f.v3(st.accel[i]),
+                    linear_acceleration_covariance=f.cov9)
+        elif msgtype == T_WRENCH:
+            W, WS = T["geometry_msgs/msg/Wrench"], T[T_WRENCH]
+            for i in range(len(t)):
+                yield topic, msgtype, t[i], WS(header=f.header(t[i], st.frame_id, i),
+                                               wrench=W(force=f.v3(st.force[i]), torque=f.v3(st.torque[i])))
+        elif msgtype == T_POSE:
+            PS = T[T_POSE]
+            for i in range(len(t)):
+                yield topic, msgtype, t[i], PS(header=f.header(t[i], st.frame_id, i), pose=f.pose(st.p_wb[i], st.quat_wb[i]))
+        elif msgtype == T_ODOM:
+            Od, PWC, TWC, Tw = T[T_ODOM], T["geometry_msgs/msg/PoseWithCovariance"], \
+                T["geometry_msgs/msg/TwistWithCovariance"], T["geometry_msgs/msg/Twist"]
+            q = st.quat_wb
+            qinv = np.concatenate([-q[:, :3], q[:, 3:]], axis=1)
+            v_b = _quat_rotate(qinv, st.v_wb)  # Odometry twist is in the child (base) frame
+            for i in range(len(t)):
+                yield topic, msgtype, t[i], Od(
+                    header=f.header(t[i], st.frame_id, i), child_frame_id="base_link",
+                    pose=PWC(pose=f.pose(st.p_wb[i], q[i]), covariance=f.cov36),
+                    twist=TWC(twist=Tw(linear=f.v3(v_b[i]), angular=f.v3(st.omega_b[i])), covariance=f.cov36))
+        elif msgtype == T_LABEL:
+            VS = T[T_LABEL]
+            for i in range(len(t)):
+                yield topic, msgtype, t[i], VS(header=f.header(t[i], "", i),
+                                               vector=f.V3(x=float(st.label[i]), y=float(st.mu[i]), z=float(st.f_normal[i])))
+        elif msgtype == T_JOINTS:
+            JS = T[T_JOINTS]
+            names = list(st.names)
+            for i in range(len(t)):
+                yield topic, msgtype, t[i], JS(header=f.header(t[i], "", i), name=names,
+                                               position=st.q[i].copy(), velocity=st.v[i].copy(), effort=st.tau[i].copy())
+
+
+def write_bag(log: Log, path, config="talos", compression: str | None = None) -> Path:
+    """Write a :class:`Log` as a bag (storage from the path; see the module docstring), atomically.
+
+    ``compression``: ``None``, ``"lz4"`` or ``"bz2"``: ROS1 chunk compression, which every ROS1 reader
+    opens. It is ignored for ROS2 storages (their compression modes are not read by every tool)."""
+    import heapq
+    import json
+
+    from rosbags.typesys import Stores, get_typestore
+
+    from ..robot import RobotConfig
+
+    path = Path(path)
+    cfg = config if isinstance(config, RobotConfig) else RobotConfig.load(config)
+    roles = role_topics(cfg.topics, log.feet)
+    st = storage_of(path)
+    ros1 = st == "ros1"
+    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    fac = _MsgFactory(ts, ros1)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmpdir = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}."))
+    try:
+        tmp = tmpdir / ("out.bag" if ros1 else "out")
+        if ros1:
+            from rosbags.rosbag1 import Writer
+            w = Writer(tmp)
+            if compression:
+                w.set_compression(Writer.CompressionFormat[compression.upper()])
+        else:
+            from rosbags.rosbag2 import StoragePlugin, Writer
+            w = Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP if st == "mcap" else StoragePlugin.SQLITE3)
+        with w:
+            conns = {}
+            present = log.streams()
+            for role, (topic, msgtype, _r) in roles.items():
+                if role in present and topic not in conns:
+                    conns[topic] = w.add_connection(topic, msgtype, typestore=ts)
+            mconn = w.add_connection(META_TOPIC, T_META, typestore=ts)
+            t0 = log.time_span_ns()[0]
+            meta_msg = ts.types[T_META](data=json.dumps(log.meta, default=str))
+            ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
+            w.write(mconn, int(t0), ser(meta_msg, T_META))
+            # merge streams by stamp so the bag is in time order
+            gens = []
+            for role, spec in roles.items():
+                if role in present:
+                    gens.append(_messages(log, {role: spec}, fac))
+            for topic, msgtype, t, msg in heapq.merge(*gens, key=lambda x: x[2]):
+                w.write(conns[topic], int(t), ser(msg, msgtype))
+        if ros1:
+            os.replace(tmp, path)
+        elif st == "mcap":
+            files = sorted(tmp.glob("*.mcap"))
+            os.replace(files[0], path)
+        else:
+            if path.exists():
+                shutil.rmtree(path)
+            os.replace(tmp, path)
+    finally:
+        shutil.rmtree(tmpdir, ignore_errors=True)
+    return path
