@@ -1,0 +1,227 @@
+"""Bag I/O: round trips per storage, bags written by other tools, and every bad-input case."""
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.typesys import Stores, get_typestore
+
+from conftest import random_log
+from serow_lcd.cli import main
+from serow_lcd.errors import LogError
+from serow_lcd.io import read_log, write_log
+from serow_lcd.robot import Robot
+
+TALOS_JOINTS = tuple(Robot("talos").joint_names)
+
+
+@pytest.mark.parametrize("name", ["log.bag", "log.mcap", "log_sqlite3"])
+def test_round_trip_each_storage(tmp_path, name):
+    log = random_log(1.0, seed=1)
+    path = write_log(log, tmp_path / name)
+    back = read_log(path)
+    for role, s in log.streams().items():
+        # ground-truth velocity is rotated into the base frame on disk (ROS Odometry) and back
+        tol = 1e-12 if role == "ground_truth" else 0.0
+        assert s.equals(back.streams()[role], atol=tol), role
+    assert back.meta["seed"] == 1
+    assert back.base_imu.frame_id == "imu_link"
+
+
+def test_compressed_ros1_round_trip(tmp_path):
+    log = random_log(0.5, seed=2, with_optional=False)
+    back = read_log(write_log(log, tmp_path / "c.bag", compression="lz4"))
+    assert back.equals(log)
+
+
+def test_optional_streams_absent(tmp_path):
+    log = random_log(0.5, with_optional=False)
+    back = read_log(write_log(log, tmp_path / "min.mcap"))
+    assert back.mocap is None and back.ground_truth is None and back.labels == {} and back.foot_imu == {}
+
+
+def test_write_is_atomic_and_leaves_no_temporaries(tmp_path):
+    log = random_log(0.2)
+    write_log(log, tmp_path / "a.bag")
+    write_log(log, tmp_path / "a.bag")  # overwrite in place
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.bag"]
+
+
+# ------------------------------------------------------------------ bags written directly with rosbags
+def _write_foreign(path: Path, topics: dict, ros1: bool):
+    """Write a bag with rosbags only (no serow_lcd code): topics = {name: (msgtype, [(t_ns, msg)])}."""
+    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    if ros1:
+        from rosbags.rosbag1 import Writer
+        w = Writer(path)
+    else:
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        w = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+    ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
+    with w:
+        conns = {t: w.add_connection(t, mt, typestore=ts) for t, (mt, _) in topics.items()}
+        allmsgs = sorted(((tt, t, m) for t, (mt, ms) in topics.items() for tt, m in ms), key=lambda x: x[0])
+        for tt, t, m in allmsgs:
+            w.write(conns[t], tt, ser(m, topics[t][0]))
+    if not ros1:
+        mcap = next(path.glob("*.mcap"))
+        return mcap
+    return path
+
+
+def foreign_topics(ros1: bool, n=50, joints=TALOS_JOINTS, imu_type="sensor_msgs/msg/Imu", nan_at=None,
+                   stamps=None, drop=()):
+    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    T = ts.types
+    t_ns = stamps if stamps is not None else [10**9 + i * 2_000_000 for i in range(n)]
+
+    def hdr(t, i, frame="x"):
+        st = T["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9)
+        return T["std_msgs/msg/Header"](seq=i, stamp=st, frame_id=frame) if ros1 else T["std_msgs/msg/Header"](stamp=st, frame_id=frame)
+
+    V = lambda x, y, z: T["geometry_msgs/msg/Vector3"](x=x, y=y, z=z)  # noqa: E731
+    imu, ft_l, ft_r, js = [], [], [], []
+    for i, t in enumerate(t_ns):
+        rx = 10**9 + i * 2_000_000 if stamps is None or sorted(stamps) != list(stamps) else t  # receive time
+        az = float("nan") if nan_at == i else -9.81
+        imu.append((rx, T["sensor_msgs/msg/Imu"](
+            header=hdr(t, i, "imu_link"), orientation=T["geometry_msgs/msg/Quaternion"](x=0, y=0, z=0, w=1),
+            orientation_covariance=np.zeros(9), angular_velocity=V(0.01, 0.0, 0.0), angular_velocity_covariance=np.zeros(9),
+            linear_acceleration=V(0.0, 0.0, az), linear_acceleration_covariance=np.zeros(9))))
+        for lst in (ft_l, ft_r):
+            lst.append((rx, T["geometry_msgs/msg/WrenchStamped"](header=hdr(t, i), wrench=T["geometry_msgs/msg/Wrench"](
+                force=V(1.0, 2.0, 440.0), torque=V(0.1, 0.2, 0.3)))))
+        # a real robot's driver: positions only, velocity and effort left empty
+        js.append((rx, T["sensor_msgs/msg/JointState"](header=hdr(t, i), name=list(joints),
+                                                      position=np.full(len(joints), 0.1), velocity=np.zeros(0),
+                                                      effort=np.zeros(0))))
+    if imu_type != "sensor_msgs/msg/Imu":
+        imu = ft_l
+    topics = {"/base_imu": (imu_type, imu), "/left_ankle_ft": ("geometry_msgs/msg/WrenchStamped", ft_l),
+              "/right_ankle_ft": ("geometry_msgs/msg/WrenchStamped", ft_r),
+              "/joint_states": ("sensor_msgs/msg/JointState", js)}
+    for d in drop:
+        topics.pop(d)
+    return topics
+
+
+@pytest.mark.parametrize("ros1", [True, False], ids=["ros1", "mcap"])
+def test_bag_written_by_another_tool(tmp_path, ros1, capsys):
+    path = _write_foreign(tmp_path / ("f.bag" if ros1 else "f2"), foreign_topics(ros1), ros1)
+    log = read_log(path)
+    assert len(log.base_imu) == 50 and log.base_imu.accel[0, 2] == -9.81
+    assert log.joints.names == TALOS_JOINTS and np.all(log.joints.v == 0)
+    assert log.ft["right"].force[3, 2] == 440.0
+    assert main(["info", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "/base_imu" in out and "500.00" in out
+
+
+# ------------------------------------------------------------------ bad input: one line, exit 2, no traceback
+def _cli_error(capsys, path, *extra):
+    rc = main(["info", str(path), *extra])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.startswith("error: ") and err.count("\n") == 1 and "Traceback" not in err
+    return err
+
+
+def test_missing_file(tmp_path, capsys):
+    assert "no such file" in _cli_error(capsys, tmp_path / "nope.bag")
+
+
+def test_empty_file(tmp_path, capsys):
+    (tmp_path / "e.bag").write_bytes(b"")
+    assert "empty file" in _cli_error(capsys, tmp_path / "e.bag")
+
+
+@pytest.mark.parametrize("name", ["t.bag", "t.mcap"])
+def test_truncated(tmp_path, capsys, name):
+    good = write_log(random_log(0.5, joint_names=TALOS_JOINTS), tmp_path / ("g" + name))
+    data = good.read_bytes()
+    (tmp_path / name).write_bytes(data[: len(data) // 2])
+    err = _cli_error(capsys, tmp_path / name)
+    assert str(tmp_path / name) in err and ("truncated" in err or "corrupt" in err)
+
+
+def test_corrupt(tmp_path, capsys):
+    good = write_log(random_log(0.5, joint_names=TALOS_JOINTS), tmp_path / "g.bag")
+    data = bytearray(good.read_bytes())
+    rng = np.random.default_rng(0)
+    for i in rng.integers(200, len(data) - 200, 400):
+        data[i] = (data[i] + 1 + int(rng.integers(0, 250))) % 256
+    (tmp_path / "c.bag").write_bytes(bytes(data))
+    err = _cli_error(capsys, tmp_path / "c.bag")
+    assert "c.bag" in err
+
+
+@pytest.mark.parametrize("name", ["n.bag", "n.mcap", "dir_without_metadata"])
+def test_not_a_bag(tmp_path, capsys, name):
+    p = tmp_path / name
+    if "." in name:
+        p.write_text("this is a text file, not a bag\n" * 10)
+    else:
+        p.mkdir()
+        (p / "notes.txt").write_text("hello")
+    assert "not a readable" in _cli_error(capsys, p)
+
+
+def test_missing_required_topic(tmp_path, capsys):
+    p = _write_foreign(tmp_path / "m.bag", foreign_topics(True, drop=["/right_ankle_ft"]), True)
+    assert "required topic /right_ankle_ft (ft/right) is missing" in _cli_error(capsys, p)
+
+
+def test_wrong_message_type(tmp_path, capsys):
+    p = _write_foreign(tmp_path / "w.bag", foreign_topics(True, imu_type="geometry_msgs/msg/WrenchStamped"), True)
+    err = _cli_error(capsys, p)
+    assert "topic /base_imu has message type geometry_msgs/msg/WrenchStamped, expected sensor_msgs/msg/Imu" in err
+
+
+def test_non_finite_value(tmp_path, capsys):
+    p = _write_foreign(tmp_path / "nan.bag", foreign_topics(True, nan_at=7), True)
+    err = _cli_error(capsys, p)
+    assert "topic /base_imu: field 'linear_acceleration.z' is not finite (message 7" in err
+    with pytest.raises(LogError):
+        read_log(p)
+
+
+def test_stamps_backwards(tmp_path, capsys):
+    st = [10**9 + i * 2_000_000 for i in range(50)]
+    st[20], st[21] = st[21], st[20]
+    p = _write_foreign(tmp_path / "b.bag", foreign_topics(True, stamps=st), True)
+    assert "header stamps go backwards at message 21" in _cli_error(capsys, p)
+
+
+def test_stamps_duplicated(tmp_path, capsys):
+    st = [10**9 + i * 2_000_000 for i in range(50)]
+    st[30] = st[29]
+    p = _write_foreign(tmp_path / "d.bag", foreign_topics(True, stamps=st), True)
+    assert "duplicate header stamp at message 30" in _cli_error(capsys, p)
+
+
+def test_unknown_joint(tmp_path, capsys):
+    joints = TALOS_JOINTS[:-1] + ("tail_joint",)
+    p = _write_foreign(tmp_path / "j.bag", foreign_topics(True, joints=joints), True)
+    assert "joint 'tail_joint' is not a joint of robot 'talos'" in _cli_error(capsys, p)
+
+
+def test_missing_leg_joints(tmp_path, capsys):
+    p = _write_foreign(tmp_path / "l.bag", foreign_topics(True, joints=("torso_1_joint",)), True)
+    assert "joints the leg kinematics need are missing: leg_left_1_joint" in _cli_error(capsys, p)
+
+
+def test_gaps_are_reported(tmp_path, capsys):
+    import json
+    st = [10**9 + i * 2_000_000 for i in range(40)] + [10**9 + 40 * 2_000_000 + 300_000_000 + i * 2_000_000 for i in range(40)]
+    p = _write_foreign(tmp_path / "g.bag", foreign_topics(True, stamps=st), True)
+    assert main(["info", str(p), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    gaps = [g for g in res["gaps"] if g["topic"] == "/base_imu"]
+    assert len(gaps) == 1 and gaps[0]["duration_s"] == pytest.approx(0.302) and gaps[0]["start_s"] == pytest.approx(0.078)
+
+
+def test_console_script_has_no_traceback(tmp_path):
+    (tmp_path / "x.bag").write_text("garbage")
+    r = subprocess.run([sys.executable, "-m", "serow_lcd", "info", str(tmp_path / "x.bag")], capture_output=True, text=True)
+    assert r.returncode == 2 and "Traceback" not in r.stderr and r.stderr.startswith("error: ")
