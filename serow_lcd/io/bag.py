@@ -184,7 +184,8 @@ def _build(path: Path, c: _Collector):
         fields = [f"{k}[{nm}]" for k in ("position", "velocity", "effort") for nm in (c.names or ())]
     else:
         fields = _FIELDS[c.msgtype]
-    _check_stream(path, c.topic, t, vals, fields)
+    # a label's mu and normal force may be NaN (unknown); every other value must be finite
+    _check_stream(path, c.topic, t, vals[:, :1] if c.msgtype == T_LABEL else vals, fields)
     if c.msgtype in (T_POSE, T_ODOM):
         qn = np.linalg.norm(vals[:, 3:7], axis=1)
         if len(qn) and np.any(np.abs(qn - 1.0) > 1e-3):
