@@ -89,6 +89,50 @@ class _Collector:
         self.count = count
         self.names = None
         self.frame_id = ""
+        self._raws: list = []
+
+    CHUNK = 20000  # raw messages decoded at a time (bounds the memory of the raw bytes)
+
+    def add_raw(self, raw, reader, cdr: bool) -> None:
+        """Queue one serialized message; decoded in chunks, vectorised where the layout allows."""
+        self._raws.append(raw)
+        if len(self._raws) >= self.CHUNK:
+            self.flush(reader, cdr)
+
+    def flush(self, reader, cdr: bool) -> None:
+        from .fastdecode import decode_fixed, decode_joint_states
+
+        raws, self._raws = self._raws, []
+        if not raws:
+            return
+        if self.msgtype == T_JOINTS:
+            fast = decode_joint_states(raws, cdr)
+            if fast is not None and (self.names is None or fast[1] == self.names):
+                t, names, q, v, tau = fast
+                if self.names is None:
+                    self.names = names
+                    self.vals = np.empty((self.count, 3 * len(names)))
+                self._block(t, np.concatenate([q, v, tau], axis=1))
+                return
+        else:
+            fast = decode_fixed(raws, self.msgtype, cdr)
+            if fast is not None:
+                if self.msgtype in (T_IMU, T_WRENCH, T_POSE, T_ODOM):
+                    self.frame_id = _frame_id(raws[0], cdr)
+                self._block(*fast)
+                return
+        for raw in raws:
+            self.add(reader.deserialize(raw, self.msgtype))
+
+    def _block(self, t: np.ndarray, vals: np.ndarray) -> None:
+        k = len(t)
+        while self.n + k > self.count:
+            self.count = max(2 * self.count, self.n + k, 16)
+            self.t = np.resize(self.t, self.count)
+            self.vals = np.resize(self.vals, (self.count, self.vals.shape[1]))
+        self.t[self.n:self.n + k] = t
+        self.vals[self.n:self.n + k] = vals
+        self.n += k
 
     def _row(self, row) -> None:
         if self.n >= self.count:  # more messages than the index said: grow
@@ -134,6 +178,13 @@ class _Collector:
             self._row(np.concatenate([pos, vel, eff]))
         self.t[self.n] = _stamp_ns(msg.header)
         self.n += 1
+
+
+def _frame_id(raw: bytes, cdr: bool) -> str:
+    """The header frame_id of one serialized message."""
+    off = 4 + 8 if cdr else 4 + 8
+    n = int(np.frombuffer(raw, np.dtype("<u4"), 1, off)[0])
+    return bytes(raw[off + 4: off + 4 + n]).rstrip(b"\0").decode(errors="replace")
 
 
 def _check_stream(path: Path, topic: str, t: np.ndarray, values: np.ndarray, fields: list[str]) -> None:
@@ -265,12 +316,14 @@ def read_bag(path, config="talos", robot=None) -> Log:
         meta = {}
         wanted = [c for c in reader.connections if c.topic in collectors or c.topic == META_TOPIC]
         try:
+            cdr = bool(reader.is2)
             for conn, _t, raw in reader.messages(connections=wanted):
-                msg = reader.deserialize(raw, conn.msgtype)
                 if conn.topic == META_TOPIC:
-                    meta = json.loads(msg.data)
+                    meta = json.loads(reader.deserialize(raw, conn.msgtype).data)
                 else:
-                    collectors[conn.topic].add(msg)
+                    collectors[conn.topic].add_raw(raw, reader, cdr)
+            for c in collectors.values():
+                c.flush(reader, cdr)
         except LogError:
             raise
         except Exception as e:
