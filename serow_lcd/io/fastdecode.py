@@ -43,6 +43,8 @@ class _Cursor:
         return off, (n - 1 if self.cdr and n > 0 else n)
 
     def doubles(self, k: int) -> int:
+        if k == 0:  # an empty sequence has no element to align
+            return self.pos
         self.align(8)
         off = self.pos
         self.pos += 8 * k
@@ -136,7 +138,7 @@ def decode_joint_states(raws: list, cdr: bool):
         for _ in range(3):
             m = c.u32()
             arrays.append((c.doubles(m), m))
-        if c.pos != n0:
+        if c.pos > n0 or n0 - c.pos >= 8:  # CDR may pad the end to its alignment, nothing more
             return None
     except (ValueError, IndexError, UnicodeDecodeError):
         return None
