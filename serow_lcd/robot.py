@@ -190,6 +190,17 @@ class Robot:
         return q
 
     # ----- kinematics in the base frame
+    # The hot path runs on a second, smaller Pinocchio model built once on first use: the URDF with a fixed
+    # base (its root link is the model's world) reduced to the joints on the chains from the root to the base,
+    # IMU and sole frames (legs and torso for TALOS; arms, head and grippers cannot move these frames).
+    # Poses relative to the base and their joint Jacobians are the same as in the full floating-base model,
+    # at about a tenth of the cost.
+    def _kin(self) -> "_KinModel":
+        km = getattr(self, "_kin_model", None)
+        if km is None:
+            km = self._kin_model = _KinModel(self)
+        return km
+
     def _fk(self, q_j: np.ndarray, jacobians: bool) -> None:
         self._q[7:] = q_j
         self._q[:7] = (0, 0, 0, 0, 0, 0, 1)
@@ -204,36 +215,97 @@ class Robot:
 
     def foot_kinematics(self, q_j: np.ndarray, jacobians: bool = True) -> dict:
         """Every foot's sole pose in the base frame (and its Jacobian wrt ``q_j``): ``{foot: FootKinematics}``."""
-        self._fk(np.asarray(q_j, dtype=float), jacobians)
-        bMo = self._M_b_inv()
-        R_bo = bMo.rotation
-        out = {}
-        for k, fid in self._sole_ids.items():
-            M = bMo * self.data.oMf[fid]
-            J = None
-            if jacobians:
-                Jw = pin.getFrameJacobian(self.model, self.data, fid, pin.LOCAL_WORLD_ALIGNED)[:, 6:]
-                # with the free flyer fixed, the base frame moves only if base_frame is not on the root joint
-                Jb = pin.getFrameJacobian(self.model, self.data, self._base_id, pin.LOCAL_WORLD_ALIGNED)[:, 6:]
-                p_of = self.data.oMf[fid].translation - self.data.oMf[self._base_id].translation
-                Jlin = Jw[:3] - Jb[:3] + _skew(p_of) @ Jb[3:]
-                Jang = Jw[3:] - Jb[3:]
-                J = np.vstack([R_bo @ Jlin, R_bo @ Jang])
-            out[k] = FootKinematics(R_bf=M.rotation.copy(), p_bf=M.translation.copy(), J_bf=J)
-        return out
+        feet, _ = self._kin().compute(np.asarray(q_j, dtype=float), jacobians, imu=False)
+        return feet
+
+    def sensor_kinematics(self, q_j: np.ndarray, jacobians: bool = True) -> tuple[dict, "FootKinematics"]:
+        """One forward-kinematics pass for everything an estimator needs: ``({foot: FootKinematics}, imu)``,
+        where ``imu`` is a :class:`FootKinematics` of the IMU sensor frame in the base frame (``R_bf`` is
+        ``R_bi`` including the config's mounting rotation, ``p_bf`` is ``p_bi`` m, ``J_bf`` its (6, nj)
+        Jacobian wrt ``q_j`` with the same conventions as the feet's; nonzero only in the torso columns)."""
+        return self._kin().compute(np.asarray(q_j, dtype=float), jacobians, imu=True)
 
     def imu_pose(self, q_j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Base-to-IMU transform ``(R_bi, p_bi)``: the IMU sensor frame (including the config's mounting
         rotation) in the base frame, for joint positions ``q_j``."""
-        self._fk(np.asarray(q_j, dtype=float), False)
-        M = self._M_b_inv() * self.data.oMf[self._imu_id]
-        return M.rotation @ self.config.R_frame_imu, M.translation.copy()
+        _, imu = self._kin().compute(np.asarray(q_j, dtype=float), False, imu=True, feet=False)
+        return imu.R_bf, imu.p_bf
 
     def frame_pose_world(self, frame: str, q: np.ndarray) -> pin.SE3:
         """World pose of any frame for a full configuration ``q`` (nq,)."""
         pin.forwardKinematics(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
         return self.data.oMf[self.model.getFrameId(frame)].copy()
+
+
+class _KinModel:
+    """Fixed-base model reduced to the joints that move the base, IMU and sole frames (see Robot._kin)."""
+
+    def __init__(self, robot: "Robot"):
+        cfg = robot.config
+        full = pin.buildModelFromUrdf(str(cfg.resolve(cfg.urdf)))
+        frames = [cfg.base_frame, cfg.imu_frame] + [f.sole_frame for f in cfg.feet.values()]
+        keep = set()
+        for name in frames:
+            j = full.frames[full.getFrameId(name)].parentJoint
+            while j > 0:
+                keep.add(j)
+                j = full.parents[j]
+        lock = [j for j in range(1, full.njoints) if j not in keep]
+        self.model = pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full
+        self.data = self.model.createData()
+        lookup = {n: i for i, n in enumerate(robot.joint_names)}
+        names = list(self.model.names[1:])
+        self.cols = np.asarray([lookup[n] for n in names], dtype=int)  # reduced q index -> q_j index
+        self.nj = robot.nj
+        self.q = pin.neutral(self.model)
+        self.base_id = self.model.getFrameId(cfg.base_frame)
+        self.imu_id = self.model.getFrameId(cfg.imu_frame)
+        self.sole_ids = {k: self.model.getFrameId(f.sole_frame) for k, f in cfg.feet.items()}
+        self.R_frame_imu = np.asarray(cfg.R_frame_imu, dtype=float)
+        # the base frame is usually the root link (fixed in this model): then world == base frame
+        self.base_fixed = self.model.frames[self.base_id].parentJoint == 0
+
+    def _frame(self, fid: int, jacobians: bool, R_post=None) -> "FootKinematics":
+        d = self.data
+        M = d.oMf[fid]
+        R, p = M.rotation, M.translation
+        J = None
+        if jacobians:
+            Jr = pin.getFrameJacobian(self.model, d, fid, pin.LOCAL_WORLD_ALIGNED)
+            if not self.base_fixed:
+                Mb = d.oMf[self.base_id]
+                Jb = pin.getFrameJacobian(self.model, d, self.base_id, pin.LOCAL_WORLD_ALIGNED)
+                Jlin = Jr[:3] - Jb[:3] + _skew(p - Mb.translation) @ Jb[3:]
+                Jr = np.vstack([Jlin, Jr[3:] - Jb[3:]])
+            J = np.zeros((6, self.nj))
+            J[:, self.cols] = Jr
+        if not self.base_fixed:
+            Mb = d.oMf[self.base_id]
+            Rb = Mb.rotation
+            p = Rb.T @ (p - Mb.translation)
+            R = Rb.T @ R
+            if J is not None:
+                J[:3] = Rb.T @ J[:3]
+                J[3:] = Rb.T @ J[3:]
+        else:
+            R, p = R.copy(), p.copy()
+        if R_post is not None:
+            R = R @ R_post
+        return FootKinematics(R_bf=R, p_bf=p, J_bf=J)
+
+    def compute(self, q_j: np.ndarray, jacobians: bool, imu: bool, feet: bool = True):
+        if q_j.shape != (self.nj,):
+            raise ValueError(f"q_j has shape {q_j.shape}, expected ({self.nj},)")
+        q = q_j[self.cols]
+        if jacobians:
+            pin.computeJointJacobians(self.model, self.data, q)
+        else:
+            pin.forwardKinematics(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        out = {k: self._frame(fid, jacobians) for k, fid in self.sole_ids.items()} if feet else {}
+        imu_k = self._frame(self.imu_id, jacobians, self.R_frame_imu) if imu else None
+        return out, imu_k
 
 
 def _skew(v) -> np.ndarray:

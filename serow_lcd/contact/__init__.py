@@ -1,0 +1,40 @@
+"""Contact sources: per-foot probability of stable contact (see :mod:`serow_lcd.contact.base`).
+
+``get_source(name, robot, model=None, **options)`` builds one of :data:`CONTACT_SOURCES`:
+
+* ``lcd`` / ``lcd-reduced``: the LCD MLP (12 / 7 inputs); ``model`` is a shipped model name
+  (``lcd-atlas`` default, ``lcd-atlas-reduced``, ``lcd-talos``) or a model file path;
+* ``threshold`` / ``schmitt``: vertical-force baselines, thresholds from the options or the robot config;
+* ``fcm``: fuzzy c-means over F/T and foot IMU (unsupervised, fuzziness 1.2, batches of 20);
+* ``truth``: the log's labels (batch only, or ``step(..., label=L)``).
+"""
+from __future__ import annotations
+
+from ..errors import ConfigError
+from .base import ContactProbabilities, ContactSource, FootSamples, TruthSource, foot_samples, nearest_labels
+
+CONTACT_SOURCES = ("lcd", "lcd-reduced", "threshold", "schmitt", "fcm", "truth")
+
+
+def get_source(name: str, robot=None, model: str | None = None, **options) -> ContactSource:
+    """A new contact source by name (one object per log run). ``robot`` is a :class:`serow_lcd.robot.Robot`
+    (its weight scales forces and thresholds); ``model`` names the LCD model for ``lcd``/``lcd-reduced``."""
+    if name == "truth":
+        return TruthSource(robot)
+    if name == "threshold":
+        from .thresholds import ThresholdSource
+        return ThresholdSource(robot, **options)
+    if name == "schmitt":
+        from .thresholds import SchmittSource
+        return SchmittSource(robot, **options)
+    if name == "fcm":
+        from .fcm import FcmSource
+        return FcmSource(robot, **options)
+    if name in ("lcd", "lcd-reduced"):
+        from .lcd import LcdSource
+        return LcdSource(robot, model=model, reduced=(name == "lcd-reduced"), **options)
+    raise ConfigError(f"unknown contact source '{name}' (known: {', '.join(CONTACT_SOURCES)})")
+
+
+__all__ = ["CONTACT_SOURCES", "ContactProbabilities", "ContactSource", "FootSamples", "TruthSource",
+           "foot_samples", "get_source", "nearest_labels"]

@@ -1,0 +1,132 @@
+"""Speed of the contact-aware EKF: time per 500 Hz IMU sample including kinematics and contact inference,
+and the real-time factor on a 60 s log, on one core; with a cProfile of the streaming loop.
+
+    python bench/bench_ekf.py [--log PATH] [--contact lcd] [--seconds 60] [--profile 15]
+
+Without ``--log`` it builds a kinematically consistent synthetic ``step`` log (fixed seed 0) of ``--seconds``.
+Two paths are timed:
+
+* streaming: what a robot runs online. For every joint sample, each foot's contact source ``step`` on that
+  foot's F/T and foot IMU, then ``ekf.step`` with the kinematics; ``ekf.step`` for every IMU sample; the
+  estimate read after every IMU sample.
+* batch: ``serow_lcd.estimation.api.run`` (vectorised contact batch, then the same EKF loop).
+
+Wall-clock and CPU (process) times are both printed with the load average: the machine is shared.
+"""
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import os
+import pstats
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+
+def _log(args, robot):
+    if args.log:
+        from serow_lcd.io import read_log
+
+        return read_log(args.log, config=robot.config)
+    from serow_lcd.estimation.synthetic import synthetic_log
+
+    return synthetic_log(robot, "step", duration_s=args.seconds, seed=0)
+
+
+def streaming(log, robot, contact: str, model=None):
+    """The online loop; returns (wall s, cpu s, n IMU samples, estimator)."""
+    from serow_lcd.contact import get_source
+    from serow_lcd.contact.base import foot_samples
+    from serow_lcd.estimation.base import ImuSample, KinematicsSample, initial_state, prepare_inputs
+    from serow_lcd.estimation.ekf import ContactEKF
+
+    inputs = prepare_inputs(log, robot, None)
+    src = get_source(contact, robot, model=model)
+    feet = robot.feet
+    fs = {f: foot_samples(log, f) for f in feet}
+    t_imu, om, ac = log.base_imu.t_ns, log.base_imu.omega, log.base_imu.accel
+    t_kin, q = inputs.t_kin_ns, inputs.q_j
+    ekf = ContactEKF(robot)
+    ekf.initialize(initial_state(inputs, robot))
+    p = {f: 1.0 for f in feet}
+    j = {f: 0 for f in feet}
+    ni, nk = len(t_imu), len(t_kin)
+    t0w, t0c = time.perf_counter(), time.process_time()
+    i = k = 0
+    while i < ni or k < nk:
+        if k >= nk or (i < ni and t_imu[i] <= t_kin[k]):
+            ekf.step(ImuSample(int(t_imu[i]), om[i], ac[i]))
+            ekf.estimate()
+            i += 1
+        else:
+            tk = t_kin[k]
+            for f in feet:  # contact inference on every F/T sample up to this joint stamp
+                s = fs[f]
+                while j[f] < len(s.t_ns) and s.t_ns[j[f]] <= tk:
+                    jj = j[f]
+                    p[f] = src.step(f, int(s.t_ns[jj]), s.f_ft[jj], s.tau_ft[jj],
+                                    None if s.accel_foot is None else s.accel_foot[jj],
+                                    None if s.omega_foot is None else s.omega_foot[jj])
+                    j[f] += 1
+            ekf.step(KinematicsSample(int(tk), q[k], dict(p)))
+            k += 1
+    return time.perf_counter() - t0w, time.process_time() - t0c, ni, ekf
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--log", help="a log (.bag/.mcap); default: a synthetic step log")
+    ap.add_argument("--seconds", type=float, default=60.0, help="synthetic log length (default 60)")
+    ap.add_argument("--contact", default="lcd", help="contact source (default lcd)")
+    ap.add_argument("--model", default=None)
+    ap.add_argument("--profile", type=int, default=15, help="cProfile entries to print (0: none)")
+    args = ap.parse_args(argv)
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+    from serow_lcd.estimation.api import get_robot, run
+
+    robot = get_robot("talos")
+    log = _log(args, robot)
+    dur = log.duration_s
+    print(f"log: {args.log or f'synthetic step, seed 0'}; {dur:.1f} s; base IMU {log.base_imu.rate_hz():.0f} Hz, "
+          f"joints {log.joints.rate_hz():.0f} Hz; contact source {args.contact}")
+    print(f"load average at start: {os.getloadavg()[0]:.2f} (2 cores, shared)")
+    wall, cpu, n, ekf = streaming(log, robot, args.contact, args.model)
+    res = run(log, contact=args.contact, model=args.model)
+    rows = [("streaming (step per sample, contact step, estimate)", wall / n * 1e6, cpu / n * 1e6, dur / wall, dur / cpu),
+            ("batch (api.run: contact batch + EKF)", res.timings_s["total_s"] / n * 1e6, float("nan"),
+             res.realtime_factor, float("nan"))]
+    print()
+    print("| path | us / IMU sample (wall) | us / IMU sample (cpu) | real-time factor (wall) | real-time factor (cpu) |")
+    print("|---|---|---|---|---|")
+    for name, a, b, c, d in rows:
+        print(f"| {name} | {a:.0f} | {b:.0f} | {c:.1f}x | {d:.1f}x |")
+    print(f"\nbatch timings: contact {res.timings_s['contact_s']:.2f} s, estimator {res.timings_s['estimate_s']:.2f} s "
+          f"for {dur:.1f} s of log; EKF counters {ekf.counters}")
+    if args.profile:
+        pr = cProfile.Profile()
+        pr.enable()
+        streaming(log.between(log.time_span_ns()[0], log.time_span_ns()[0] + 10_000_000_000), robot,
+                  args.contact, args.model)
+        pr.disable()
+        s = io.StringIO()
+        pstats.Stats(pr, stream=s).sort_stats("tottime").print_stats(args.profile)
+        print("\ncProfile of the streaming loop over the first 10 s (sorted by own time):")
+        print("\n".join(line for line in s.getvalue().splitlines() if line.strip())[:6000])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,9 @@
+name: single-friction
+description: Omnidirectional walk on a uniform low-friction floor, mu = 0.2 (like the paper's training walk).
+floor:
+  default_mu: 0.2
+gait:
+  step_duration_s: [0.7, 0.9]
+  double_support_ratio: 0.25
+  random:
+    segment_s: [4, 9]

@@ -1,0 +1,70 @@
+"""``serow-lcd train`` and ``serow-lcd contact-eval`` (thin wrappers over train_lcd / contact_eval)."""
+from __future__ import annotations
+
+
+def register(sub) -> None:
+    p = sub.add_parser("train", help="train an LCD contact model on labelled LCD CSVs and write it with its metadata")
+    p.add_argument("--data", nargs="+", required=True, metavar="FILE", help="labelled LCD CSV files (13 columns)")
+    p.add_argument("--out", required=True, metavar="PATH", help="model path: writes PATH.json and PATH.npz")
+    p.add_argument("--features", default="full",
+                   help="'full' (12 inputs), 'reduced' (fz + foot IMU, 7 inputs) or a comma list, e.g. fz,ax,ay")
+    p.add_argument("--seed", type=int, default=0, help="seed of the weights and shuffles (default 0)")
+    p.add_argument("--epochs", type=int, default=30, help="epochs (default 30, the paper's)")
+    p.add_argument("--robot", default=None,
+                   help="robot of every file (atlas, nao, or a robot config such as talos); default: the file "
+                        "name prefix")
+    p.add_argument("--name", default=None, help="model name in the metadata (default: the file stem)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.set_defaults(func=_train)
+
+    p = sub.add_parser("contact-eval", help="evaluate LCD and the baselines (threshold, Schmitt, FCM) on labelled "
+                                            "LCD CSVs, in the paper's table layout")
+    p.add_argument("--model", default="lcd-atlas", help="shipped model name or model path (default lcd-atlas)")
+    p.add_argument("--data", nargs="+", required=True, metavar="FILE", help="labelled LCD CSV files")
+    p.add_argument("--scaling", choices=("model", "per-dataset", "calibration"), default="model",
+                   help="model: the model's own leak-free scaling (default); per-dataset: each file scaled "
+                        "by its own max (the paper's protocol, peeks at the test data); calibration: scaled by "
+                        "the max of a calibration walk of the same robot (--calibration)")
+    p.add_argument("--calibration", nargs="+", default=None, metavar="FILE",
+                   help="calibration walks for --scaling calibration (matched to test files by robot name "
+                        "prefix; their labels are not used)")
+    p.add_argument("--reduced-model", default="lcd-atlas-reduced",
+                   help="also evaluate this 7-input model as lcd-reduced ('none' to skip)")
+    p.add_argument("--tune-on", nargs="+", default=None, metavar="FILE",
+                   help="labelled files to tune the threshold/Schmitt baselines on under --scaling model "
+                        "(default: the model's training files from data/lcd/)")
+    p.add_argument("--robot", default=None, help="robot of every file (default: the file name prefix)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.set_defaults(func=_eval)
+
+
+def _features(spec: str):
+    from .features import FEATURES, REDUCED_FEATURES
+
+    if spec == "full":
+        return FEATURES
+    if spec == "reduced":
+        return REDUCED_FEATURES
+    return tuple(s.strip() for s in spec.split(",") if s.strip())
+
+
+def _train(args) -> int:
+    from .features import feature_index
+    from .train import train_lcd
+
+    feats = _features(args.features)
+    feature_index(feats)  # a clear error for unknown names
+    res = train_lcd(args.data, args.out, features=feats, seed=args.seed, epochs=args.epochs, robot=args.robot,
+                    name=args.name)
+    print(res.to_json() if args.json else res.summary())
+    return 0
+
+
+def _eval(args) -> int:
+    from .evaluate import contact_eval
+
+    red = None if str(args.reduced_model).lower() == "none" else args.reduced_model
+    res = contact_eval(args.data, model=args.model, scaling=args.scaling, reduced_model=red, tune_on=args.tune_on,
+                       robot=args.robot, calibration=args.calibration)
+    print(res.to_json() if args.json else res.summary())
+    return 0

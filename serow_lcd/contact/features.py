@@ -1,0 +1,143 @@
+"""LCD input features: robot-independent units, per-dimension scaling, outlier removal, foot-IMU debiasing.
+
+The 12 raw channels of one foot, in this order (:data:`FEATURES`): ``fx fy fz`` (N) and ``tx ty tz`` (N m)
+the F/T wrench the ground applies to the foot, ``ax ay az`` (m/s^2) the foot IMU linear acceleration with
+gravity and bias removed, ``wx wy wz`` (rad/s) the foot IMU angular velocity with its bias removed.
+
+Robot-independent units (:func:`to_robot_units`): forces over the robot's weight ``weight_n``, torques over
+``weight_n * foot_length_m``, IMU channels stay in SI. A model's scaling is then a per-feature constant
+fitted on its training data in these units (the max of |x| after 3-sigma outlier removal), so a model
+never looks at test data. The paper's protocol instead divides each data set by its own per-feature max
+(:func:`per_dataset_scale`); it is kept as an option to reproduce the published table.
+
+Foot IMU of a :class:`serow_lcd.log.Log` (gravity and bias included): :class:`StanceDebias` subtracts,
+per foot and causally, the running mean of the accelerometer and gyro over the stance samples seen so far
+(stance: vertical force at least ``stance_weight_fraction`` of the weight). In stance the sole is flat and
+still, so that mean is gravity plus bias in the sole frame, which is what the paper's CSVs had removed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import SerowError
+
+FEATURES = ("fx", "fy", "fz", "tx", "ty", "tz", "ax", "ay", "az", "wx", "wy", "wz")
+REDUCED_FEATURES = ("fz", "ax", "ay", "az", "wx", "wy", "wz")
+GRAVITY_M_S2 = 9.81
+
+
+def feature_index(names) -> np.ndarray:
+    bad = [n for n in names if n not in FEATURES]
+    if bad:
+        raise SerowError(f"unknown LCD feature(s) {bad} (known: {' '.join(FEATURES)})")
+    return np.array([FEATURES.index(n) for n in names], dtype=int)
+
+
+@dataclass(frozen=True)
+class RobotUnits:
+    """The constants of robot-independent units: ``weight_n`` (N) and ``foot_length_m`` (m)."""
+
+    weight_n: float
+    foot_length_m: float
+
+    def __post_init__(self):
+        if not (np.isfinite(self.weight_n) and self.weight_n > 0 and np.isfinite(self.foot_length_m)
+                and self.foot_length_m > 0):
+            raise SerowError(f"robot units need a positive weight and foot length, got {self.weight_n} N, "
+                             f"{self.foot_length_m} m")
+
+    def divisors(self) -> np.ndarray:
+        """(12,) divisors turning raw SI channels into robot units."""
+        w, wl = self.weight_n, self.weight_n * self.foot_length_m
+        return np.array([w, w, w, wl, wl, wl, 1, 1, 1, 1, 1, 1], dtype=np.float64)
+
+
+def to_robot_units(X: np.ndarray, units: RobotUnits) -> np.ndarray:
+    """(N,12) raw channels (N, N m, m/s^2, rad/s) -> robot-independent units."""
+    X = np.asarray(X, dtype=np.float64)
+    if X.ndim != 2 or X.shape[1] != 12:
+        raise SerowError(f"LCD features: expected (N, 12) channels, got shape {X.shape}")
+    return X / units.divisors()
+
+
+def inlier_mask(X: np.ndarray, n_sigma: float = 3.0) -> np.ndarray:
+    """Rows whose every channel lies strictly inside mean +- n_sigma * std (per channel)."""
+    mu, sd = X.mean(axis=0), X.std(axis=0)
+    lo, hi = mu - n_sigma * sd, mu + n_sigma * sd
+    return np.all((X > lo) | (sd == 0), axis=1) & np.all((X < hi) | (sd == 0), axis=1)
+
+
+def fit_scale(X: np.ndarray) -> np.ndarray:
+    """Per-channel max of |x| (channels that are all zero get 1)."""
+    s = np.max(np.abs(X), axis=0) if len(X) else np.ones(X.shape[1])
+    return np.where(s > 0, s, 1.0)
+
+
+def per_dataset_scale(X: np.ndarray, n_sigma: float = 3.0) -> np.ndarray:
+    """The paper's protocol: a data set's own per-channel max of |x| over its 3-sigma inlier rows (the public
+    LCD code removes outliers, then divides by the max). Every row is still evaluated; outliers exceed 1."""
+    m = inlier_mask(X, n_sigma)
+    return fit_scale(X[m] if m.any() else X)
+
+
+def scale_features(X: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """|x| / scale, the network input (absolute values: slip is bidirectional)."""
+    return np.abs(X) / scale
+
+
+def lagged(Z: np.ndarray, window: int) -> np.ndarray:
+    """(N, d) -> (N, window * d): row t holds Z[t], Z[t-1], ..., Z[t-window+1] (rows before the start repeat
+    Z[0]), the input of a temporal model. ``window=1`` returns Z."""
+    Z = np.asarray(Z)
+    if window <= 1:
+        return Z
+    n = len(Z)
+    idx = np.arange(n)[:, None] - np.arange(window)[None, :]
+    return Z[np.maximum(idx, 0)].reshape(n, -1)
+
+
+class StanceDebias:
+    """Causal gravity and bias removal of a foot IMU (see the module docstring), streaming and batched.
+
+    ``step(fz_n, accel, omega)`` -> (accel - mean_stance_accel, omega - mean_stance_omega) for one sample;
+    ``batch(fz_n, accel, omega)`` does the same for arrays (N,), (N,3), (N,3) and equals the loop."""
+
+    def __init__(self, weight_n: float, stance_weight_fraction: float = 0.3):
+        self.threshold_n = float(stance_weight_fraction) * float(weight_n)
+        self.reset()
+
+    def reset(self) -> None:
+        self._n = 0
+        self._sa = np.zeros(3)
+        self._sw = np.zeros(3)
+
+    # before any stance sample: gravity along the sole's z axis, no gyro bias
+    _A0 = np.array([0.0, 0.0, GRAVITY_M_S2])
+
+    def step(self, fz_n: float, accel, omega):
+        a = np.asarray(accel, dtype=np.float64)
+        w = np.asarray(omega, dtype=np.float64)
+        if fz_n >= self.threshold_n:
+            self._n += 1
+            self._sa += a
+            self._sw += w
+        if self._n == 0:
+            return a - self._A0, w.copy()
+        return a - self._sa / self._n, w - self._sw / self._n
+
+    def batch(self, fz_n, accel, omega):
+        fz = np.asarray(fz_n, dtype=np.float64)
+        a = np.asarray(accel, dtype=np.float64)
+        w = np.asarray(omega, dtype=np.float64)
+        st = fz >= self.threshold_n
+        n = self._n + np.cumsum(st)
+        sa = self._sa + np.cumsum(a * st[:, None], axis=0)
+        sw = self._sw + np.cumsum(w * st[:, None], axis=0)
+        safe = np.maximum(n, 1)[:, None]
+        ba = np.where(n[:, None] > 0, sa / safe, self._A0)
+        bw = np.where(n[:, None] > 0, sw / safe, 0.0)
+        if len(fz):
+            self._n, self._sa, self._sw = int(n[-1]), sa[-1].copy(), sw[-1].copy()
+        return a - ba, w - bw

@@ -1,0 +1,133 @@
+"""The LCD contact source: a trained MLP on one foot's F/T and foot IMU (``lcd``; ``lcd-reduced`` = the
+7-input model for point feet: vertical force and foot IMU).
+
+For a :class:`Log`, the inputs of a foot at each of its F/T stamps are: the F/T wrench (``log.ft[foot]``),
+and the foot IMU (``log.foot_imu[foot]``, linearly interpolated onto the F/T stamps) with gravity and bias
+removed causally by :class:`serow_lcd.contact.features.StanceDebias` (running mean over stance samples).
+Channels go into robot-independent units with the robot's weight and that foot's length, then
+|x| / the model's training scale. ``step`` (streaming) and ``batch`` (vectorised) compute the same thing.
+Set ``debias_imu=False`` when the foot IMU has gravity and bias already removed (the paper's CSVs).
+Temporal models (metadata ``window`` > 1) take the current and the previous window-1 samples of the foot;
+before a foot has that many samples, its first sample is repeated.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import ConfigError, SerowError
+from ..log import Log
+from .base import ContactProbabilities, ContactSource, foot_samples
+from .features import REDUCED_FEATURES, RobotUnits, StanceDebias, scale_features, to_robot_units
+from .model import DEFAULT_MODEL, LcdModel, load_model
+
+DEFAULT_REDUCED_MODEL = "lcd-atlas-reduced"
+
+
+class LcdSource(ContactSource):
+    """P(stable) from a trained LCD model (numpy forward pass)."""
+
+    needs_imu = True
+
+    def __init__(self, robot=None, model: str | LcdModel | None = None, reduced: bool = False,
+                 debias_imu: bool = True, stance_weight_fraction: float = 0.3, units: RobotUnits | None = None):
+        super().__init__(robot)
+        self.name = "lcd-reduced" if reduced else "lcd"
+        if isinstance(model, LcdModel):
+            self.model = model
+        else:
+            self.model = load_model(model or (DEFAULT_REDUCED_MODEL if reduced else DEFAULT_MODEL))
+        if reduced and self.model.features != REDUCED_FEATURES:
+            raise ConfigError(f"contact source 'lcd-reduced' needs a model with the features "
+                              f"{' '.join(REDUCED_FEATURES)}; model '{self.model.name}' has "
+                              f"{' '.join(self.model.features)}")
+        self.debias_imu = bool(debias_imu)
+        self.stance_weight_fraction = float(stance_weight_fraction)
+        self._units_override = units
+        self._units: dict = {}
+        self._div: dict = {}
+        self._debias: dict = {}
+        self._idx = self.model.feature_idx
+        self._x = np.empty(12)
+        self._window = self.model.window
+        self._win: dict = {}
+
+    # ----- per-foot constants and state
+    def units(self, foot: str) -> RobotUnits:
+        if foot not in self._units:
+            if self._units_override is not None:
+                u = self._units_override
+            else:
+                if self.robot is None:
+                    raise ConfigError("contact source 'lcd' needs a robot (its weight and foot length scale the "
+                                      "F/T) or explicit units=RobotUnits(...)")
+                feet = self.robot.config.feet
+                if foot not in feet:
+                    raise ConfigError(f"robot '{self.robot.config.name}' has no foot '{foot}' "
+                                      f"(feet: {', '.join(feet)})")
+                u = RobotUnits(float(self.robot.weight_n), float(feet[foot].length_m))
+            self._units[foot] = u
+            # one multiplier from raw SI channels straight to network inputs
+            self._div[foot] = 1.0 / (u.divisors()[self._idx] * self.model.scale)
+        return self._units[foot]
+
+    def reset(self) -> None:
+        self._debias = {}
+        self._win = {}
+
+    def _debiaser(self, foot: str) -> StanceDebias:
+        d = self._debias.get(foot)
+        if d is None:
+            d = self._debias[foot] = StanceDebias(self.units(foot).weight_n, self.stance_weight_fraction)
+        return d
+
+    # ----- streaming
+    def step(self, foot, t_ns, f_ft, tau_ft, accel_foot=None, omega_foot=None) -> float:
+        if accel_foot is None or omega_foot is None:
+            raise SerowError(f"contact source '{self.name}' needs the foot IMU (accel_foot, omega_foot) of "
+                             f"foot '{foot}'")
+        if foot not in self._div:
+            self.units(foot)
+        x = self._x
+        x[0:3] = f_ft
+        x[3:6] = tau_ft
+        if self.debias_imu:
+            a, w = self._debiaser(foot).step(float(x[2]), accel_foot, omega_foot)
+            x[6:9] = a
+            x[9:12] = w
+        else:
+            x[6:9] = accel_foot
+            x[9:12] = omega_foot
+        z = np.abs(x[self._idx])
+        z *= self._div[foot]
+        if self._window > 1:                 # temporal model: [z_t, z_t-1, ...], the first sample repeated
+            buf = self._win.get(foot)
+            d = z.size
+            if buf is None:
+                buf = self._win[foot] = np.tile(z, self._window)
+            else:
+                buf[d:] = buf[:-d].copy()
+                buf[:d] = z
+            z = buf
+        return self.model.predict_one_scaled(z)
+
+    # ----- vectorised batch
+    def channels(self, log: Log, foot: str) -> tuple[np.ndarray, np.ndarray]:
+        """(t_ns (N,), X (N,12) raw SI channels with the foot IMU debiased) of one foot of a log."""
+        s = foot_samples(log, foot, need_imu=True)
+        if self.debias_imu:
+            a, w = self._debiaser(foot).batch(s.f_ft[:, 2], s.accel_foot, s.omega_foot)
+        else:
+            a, w = s.accel_foot, s.omega_foot
+        return s.t_ns, np.column_stack([s.f_ft, s.tau_ft, a, w])
+
+    def predict_channels(self, X: np.ndarray, foot: str) -> np.ndarray:
+        """(N,12) raw SI channels of ``foot`` -> (N,) P(stable)."""
+        return self.model.predict_units(to_robot_units(X, self.units(foot)))
+
+    def batch(self, log: Log) -> ContactProbabilities:
+        self.reset()
+        t_out, p_out = {}, {}
+        for foot in self.feet(log):
+            t, X = self.channels(log, foot)
+            t_out[foot], p_out[foot] = t, self.predict_channels(X, foot)
+        return ContactProbabilities(t_out, p_out, source=self.name)

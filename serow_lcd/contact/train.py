@@ -1,0 +1,178 @@
+"""Training the LCD MLP in PyTorch (the paper's recipe) and writing a model with its metadata.
+
+Recipe: labels 0 -> stable (target (1, 0)), 1 and 2 -> unstable (target (0, 1)); the chosen features in
+robot-independent units (:mod:`serow_lcd.contact.features`); 3-sigma outlier rows removed from the
+training data only; per-feature scale = max |x| over the remaining rows; inputs |x| / scale; network
+d-128-128-dropout(0.3)-64-128-2 with ReLU and sigmoid outputs; binary cross-entropy; Adam (lr 1e-3);
+30 epochs; batch 16; ``torch.set_num_threads(1)``; a fixed seed for the initial weights and the shuffles.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import SerowError
+from ..results import Result
+from .features import FEATURES, feature_index, fit_scale, inlier_mask, lagged, scale_features, to_robot_units
+from .metrics import contact_metrics
+from .model import HIDDEN, LcdModel, sha256_file
+
+DROPOUT = 0.3
+
+
+def build_torch_mlp(n_in: int, sigmoid: bool = True):
+    """The paper's network as a torch module: sigmoid outputs, or logits with ``sigmoid=False`` (training
+    uses the logits with ``BCEWithLogitsLoss``, which is sigmoid + binary cross-entropy in one stable op)."""
+    import torch.nn as nn
+
+    h1, h2, h3, h4 = HIDDEN
+    layers = [nn.Linear(n_in, h1), nn.ReLU(), nn.Linear(h1, h2), nn.ReLU(), nn.Dropout(DROPOUT),
+              nn.Linear(h2, h3), nn.ReLU(), nn.Linear(h3, h4), nn.ReLU(), nn.Linear(h4, 2)]
+    if sigmoid:
+        layers.append(nn.Sigmoid())
+    return nn.Sequential(*layers)
+
+
+def torch_from_model(model: LcdModel):
+    """A torch module holding a model's weights (to check the numpy forward pass against torch)."""
+    import torch
+
+    net = build_torch_mlp(model.W[0].shape[0])
+    lin = [m for m in net if isinstance(m, torch.nn.Linear)]
+    with torch.no_grad():
+        for m, W, b in zip(lin, model.W, model.b):
+            m.weight.copy_(torch.from_numpy(W.T.copy()))
+            m.bias.copy_(torch.from_numpy(b.copy()))
+    return net.eval()
+
+
+def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=FEATURES, seed: int = 0, epochs: int = 30,
+            batch_size: int = 16, lr: float = 1e-3, outlier_sigma: float | None = 3.0, window: int = 1,
+            segments=None) -> tuple[LcdModel, dict]:
+    """Train on (N,12) channels in robot units and labels (N,). Returns the model (metadata: features,
+    scaling, recipe) and a dict of training facts (rows used, time). ``window`` > 1 trains a temporal
+    variant whose input stacks the current and the previous window-1 samples; ``segments`` (row counts of
+    the concatenated files) keeps windows inside each file."""
+    import torch
+
+    torch.set_num_threads(1)
+    X_units = np.asarray(X_units, dtype=np.float64)
+    y = np.asarray(y)
+    if X_units.ndim != 2 or X_units.shape[1] != 12 or y.shape != (X_units.shape[0],):
+        raise SerowError(f"training data must be (N,12) channels and (N,) labels, got {X_units.shape}, {y.shape}")
+    idx = feature_index(features)
+    Xall = X_units[:, idx]
+    keep = inlier_mask(Xall, outlier_sigma) if outlier_sigma else np.ones(len(Xall), bool)
+    Xf, yk = Xall[keep], y[keep]
+    if len(Xf) < batch_size or len(np.unique(yk == 0)) < 2:
+        raise SerowError(f"training data has {len(Xf)} usable rows and needs both stable and unstable labels")
+    scale = fit_scale(Xf)
+    segments = [len(Xall)] if segments is None else list(segments)
+    if sum(segments) != len(Xall):
+        raise SerowError(f"training segments cover {sum(segments)} rows, the data has {len(Xall)}")
+    bounds = np.cumsum([0] + segments)
+    Zall = np.vstack([lagged(scale_features(Xall[a:b], scale), window) for a, b in zip(bounds[:-1], bounds[1:])])
+    Z = Zall[keep].astype(np.float32)
+    T = np.column_stack([(yk == 0), (yk != 0)]).astype(np.float32)
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    net = build_torch_mlp(len(idx) * window, sigmoid=False)
+    opt = torch.optim.Adam(net.parameters(), lr=lr, fused=True)
+    loss_fn = torch.nn.BCEWithLogitsLoss()
+    Zt, Tt = torch.from_numpy(Z), torch.from_numpy(T)
+    t0 = time.perf_counter()
+    losses = []
+    net.train()
+    for _ in range(epochs):
+        perm = torch.from_numpy(rng.permutation(len(Z)))
+        total = torch.zeros(())
+        for k in range(0, len(Z), batch_size):
+            bi = perm[k:k + batch_size]
+            opt.zero_grad(set_to_none=True)
+            loss = loss_fn(net(Zt[bi]), Tt[bi])
+            loss.backward()
+            opt.step()
+            total += loss.detach() * len(bi)
+        losses.append(float(total) / len(Z))
+    train_s = time.perf_counter() - t0
+    net.eval()
+    lin = [m for m in net if isinstance(m, torch.nn.Linear)]
+    W = [m.weight.detach().numpy().T.astype(np.float64) for m in lin]
+    b = [m.bias.detach().numpy().astype(np.float64) for m in lin]
+    meta = {
+        "features": list(features),
+        "scaling": {"units": "robot", "scale": [float(s) for s in scale],
+                    "description": "inputs = |x| / scale with x in robot units (forces / weight_n, torques / "
+                                   "(weight_n * foot_length_m), foot IMU in SI with gravity and bias removed); "
+                                   "scale = per-feature max |x| over the training rows after 3-sigma outlier removal"},
+        "window": int(window),
+        "architecture": {"layers": [len(idx) * window, *HIDDEN, 2], "activation": "relu", "output": "sigmoid",
+                         "dropout": {"after_hidden_layer": 2, "p": DROPOUT}, "p_stable": "sigmoid(output 0)"},
+        "recipe": {"loss": "binary cross-entropy on the sigmoid outputs", "optimizer": "adam (fused)", "lr": lr, "epochs": epochs,
+                   "batch_size": batch_size, "outlier_sigma": outlier_sigma, "seed": seed,
+                   "torch": torch.__version__, "torch_threads": 1},
+        "seed": seed,
+    }
+    facts = {"rows_total": int(len(X_units)), "rows_used": int(len(Xf)), "train_time_s": round(train_s, 2),
+             "loss_per_epoch": [round(v, 5) for v in losses]}
+    return LcdModel(W, b, meta), facts
+
+
+@dataclass
+class TrainResult(Result):
+    model_path: str
+    features: list
+    files: list
+    rows_total: int
+    rows_used: int
+    train_time_s: float
+    seed: int
+    metrics: dict = field(default_factory=dict)
+
+    def summary(self) -> str:
+        m = self.metrics.get("train", {})
+        return (f"model written: {self.model_path}\n"
+                f"  features: {' '.join(self.features)}\n"
+                f"  training rows: {self.rows_used} of {self.rows_total} (after 3-sigma outlier removal), "
+                f"seed {self.seed}, {self.train_time_s:.1f} s\n"
+                f"  on all training rows: SC recall {m.get('sc_recall', float('nan')):.3f}, "
+                f"UC recall {m.get('uc_recall', float('nan')):.3f}, slip recall {m.get('slip_recall', float('nan')):.3f}")
+
+
+def load_training_files(files, robot=None) -> tuple[np.ndarray, np.ndarray, list, list]:
+    """Concatenate labelled files (LCD CSVs or logs; :mod:`serow_lcd.contact.datasets`) in robot units.
+    Returns ``(X_units, y, file infos (name, sha256, rows, robot, units), stream lengths)``."""
+    from .datasets import file_info, load_streams
+
+    if not files:
+        raise SerowError("no training files given")
+    Xs, ys, info, seg = [], [], [], []
+    for f in files:
+        streams = load_streams(f, robot)
+        for s in streams:
+            Xs.append(s.X_units)
+            ys.append(s.y)
+            seg.append(len(s.y))
+        info.append(file_info(f, streams))
+    return np.vstack(Xs), np.concatenate(ys), info, seg
+
+
+def train_lcd(files, out, features=FEATURES, seed: int = 0, epochs: int = 30, batch_size: int = 16,
+              lr: float = 1e-3, robot=None, name: str | None = None, description: str = "",
+              window: int = 1) -> TrainResult:
+    """Train on LCD CSV files and write ``out`` (``.json`` + ``.npz``). ``robot`` overrides the robot of
+    every file (a name with fixed constants or a :class:`Robot`); by default it comes from the file name."""
+    X, y, info, segments = load_training_files(files, robot)
+    model, facts = fit_lcd(X, y, features, seed=seed, epochs=epochs, batch_size=batch_size, lr=lr,
+                           window=window, segments=segments)
+    bounds = np.cumsum([0] + segments)
+    p = np.concatenate([model.predict_units(X[a:b]) for a, b in zip(bounds[:-1], bounds[1:])])
+    metrics = {"train": contact_metrics(p, y)}
+    model.meta.update(name=name or Path(out).with_suffix("").name, description=description,
+                      training={"files": info, **facts}, metrics=metrics)
+    path = model.save(out)
+    return TrainResult(model_path=str(path), features=list(features), files=info, rows_total=facts["rows_total"],
+                       rows_used=facts["rows_used"], train_time_s=facts["train_time_s"], seed=seed, metrics=metrics)

@@ -1,0 +1,31 @@
+"""``serow-lcd run``: one estimator over one log (thin wrapper over :func:`serow_lcd.estimation.api.run`)."""
+from __future__ import annotations
+
+from .base import ESTIMATOR_MODULES
+from .models import WEIGHTINGS
+
+CONTACTS = ("lcd", "lcd-reduced", "threshold", "schmitt", "fcm", "truth")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("run", help="estimate the base state of a log and score it against its mocap")
+    p.add_argument("log", help="a .bag (ROS1), .mcap, or ROS2 sqlite3 bag directory")
+    p.add_argument("--estimator", default="ekf", choices=sorted(ESTIMATOR_MODULES),
+                   help="back end (default: ekf)")
+    p.add_argument("--contact", default="lcd", choices=CONTACTS, help="contact source (default: lcd)")
+    p.add_argument("--weighting", default="prob", choices=WEIGHTINGS,
+                   help="prob: P(stable) scales the contact covariances (default); binary: it gates at 0.5")
+    p.add_argument("--model", default=None, help="LCD model name or file for --contact lcd/lcd-reduced")
+    p.add_argument("--robot", default="talos", help="robot name or config file (default: talos)")
+    p.add_argument("--out", default=None, help="output directory (trajectory.tum/.bag, covariance.csv, metrics.json)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.set_defaults(func=_run)
+
+
+def _run(args) -> int:
+    from .api import run
+
+    res = run(args.log, estimator=args.estimator, contact=args.contact, weighting=args.weighting, out=args.out,
+              robot=args.robot, model=args.model)
+    print(res.to_json() if args.json else res.summary())
+    return 0

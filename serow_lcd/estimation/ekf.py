@@ -1,0 +1,515 @@
+"""Contact-aware error-state EKF on SO(3): base IMU strapdown, leg kinematics, probability-scaled contacts.
+
+State (nominal): the IMU frame's orientation ``R_wi``, position ``p_wi`` m and velocity ``v_wi`` m/s in the
+world, the gyro bias ``b_g`` rad/s and accel bias ``b_a`` m/s^2 (IMU frame), and per foot its contact pose
+in the world: ``p_wf`` m and, for flat feet, ``R_wf``. The base pose is the IMU pose through the IMU mount
+from the robot model (torso joints included), see :mod:`serow_lcd.estimation.models`.
+
+Error state (a vector space): ``[dtheta (3), dp (3), dv (3), db_g (3), db_a (3)]`` and per foot
+``[dp_f (3), dtheta_f (3, flat feet only)]``, with right perturbations on SO(3) (``R = R_hat exp(dtheta)``)
+and additive errors elsewhere.
+
+* Prediction (every IMU sample, the reading held from its stamp and interpolated to the interval middle
+  when the next one is known): ``R <- R exp((w - b_g) dt)``, ``v <- v + (R (a - b_a) + g) dt``,
+  ``p <- p + v dt + (R (a - b_a) + g) dt^2/2``; biases and contact poses are random walks, a foot's contact
+  random walk scaled by ``1/w(p)`` (models.contact_scale).
+* Update (every joint sample): each foot's pose relative to the IMU frame from forward kinematics, its noise
+  the encoder noise through the leg (and torso) Jacobian, scaled by ``1/w(p)``. A foot whose weight rises
+  through 0.5 (touchdown) is first re-anchored at its kinematic pose, its covariance rebuilt from the base's.
+* Joseph-form update; the covariance is symmetrised and checked positive definite (Cholesky) after every
+  update, and every input is checked finite before it touches the state.
+
+filterpy: its KalmanFilter adds the correction to the state (``x <- x + K y``) and has no hook for an SO(3)
+injection or reset, so it cannot hold this filter's nominal state. It does fit the *error state*, which is a
+vector space with zero prior mean at every step: the covariance propagation (``filterpy.kalman.predict``)
+and the Joseph-form measurement update (``filterpy.kalman.update``) run there. The nominal state, the
+injection ``x_hat ⊕ dx`` on SO(3), the reset Jacobian and the re-anchoring are done here, where filterpy
+does not fit.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import update as kf_update
+
+from ..errors import LogError
+from . import so3
+from .base import (EstimationError, Estimator, EstimatorInputs, ImuSample, InitialState, KinematicsSample,
+                   Trajectory, initial_state, iter_samples, register_estimator)
+from .models import GRAVITY_W, LegKinematics, NoiseParams, contact_scale
+
+TH, P, V, BG, BA = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
+NB = 15  # base error-state size
+
+
+@dataclass
+class BaseEstimate:
+    """The current base estimate: ``t_ns``, ``R_wb``, ``p_wb`` m, ``v_wb`` m/s (world), ``cov_diag`` (15,)
+    (columns base.COV_COLUMNS), ``b_g`` rad/s, ``b_a`` m/s^2."""
+
+    t_ns: int
+    R_wb: np.ndarray
+    p_wb: np.ndarray
+    v_wb: np.ndarray
+    cov_diag: np.ndarray
+    b_g: np.ndarray
+    b_a: np.ndarray
+
+
+@register_estimator("ekf")
+class ContactEKF(Estimator):
+    """The contact-aware error-state EKF (see the module docstring).
+
+    Options (keyword arguments): ``noise`` (a :class:`NoiseParams`, default from the robot config),
+    ``use_mocap_init`` (default True), ``sigma_bg0_rad_s`` / ``sigma_ba0_m_s2`` initial bias std,
+    ``max_substep_s`` the longest single prediction step (longer gaps are split), ``check_spd`` (default True),
+    ``kin_update_hz``: run the kinematic update at most at this rate (default None: every joint sample).
+    """
+
+    name = "ekf"
+
+    def __init__(self, robot, weighting: str = "prob", noise: NoiseParams | None = None, use_mocap_init: bool = True,
+                 sigma_bg0_rad_s: float = 0.005, sigma_ba0_m_s2: float = 0.05, max_substep_s: float = 0.005,
+                 check_spd: bool = True, kin_update_hz: float | None = None, **options):
+        super().__init__(robot, weighting, **options)
+        self.noise = noise or NoiseParams.from_robot(robot)
+        self.kin = LegKinematics(robot, self.noise)
+        self.use_mocap_init = use_mocap_init
+        self.sigma_bg0, self.sigma_ba0 = sigma_bg0_rad_s, sigma_ba0_m_s2
+        self.max_substep_s = max_substep_s
+        self.check_spd = check_spd
+        self.kin_update_hz = kin_update_hz
+        self._kin_period_ns = int(1e9 / kin_update_hz) if kin_update_hz else 0
+        self.feet = list(robot.feet)
+        self.flat = dict(self.kin.flat)
+        self.off = {}
+        n = NB
+        for f in self.feet:
+            self.off[f] = n
+            n += 6 if self.flat[f] else 3
+        self.n = n
+        self._I3 = np.eye(3)
+        self._diag = np.arange(n)
+        self._q_key, self._qd = None, None
+        self._H = None
+        self._zero_x = np.zeros(n)
+        self._initialized = False
+
+    # ----- initialisation
+    def initialize(self, init: InitialState, b_a=None) -> None:
+        """Start the filter at ``init`` (base pose and velocity, joints for the IMU mount and the feet)."""
+        frame = self.kin.measure(np.asarray(init.q_j, dtype=float))
+        self._frame = frame
+        R_bi, p_bi = frame.R_bi, frame.p_bi
+        self.t = int(init.t_ns)
+        self.R = init.R_wb @ R_bi
+        self.p = init.p_wb + init.R_wb @ p_bi
+        self.v = np.asarray(init.v_wb, dtype=float).copy()
+        self.bg = np.asarray(init.b_g, dtype=float).copy()
+        self.ba = np.zeros(3) if b_a is None else np.asarray(b_a, dtype=float).copy()
+        self.Pc = np.zeros((self.n, self.n))
+        self.Pc[TH, TH] = np.eye(3) * init.sigma_theta_rad ** 2
+        self.Pc[P, P] = np.eye(3) * init.sigma_p_m ** 2
+        self.Pc[V, V] = np.eye(3) * init.sigma_v_m_s ** 2
+        self.Pc[BG, BG] = np.eye(3) * self.sigma_bg0 ** 2
+        self.Pc[BA, BA] = np.eye(3) * self.sigma_ba0 ** 2
+        self.Rf, self.pf = {}, {}
+        self.w = {f: 1.0 for f in self.feet}
+        for f in self.feet:
+            self._anchor(f, frame.feet[f], 1.0)
+        self._imu_prev = None  # (t_ns, omega, accel) of the latest IMU reading
+        self._omega = np.zeros(3)
+        self._p_ib_prev = None
+        self._p_ib_dot = np.zeros(3)
+        self.counters = {"imu_samples": 0, "kin_updates": 0, "kin_skipped": 0, "reanchors": 0}
+        self._last_kin_ns = None
+        self._initialized = True
+
+    # ----- streaming
+    def step(self, sample) -> None:
+        """Process one :class:`ImuSample` or :class:`KinematicsSample` (in time order)."""
+        if not self._initialized:
+            raise EstimationError("ekf: step() before initialize()")
+        if isinstance(sample, ImuSample):
+            self._on_imu(sample)
+        elif isinstance(sample, KinematicsSample):
+            self._on_kinematics(sample)
+        else:
+            raise TypeError(f"ekf.step: unknown sample type {type(sample).__name__}")
+
+    def _on_imu(self, s: ImuSample) -> None:
+        w, a = s.omega_i, s.accel_i
+        if not (len(w) == 3 and len(a) == 3 and all(math.isfinite(x) for x in w) and all(math.isfinite(x) for x in a)):
+            raise LogError(f"base_imu sample at t = {s.t_ns} ns is not finite or not 3-D "
+                           f"(omega {list(w)}, accel {list(a)}); rejected")
+        w, a = np.asarray(w, dtype=float), np.asarray(a, dtype=float)
+        prev = self._imu_prev
+        if s.t_ns < self.t:
+            if self.counters["imu_samples"] == 0:  # readings from before the initial time: keep the latest
+                self._imu_prev = (s.t_ns, w, a)
+                return
+            raise EstimationError(f"ekf: IMU sample at t = {s.t_ns} ns is older than the filter time {self.t} ns")
+        if s.t_ns > self.t:
+            if prev is None:
+                wm, am = w, a
+            else:
+                tm = 0.5 * (self.t + s.t_ns)
+                span = s.t_ns - prev[0]
+                alpha = (tm - prev[0]) / span if span > 0 else 1.0
+                wm = prev[1] + alpha * (w - prev[1])
+                am = prev[2] + alpha * (a - prev[2])
+            self._propagate(s.t_ns, wm, am)
+        self._imu_prev = (s.t_ns, w, a)
+        self._omega = w - self.bg
+        self.counters["imu_samples"] += 1
+
+    def _on_kinematics(self, s: KinematicsSample) -> None:
+        q = np.asarray(s.q_j, dtype=float)
+        if q.shape != (self.robot.nj,) or not np.all(np.isfinite(q)):
+            raise LogError(f"joints sample at t = {s.t_ns} ns is not finite or has {q.size} joints "
+                           f"(robot has {self.robot.nj}); rejected")
+        for f in self.feet:
+            pv = s.p_stable.get(f, 1.0)
+            if not (math.isfinite(pv) and -1e-9 <= pv <= 1.0 + 1e-9):
+                raise LogError(f"contact probability of foot '{f}' at t = {s.t_ns} ns is {pv}, not in [0, 1]; rejected")
+        if s.t_ns < self.t:
+            return  # before the initial time
+        if self._kin_period_ns and self._last_kin_ns is not None and \
+                s.t_ns - self._last_kin_ns < self._kin_period_ns - self._kin_period_ns // 10:
+            self.counters["kin_skipped"] += 1
+            return  # decimated: the kinematic update runs at kin_update_hz
+        self._last_kin_ns = s.t_ns
+        if s.t_ns > self.t and self._imu_prev is not None:
+            self._propagate(s.t_ns, self._imu_prev[1], self._imu_prev[2])
+        frame = self.kin.measure(q)
+        self._frame = frame
+        # IMU-mount velocity (torso joints), backward difference between joint samples
+        p_ib = -frame.R_bi.T @ frame.p_bi
+        if self._p_ib_prev is not None and s.t_ns > self._p_ib_prev[0]:
+            self._p_ib_dot = (p_ib - self._p_ib_prev[1]) / ((s.t_ns - self._p_ib_prev[0]) * 1e-9)
+        self._p_ib_prev = (s.t_ns, p_ib)
+        weights = {f: contact_scale(s.p_stable.get(f, 1.0), self.weighting, self.noise.p_min) for f in self.feet}
+        for f in self.feet:
+            if weights[f] >= 0.5 > self.w[f]:
+                self._anchor(f, frame.feet[f], weights[f])
+                self.counters["reanchors"] += 1
+        self.w = weights
+        self._update(frame, weights)
+        self.counters["kin_updates"] += 1
+
+    # ----- prediction
+    def _propagate(self, t_ns: int, w_m: np.ndarray, a_m: np.ndarray) -> None:
+        dt_total = (t_ns - self.t) * 1e-9
+        nsub = max(1, int(math.ceil(dt_total / self.max_substep_s - 1e-9)))
+        dt = dt_total / nsub
+        for _ in range(nsub):
+            self._predict(dt, w_m, a_m)
+        self.t = int(t_ns)
+
+    @staticmethod
+    def nominal_step(R, p, v, bg, ba, dt: float, w_m, a_m):
+        """One strapdown step of the nominal state (IMU frame): returns ``(R, p, v)`` after ``dt`` s with the
+        readings ``w_m`` rad/s and ``a_m`` m/s^2 held."""
+        a = a_m - ba
+        acc_w = R @ a + GRAVITY_W
+        return R @ so3.exp((w_m - bg) * dt), p + v * dt + 0.5 * dt * dt * acc_w, v + acc_w * dt
+
+    def transition(self, dt: float, w_m, a_m) -> np.ndarray:
+        """The error-state transition F (15,15) of the base block over one step from the current nominal
+        state (the feet's block is the identity)."""
+        w = w_m - self.bg
+        a = a_m - self.ba
+        phi = w * dt
+        R0 = self.R
+        F = np.eye(NB)
+        Ra = R0 @ so3.skew(a)
+        F[TH, TH] = so3.exp(phi).T
+        F[TH, BG] = -so3.right_jacobian(phi) * dt
+        F[P, TH] = -0.5 * dt * dt * Ra
+        F[P, V] = np.eye(3) * dt
+        F[P, BA] = -0.5 * dt * dt * R0
+        F[V, TH] = -dt * Ra
+        F[V, BA] = -dt * R0
+        return F
+
+    def _predict(self, dt: float, w_m: np.ndarray, a_m: np.ndarray) -> None:
+        nz = self.noise
+        F = self.transition(dt, w_m, a_m)
+        self.R, self.p, self.v = self.nominal_step(self.R, self.p, self.v, self.bg, self.ba, dt, w_m, a_m)
+        Pm = self.Pc
+        Pm[:NB, :] = F @ Pm[:NB, :]
+        Pm[:, :NB] = Pm[:, :NB] @ F.T
+        key = (dt, tuple(self.w.values()))
+        if key != self._q_key:
+            qd = np.zeros(self.n)
+            qd[TH] = nz.gyro_noise_rad_s_sqrt_hz ** 2 * dt
+            qd[V] = nz.accel_noise_m_s2_sqrt_hz ** 2 * dt
+            qd[BG] = nz.gyro_bias_rw_rad_s2_sqrt_hz ** 2 * dt
+            qd[BA] = nz.accel_bias_rw_m_s3_sqrt_hz ** 2 * dt
+            for f in self.feet:
+                o, wf = self.off[f], self.w[f]
+                qd[o:o + 3] = nz.contact_position_rw_m_sqrt_s ** 2 * dt / wf
+                if self.flat[f]:
+                    qd[o + 3:o + 6] = nz.contact_orientation_rw_rad_sqrt_s ** 2 * dt / wf
+            self._q_key, self._qd = key, qd
+        Pm[self._diag, self._diag] += self._qd
+        Pm += Pm.T
+        Pm *= 0.5
+
+    # ----- nominal state (for tests and tools)
+    def nominal(self) -> dict:
+        """A copy of the nominal state: ``R, p, v, bg, ba`` and ``feet`` {foot: (R_wf or None, p_wf)}."""
+        return {"R": self.R.copy(), "p": self.p.copy(), "v": self.v.copy(), "bg": self.bg.copy(),
+                "ba": self.ba.copy(), "feet": {f: (self.Rf[f].copy() if self.flat[f] else None, self.pf[f].copy())
+                                               for f in self.feet}}
+
+    def set_nominal(self, x: dict) -> None:
+        self.R, self.p, self.v, self.bg, self.ba = (np.asarray(x[k], dtype=float).copy() for k in ("R", "p", "v", "bg", "ba"))
+        for f, (Rf, pf) in x["feet"].items():
+            self.pf[f] = np.asarray(pf, dtype=float).copy()
+            if self.flat[f]:
+                self.Rf[f] = np.asarray(Rf, dtype=float).copy()
+
+    def nominal_plus(self, x: dict, dx: np.ndarray) -> dict:
+        """``x ⊕ dx``: right perturbations on the orientations, sums elsewhere."""
+        y = {"R": x["R"] @ so3.exp(dx[TH]), "p": x["p"] + dx[P], "v": x["v"] + dx[V], "bg": x["bg"] + dx[BG],
+             "ba": x["ba"] + dx[BA], "feet": {}}
+        for f in self.feet:
+            o = self.off[f]
+            Rf, pf = x["feet"][f]
+            y["feet"][f] = (Rf @ so3.exp(dx[o + 3:o + 6]) if self.flat[f] else None, pf + dx[o:o + 3])
+        return y
+
+    def nominal_minus(self, y: dict, x: dict) -> np.ndarray:
+        """``y ⊖ x``, the inverse of :meth:`nominal_plus`."""
+        d = np.zeros(self.n)
+        d[TH] = so3.log(x["R"].T @ y["R"])
+        d[P], d[V], d[BG], d[BA] = y["p"] - x["p"], y["v"] - x["v"], y["bg"] - x["bg"], y["ba"] - x["ba"]
+        for f in self.feet:
+            o = self.off[f]
+            d[o:o + 3] = y["feet"][f][1] - x["feet"][f][1]
+            if self.flat[f]:
+                d[o + 3:o + 6] = so3.log(x["feet"][f][0].T @ y["feet"][f][0])
+        return d
+
+    # ----- update
+    def measurement_jacobian(self, foot: str, out: np.ndarray | None = None):
+        """Predicted measurement of ``foot`` ``(R_if, p_if)`` and its Jacobian H (6 or 3, n) with respect to
+        the error state (rows ``[p_if; theta_if]``, theta a right perturbation of R_if). ``out``: a zeroed
+        buffer to write H into (only the nonzero blocks are written, so a buffer can be reused)."""
+        R, o = self.R, self.off[foot]
+        RT = R.T
+        h_p = RT @ (self.pf[foot] - self.p)
+        m = 6 if self.flat[foot] else 3
+        H = np.zeros((m, self.n)) if out is None else out
+        H[0:3, TH] = so3.skew(h_p)
+        H[0:3, P] = -RT
+        H[0:3, o:o + 3] = RT
+        h_R = None
+        if self.flat[foot]:
+            h_R = RT @ self.Rf[foot]
+            H[3:6, TH] = -h_R.T
+            H[3:6, o + 3:o + 6] = self._I3
+        return h_R, h_p, H
+
+    def _update(self, frame, weights) -> None:
+        if self._H is None:
+            self._rows = {}
+            i = 0
+            for f in self.feet:
+                k = 6 if self.flat[f] else 3
+                self._rows[f] = slice(i, i + k)
+                i += k
+            self._H, self._Rn, self._r = np.zeros((i, self.n)), np.zeros((i, i)), np.zeros(i)
+        H, Rn, r = self._H, self._Rn, self._r
+        for f in self.feet:
+            m, sl = frame.feet[f], self._rows[f]
+            h_R, h_p, _ = self.measurement_jacobian(f, out=H[sl])
+            r[sl.start:sl.start + 3] = m.p_if - h_p
+            if self.flat[f]:
+                r[sl.start + 3:sl.stop] = so3.log(h_R.T @ m.R_if)
+                Rn[sl, sl] = m.Sigma / weights[f]
+            else:
+                Rn[sl, sl] = m.Sigma[:3, :3] / weights[f]
+        dx, Pn = kf_update(self._zero_x, self.Pc, r, Rn, H)  # Joseph form, additive: error state only
+        self._inject(dx, Pn)
+
+    def _inject(self, dx: np.ndarray, Pn: np.ndarray) -> None:
+        if not np.all(np.isfinite(dx)):
+            raise EstimationError(f"ekf: non-finite correction at t = {self.t} ns")
+        self.R = self.R @ so3.exp(dx[TH])
+        self.p = self.p + dx[P]
+        self.v = self.v + dx[V]
+        self.bg = self.bg + dx[BG]
+        self.ba = self.ba + dx[BA]
+        # reset of the right-perturbed SO(3) blocks: P <- G P G^T with G = I except G_kk = I - [dtheta_k/2]x
+        # on each orientation block k (applied block-wise: G is block diagonal)
+        blocks = [(0, dx[TH])]
+        for f in self.feet:
+            o = self.off[f]
+            self.pf[f] = self.pf[f] + dx[o:o + 3]
+            if self.flat[f]:
+                self.Rf[f] = self.Rf[f] @ so3.exp(dx[o + 3:o + 6])
+                blocks.append((o + 3, dx[o + 3:o + 6]))
+        for o, d in blocks:
+            if abs(d[0]) + abs(d[1]) + abs(d[2]) < 1e-7:
+                continue  # G - I below 1e-7: no effect on P at double precision that matters
+            Gk = self._I3 - 0.5 * so3.skew(d)
+            Pn[o:o + 3, :] = Gk @ Pn[o:o + 3, :]
+            Pn[:, o:o + 3] = Pn[:, o:o + 3] @ Gk.T
+        Pn += Pn.T
+        Pn *= 0.5
+        self.Pc = Pn
+        if self.check_spd:
+            self._assert_spd()
+
+    def _assert_spd(self) -> None:
+        try:
+            np.linalg.cholesky(self.Pc)
+        except np.linalg.LinAlgError:
+            raise EstimationError(f"ekf: covariance is not positive definite at t = {self.t} ns") from None
+
+    def _anchor(self, foot: str, m, weight: float) -> None:
+        """(Re-)anchor ``foot`` at its kinematic pose; its covariance and cross-covariances from the base's."""
+        R, o = self.R, self.off[foot]
+        self.pf[foot] = self.p + R @ m.p_if
+        k = 6 if self.flat[foot] else 3
+        G = np.zeros((k, self.n))
+        G[0:3, TH] = -R @ so3.skew(m.p_if)
+        G[0:3, P] = np.eye(3)
+        N = np.zeros((k, k))
+        N[0:3, 0:3] = R
+        if self.flat[foot]:
+            self.Rf[foot] = R @ m.R_if
+            G[3:6, TH] = m.R_if.T
+            N[3:6, 3:6] = np.eye(3)
+        Sig = (m.Sigma if self.flat[foot] else m.Sigma[:3, :3]) / weight
+        Pm = self.Pc
+        GP = G @ Pm
+        Pff = GP @ G.T + N @ Sig @ N.T
+        Pm[o:o + k, :] = GP
+        Pm[:, o:o + k] = GP.T
+        Pm[o:o + k, o:o + k] = 0.5 * (Pff + Pff.T)
+
+    # ----- outputs
+    def _raw(self):
+        """The quantities the base outputs are computed from (see :func:`base_outputs`)."""
+        return (self.R, self.p, self.v, self._omega, self._frame.R_bi, self._frame.p_bi, self._p_ib_dot,
+                self.Pc[:NB, :NB])
+
+    def estimate(self) -> BaseEstimate:
+        """The current base estimate (pose, velocity, covariance diagonal, biases)."""
+        R_wb, p_wb, v_wb, cov = base_outputs(*(np.asarray(x)[None] for x in self._raw()))
+        return BaseEstimate(self.t, R_wb[0], p_wb[0], v_wb[0], cov[0], self.bg.copy(), self.ba.copy())
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """The full error-state covariance (n,n) (a copy)."""
+        return self.Pc.copy()
+
+    # ----- batch
+    def run(self, inputs: EstimatorInputs, init: InitialState | None = None) -> Trajectory:
+        """Batch run over a log's inputs: the streaming :meth:`step` in a loop, one trajectory row per IMU
+        stamp (the estimate after every sample with that stamp; :meth:`estimate` gives the same row)."""
+        if init is None:
+            init = initial_state(inputs, self.robot, use_mocap=self.use_mocap_init)
+        self.initialize(init)
+        t0 = int(init.t_ns)
+        n_rows = int(np.count_nonzero(inputs.imu.t_ns >= t0))
+        buf = _RowBuffer(n_rows)
+        pending = None
+        for s in iter_samples(inputs):  # samples before t0 only give the first IMU reading
+            if pending is not None and s.t_ns > pending:
+                buf.add(self)
+                pending = None
+            self.step(s)
+            if s.__class__ is ImuSample and s.t_ns >= t0:
+                pending = s.t_ns
+        if pending is not None:
+            buf.add(self)
+        t, R_wb, p_wb, v_wb, cov, bg, ba = buf.finish()
+        traj = Trajectory(t_ns=t, p_wb=p_wb, quat_wb=so3.Rs_to_quats(R_wb), v_wb=v_wb, cov_diag=cov, b_g=bg, b_a=ba,
+                          info=dict(self.counters, init=init.source, weighting=self.weighting,
+                                    contact_source=inputs.contact_source))
+        traj.check_finite()
+        return traj
+
+
+def base_outputs(R_wi, p_wi, v_wi, omega_i, R_bi, p_bi, p_ib_dot, P15):
+    """Base pose, velocity and covariance diagonal from the IMU-frame state (vectorised over N rows).
+
+    ``R_wb = R_wi R_bi^T``, ``p_wb = p_wi + R_wi p_ib`` with ``p_ib = -R_bi^T p_bi``, and
+    ``v_wb = v_wi + R_wi (omega_i x p_ib + dp_ib/dt)``. The covariance diagonal is ``diag(T P15 T^T)`` with
+    T the Jacobian of the base-state error ``[theta_b, p_wb, v_wb, b_g, b_a]`` (theta_b a right perturbation
+    of R_wb) with respect to the IMU-state error: ``theta_b = R_bi theta_i``,
+    ``dp_wb = dp - R_wi [p_ib]x theta_i``, ``dv_wb = dv - R_wi [lever]x theta_i + R_wi [p_ib]x db_g``."""
+    R_ib = np.swapaxes(R_bi, 1, 2)
+    p_ib = -np.einsum("nij,nj->ni", R_ib, p_bi)
+    R_wb = R_wi @ R_ib
+    p_wb = p_wi + np.einsum("nij,nj->ni", R_wi, p_ib)
+    lever = _cross_rows(omega_i, p_ib) + p_ib_dot
+    v_wb = v_wi + np.einsum("nij,nj->ni", R_wi, lever)
+    T = base_error_jacobian(R_wi, R_bi, p_ib, lever)
+    cov = np.einsum("nij,njk,nik->ni", T, P15, T)
+    return R_wb, p_wb, v_wb, cov
+
+
+def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (N,3) arrays (np.cross has a large fixed cost for small N)."""
+    return a[:, [1, 2, 0]] * b[:, [2, 0, 1]] - a[:, [2, 0, 1]] * b[:, [1, 2, 0]]
+
+
+def base_error_jacobian(R_wi, R_bi, p_ib, lever) -> np.ndarray:
+    """T (N,15,15): the base-state error from the IMU-state error (see :func:`base_outputs`)."""
+    n = len(R_wi)
+    T = np.zeros((n, NB, NB))
+    T[:, np.arange(NB), np.arange(NB)] = 1.0
+    T[:, TH, TH] = R_bi
+    Sp = R_wi @ so3.skews(p_ib)
+    T[:, P, TH] = -Sp
+    T[:, V, TH] = -R_wi @ so3.skews(lever)
+    T[:, V, BG] = Sp
+    return T
+
+
+class _RowBuffer:
+    """Collects the raw per-row state during a batch run and converts it to base outputs in chunks."""
+
+    CHUNK = 1024
+
+    def __init__(self, n_rows: int):
+        self.n = n_rows
+        self.t = np.empty(n_rows, dtype=np.int64)
+        self.R_wb, self.p_wb, self.v_wb = np.empty((n_rows, 3, 3)), np.empty((n_rows, 3)), np.empty((n_rows, 3))
+        self.cov, self.bg, self.ba = np.empty((n_rows, NB)), np.empty((n_rows, 3)), np.empty((n_rows, 3))
+        shapes = [(3, 3), (3,), (3,), (3,), (3, 3), (3,), (3,), (NB, NB)]
+        self.raw = [np.empty((self.CHUNK,) + sh) for sh in shapes]
+        self.k = 0      # rows in the chunk
+        self.row = 0    # rows done
+
+    def add(self, ekf: "ContactEKF") -> None:
+        i = self.row + self.k
+        self.t[i] = ekf.t
+        self.bg[i] = ekf.bg
+        self.ba[i] = ekf.ba
+        for buf, x in zip(self.raw, ekf._raw()):
+            buf[self.k] = x
+        self.k += 1
+        if self.k == self.CHUNK:
+            self._flush()
+
+    def _flush(self) -> None:
+        if self.k == 0:
+            return
+        out = base_outputs(*(b[:self.k] for b in self.raw))
+        sl = slice(self.row, self.row + self.k)
+        self.R_wb[sl], self.p_wb[sl], self.v_wb[sl], self.cov[sl] = out
+        self.row += self.k
+        self.k = 0
+
+    def finish(self):
+        self._flush()
+        r = self.row
+        return self.t[:r], self.R_wb[:r], self.p_wb[:r], self.v_wb[:r], self.cov[:r], self.bg[:r], self.ba[:r]

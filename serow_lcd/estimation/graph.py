@@ -1,0 +1,545 @@
+"""Factor-graph back ends: preintegrated IMU between keyframes, leg kinematics and probability-weighted contacts.
+
+Variables (gtsam keys), per keyframe k (keyframes at joint stamps, ``rate_hz`` apart, default 50 Hz):
+
+* ``x_k`` Pose3: the IMU frame in the world (``R_wi``, ``p_wi``), as in the EKF (the strapdown equations hold
+  in the IMU frame; the base pose comes through the IMU mount from the robot model, torso joints included).
+* ``v_k`` (3,) m/s: the IMU frame's velocity in the world; ``b_k`` ConstantBias (accel m/s^2, gyro rad/s).
+* per foot, ``<c>_k`` Pose3: the sole's pose in the world (``c`` = f, g, h, ... by the foot's index in the robot
+  config). Flat feet use the whole pose; for point feet only the position of the contact factor binds.
+
+Factors:
+
+* ``CombinedImuFactor(x_k, v_k, x_k+1, v_k+1, b_k, b_k+1)``: the base IMU preintegrated between keyframes
+  (readings interpolated to each sub-interval's middle, as the EKF does), with bias random walk. IMU noise
+  densities from :class:`~serow_lcd.estimation.models.NoiseParams` (the same as the EKF).
+* kinematic factor ``BetweenFactorPose3(x_k, foot_k, T_if)``: the sole pose in the IMU frame from forward
+  kinematics of the joint encoders at the keyframe (:class:`~serow_lcd.estimation.models.LegKinematics`), its
+  covariance the encoder noise through the leg (and torso) Jacobian plus the model floor, converted from the
+  models' ``[p_if; theta_if]`` ordering to gtsam's Pose3 tangent ``[theta; R_if^T dp]``.
+* contact factor ``BetweenFactorPose3(foot_k, foot_k+1, identity)``: the sole does not move between keyframes,
+  up to the contact random walk ``Q_contact_stable dt`` divided by the foot's weight
+  ``w = min over the interval's joint samples of contact_scale(p)`` (the EKF's formula: information
+  proportional to P(stable)), wrapped in a robust kernel (Huber by default, or Cauchy, or none) so that a slip
+  the contact source misses (p stays high) is down-weighted instead of dragging the base.
+* priors on ``x_0``, ``v_0``, ``b_0`` from :func:`~serow_lcd.estimation.base.initial_state` (the EKF's
+  initial standard deviations and bias guesses).
+
+Back ends:
+
+* ``graph-fixed-lag`` (:class:`FixedLagGraph`): ``gtsam.IncrementalFixedLagSmoother`` (iSAM2, lag 2 s by
+  default). One update per keyframe, using only the data up to it; the trajectory row of keyframe k is the
+  *online* estimate right after that update (not the later, smoothed value).
+* ``graph`` (:class:`BatchGraph`): the same factors over the whole log, optimised together by
+  Levenberg-Marquardt, initialised from the fixed-lag pass (a 60 s walk is far beyond what dead reckoning
+  can initialise). The best offline estimate.
+
+Both output one row per keyframe: the base pose through the IMU mount at that keyframe, the base velocity
+with the lever-arm terms (``ekf.base_outputs``, shared with the EKF), the biases, and the covariance
+diagonal from the per-key marginals (cross-covariances between keys are not carried into the base
+conversion; see docs/estimation-graph.md).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+
+from ..errors import ConfigError
+from . import so3
+from .base import (EstimationError, Estimator, EstimatorInputs, InitialState, Trajectory, initial_state,
+                   register_estimator)
+from .ekf import NB, base_outputs
+from .models import LegKinematics, NoiseParams, contact_scale
+
+ROBUST_KERNELS = ("huber", "cauchy", "none")
+# default thresholds of the kernels, in whitened units (the usual 95 %-efficiency constants)
+DEFAULT_ROBUST_K = {"huber": 1.345, "cauchy": 2.3849, "none": 0.0}
+FOOT_KEY_CHARS = "fghjklmnopqrstuw"  # one symbol character per foot (x, v, b are the base keys)
+
+
+def X(k: int) -> int:
+    return gtsam.symbol("x", k)
+
+
+def V(k: int) -> int:
+    return gtsam.symbol("v", k)
+
+
+def B(k: int) -> int:
+    return gtsam.symbol("b", k)
+
+
+def _pose3(R: np.ndarray, p: np.ndarray) -> gtsam.Pose3:
+    return gtsam.Pose3(gtsam.Rot3(np.asarray(R, dtype=float)), np.asarray(p, dtype=float))
+
+
+def kinematic_covariance_gtsam(Sigma_model: np.ndarray, R_if: np.ndarray) -> np.ndarray:
+    """A foot's kinematic covariance in gtsam's Pose3 tangent ``[theta (3); R_if^T dp (3)]`` from the models'
+    ``[dp_if (3); theta_if (3)]`` (both with theta a right perturbation of R_if)."""
+    A = np.zeros((6, 6))
+    A[0:3, 3:6] = np.eye(3)
+    A[3:6, 0:3] = R_if.T
+    S = A @ Sigma_model @ A.T
+    return 0.5 * (S + S.T)
+
+
+@dataclass
+class _Keyframes:
+    """Keyframe stamps (joint stamps), their joint indices, and the per-interval contact weights."""
+
+    t_ns: np.ndarray          # (K,)
+    kin_idx: np.ndarray       # (K,) index into inputs.t_kin_ns
+    weight: dict              # foot -> (K,) weight of the interval ending at keyframe k (k >= 1)
+
+
+def select_keyframes(inputs: EstimatorInputs, t0_ns: int, rate_hz: float, weighting: str, p_min: float) -> _Keyframes:
+    """Keyframes at joint stamps at least ``1/rate_hz`` apart (within a quarter joint period), the first at
+    ``t0_ns`` (the joint sample at or before it supplies its kinematics). A keyframe interval's contact weight
+    is the smallest ``contact_scale(p)`` over the joint samples in it (a slip or lift-off anywhere in the
+    interval weakens the whole interval's contact factor)."""
+    if not (rate_hz > 0 and math.isfinite(rate_hz)):
+        raise ConfigError(f"graph: keyframe rate must be a positive number of Hz, got {rate_hz}")
+    tk = inputs.t_kin_ns
+    if len(tk) < 2:
+        raise EstimationError("graph: fewer than 2 joint samples; no keyframes to build")
+    dt_kin = float(np.median(np.diff(tk)))
+    period = 1e9 / rate_hz
+    tol = 0.25 * dt_kin
+    i0 = int(np.clip(np.searchsorted(tk, t0_ns, side="right") - 1, 0, len(tk) - 1))
+    t_imu_end = int(inputs.imu.t_ns[-1])
+    stamps, idx = [int(t0_ns)], [i0]
+    last = float(t0_ns)
+    for i in range(i0 + 1, len(tk)):
+        t = int(tk[i])
+        if t > t_imu_end:
+            break
+        if t - last >= period - tol and t > stamps[-1]:
+            stamps.append(t)
+            idx.append(i)
+            last = t
+    if len(stamps) < 2:
+        raise EstimationError(f"graph: the log is too short for keyframes at {rate_hz:g} Hz")
+    stamps, idx = np.asarray(stamps, dtype=np.int64), np.asarray(idx)
+    weight = {}
+    for f, p in inputs.p_stable.items():
+        w_s = np.array([contact_scale(pv, weighting, p_min) for pv in p]) if len(p) else np.ones(0)
+        w = np.ones(len(stamps))
+        for k in range(1, len(stamps)):
+            a, b = idx[k - 1] + 1, idx[k] + 1  # joint samples in (t_{k-1}, t_k]
+            w[k] = float(w_s[a:b].min()) if b > a else float(w_s[idx[k]])
+        weight[f] = w
+    return _Keyframes(t_ns=stamps, kin_idx=idx, weight=weight)
+
+
+class _ImuSegments:
+    """The base-IMU readings cut at every IMU and keyframe stamp: for each piece its length and the reading
+    interpolated (linearly between samples, held beyond the ends) to its middle."""
+
+    def __init__(self, inputs: EstimatorInputs, kf_t_ns: np.ndarray):
+        ti = inputs.imu.t_ns
+        t0, t1 = int(kf_t_ns[0]), int(kf_t_ns[-1])
+        inner = ti[(ti > t0) & (ti < t1)]
+        cuts = np.union1d(inner, kf_t_ns)
+        mid = 0.5 * (cuts[:-1] + cuts[1:]).astype(np.float64)
+        tif = ti.astype(np.float64)
+        self.dt = np.diff(cuts).astype(np.float64) * 1e-9
+        self.omega = np.stack([np.interp(mid, tif, inputs.imu.omega[:, j]) for j in range(3)], axis=1)
+        self.accel = np.stack([np.interp(mid, tif, inputs.imu.accel[:, j]) for j in range(3)], axis=1)
+        # segment range of each keyframe interval k-1 -> k
+        self.start = np.searchsorted(cuts, kf_t_ns[:-1])
+        self.stop = np.searchsorted(cuts, kf_t_ns[1:])
+        self.omega_at_kf = np.stack([np.interp(kf_t_ns.astype(np.float64), tif, inputs.imu.omega[:, j])
+                                     for j in range(3)], axis=1)
+
+    def integrate(self, pim, k: int) -> None:
+        """Integrate the interval ending at keyframe k (k >= 1) into ``pim``."""
+        a, b = self.start[k - 1], self.stop[k - 1]
+        acc, om, dt = self.accel, self.omega, self.dt
+        for j in range(a, b):
+            pim.integrateMeasurement(acc[j], om[j], dt[j])
+
+
+class _GraphModel:
+    """Builds the factors and initial values of the contact graph for one log (shared by both back ends)."""
+
+    def __init__(self, robot, weighting: str, noise: NoiseParams, rate_hz: float, robust: str, robust_k,
+                 sigma_bg0: float, sigma_ba0: float, integration_sigma: float = 1e-4):
+        if robust not in ROBUST_KERNELS:
+            raise ConfigError(f"unknown robust kernel '{robust}' (known: {', '.join(ROBUST_KERNELS)})")
+        self.robot = robot
+        self.weighting = weighting
+        self.noise = noise
+        self.kin = LegKinematics(robot, noise)
+        self.feet = list(robot.feet)
+        if len(self.feet) > len(FOOT_KEY_CHARS):
+            raise ConfigError(f"graph: at most {len(FOOT_KEY_CHARS)} feet supported")
+        self.fchar = {f: FOOT_KEY_CHARS[i] for i, f in enumerate(self.feet)}
+        self.flat = dict(self.kin.flat)
+        self.rate_hz = float(rate_hz)
+        self.robust = robust
+        self.robust_k = float(DEFAULT_ROBUST_K[robust] if robust_k is None else robust_k)
+        if robust != "none" and not self.robust_k > 0:
+            raise ConfigError(f"graph: robust kernel threshold must be positive, got {robust_k}")
+        self.sigma_bg0, self.sigma_ba0 = sigma_bg0, sigma_ba0
+        pp = gtsam.PreintegrationCombinedParams.MakeSharedU(9.81)
+        I3 = np.eye(3)
+        pp.setGyroscopeCovariance(I3 * noise.gyro_noise_rad_s_sqrt_hz ** 2)
+        pp.setAccelerometerCovariance(I3 * noise.accel_noise_m_s2_sqrt_hz ** 2)
+        pp.setIntegrationCovariance(I3 * integration_sigma ** 2)
+        pp.setBiasOmegaCovariance(I3 * noise.gyro_bias_rw_rad_s2_sqrt_hz ** 2)
+        pp.setBiasAccCovariance(I3 * noise.accel_bias_rw_m_s3_sqrt_hz ** 2)
+        self.pim_params = pp
+
+    def F(self, foot: str, k: int) -> int:
+        return gtsam.symbol(self.fchar[foot], k)
+
+    # ----- per-log preparation
+    def prepare(self, inputs: EstimatorInputs, init: InitialState):
+        self.inputs = inputs
+        self.init = init
+        self.kf = select_keyframes(inputs, int(init.t_ns), self.rate_hz, self.weighting, self.noise.p_min)
+        self.seg = _ImuSegments(inputs, self.kf.t_ns)
+        self.t_s = (self.kf.t_ns - self.kf.t_ns[0]).astype(np.float64) * 1e-9
+        self.frames = [None] * len(self.kf.t_ns)
+
+    def frame(self, k: int):
+        fr = self.frames[k]
+        if fr is None:
+            fr = self.kin.measure(self.inputs.q_j[self.kf.kin_idx[k]])
+            self.frames[k] = fr
+        return fr
+
+    def _contact_noise(self, dt: float, w: float, flat: bool):
+        n = self.noise
+        s_p = n.contact_position_rw_m_sqrt_s * math.sqrt(dt / w)
+        # point feet: the sole may rotate freely about its contact point
+        s_r = n.contact_orientation_rw_rad_sqrt_s * math.sqrt(dt / w) if flat else 1e2
+        base = gtsam.noiseModel.Diagonal.Sigmas(np.array([s_r, s_r, s_r, s_p, s_p, s_p]))
+        if self.robust == "none":
+            return base
+        m = (gtsam.noiseModel.mEstimator.Huber.Create(self.robust_k) if self.robust == "huber"
+             else gtsam.noiseModel.mEstimator.Cauchy.Create(self.robust_k))
+        return gtsam.noiseModel.Robust.Create(m, base)
+
+    # ----- factors
+    def initial_factors(self):
+        """Priors on the first keyframe and its kinematic factors; with its initial values."""
+        init, fr = self.init, self.frame(0)
+        R_wi = init.R_wb @ fr.R_bi
+        p_wi = init.p_wb + init.R_wb @ fr.p_bi
+        om = self.seg.omega_at_kf[0] - init.b_g
+        # IMU velocity from the base velocity: v_wi = v_wb + R_wi (omega_i x p_bi expressed in i) (torso still)
+        v_wi = np.asarray(init.v_wb, dtype=float) + R_wi @ np.cross(om, fr.R_bi.T @ fr.p_bi)
+        bias = gtsam.imuBias.ConstantBias(np.zeros(3), np.asarray(init.b_g, dtype=float))
+        g = gtsam.NonlinearFactorGraph()
+        vals = gtsam.Values()
+        x0 = _pose3(R_wi, p_wi)
+        g.add(gtsam.PriorFactorPose3(X(0), x0, gtsam.noiseModel.Diagonal.Sigmas(
+            np.array([init.sigma_theta_rad] * 3 + [init.sigma_p_m] * 3))))
+        g.add(gtsam.PriorFactorVector(V(0), v_wi, gtsam.noiseModel.Isotropic.Sigma(3, init.sigma_v_m_s)))
+        g.add(gtsam.PriorFactorConstantBias(B(0), bias, gtsam.noiseModel.Diagonal.Sigmas(
+            np.array([self.sigma_ba0] * 3 + [self.sigma_bg0] * 3))))
+        vals.insert(X(0), x0)
+        vals.insert(V(0), v_wi)
+        vals.insert(B(0), bias)
+        self._kin_factors(g, vals, 0, x0)
+        return g, vals, gtsam.NavState(x0, v_wi), bias
+
+    def _kin_factors(self, g, vals, k: int, x_k: gtsam.Pose3) -> None:
+        fr = self.frame(k)
+        for f in self.feet:
+            m = fr.feet[f]
+            T_if = _pose3(m.R_if, m.p_if)
+            cov = kinematic_covariance_gtsam(m.Sigma, m.R_if)
+            g.add(gtsam.BetweenFactorPose3(X(k), self.F(f, k), T_if, gtsam.noiseModel.Gaussian.Covariance(cov)))
+            if vals is not None:
+                vals.insert(self.F(f, k), x_k.compose(T_if))
+
+    def step_factors(self, k: int, nav_prev: gtsam.NavState, bias_prev):
+        """The factors joining keyframe k-1 to k (IMU, contacts) and keyframe k's kinematics; initial values of
+        keyframe k predicted from ``nav_prev``/``bias_prev`` (the previous keyframe's current estimate)."""
+        pim = gtsam.PreintegratedCombinedMeasurements(self.pim_params, bias_prev)
+        self.seg.integrate(pim, k)
+        g = gtsam.NonlinearFactorGraph()
+        g.add(gtsam.CombinedImuFactor(X(k - 1), V(k - 1), X(k), V(k), B(k - 1), B(k), pim))
+        dt = self.t_s[k] - self.t_s[k - 1]
+        for f in self.feet:
+            w = float(self.kf.weight[f][k])
+            g.add(gtsam.BetweenFactorPose3(self.F(f, k - 1), self.F(f, k), gtsam.Pose3(),
+                                           self._contact_noise(dt, w, self.flat[f])))
+        pred = pim.predict(nav_prev, bias_prev)
+        vals = gtsam.Values()
+        x_k = pred.pose()
+        vals.insert(X(k), x_k)
+        vals.insert(V(k), pred.velocity())
+        vals.insert(B(k), bias_prev)
+        self._kin_factors(g, vals, k, x_k)
+        return g, vals
+
+    def keys_of(self, k: int) -> list:
+        return [X(k), V(k), B(k)] + [self.F(f, k) for f in self.feet]
+
+    # ----- outputs
+    def trajectory(self, poses, vels, biases, covs, info: dict) -> Trajectory:
+        """Base trajectory from per-keyframe IMU states (lists of Pose3, (3,), ConstantBias, (15,15) or None)."""
+        K = len(poses)
+        R_wi = np.array([p.rotation().matrix() for p in poses])
+        p_wi = np.array([p.translation() for p in poses])
+        v_wi = np.array(vels, dtype=float).reshape(K, 3)
+        ba = np.array([b.accelerometer() for b in biases]).reshape(K, 3)
+        bg = np.array([b.gyroscope() for b in biases]).reshape(K, 3)
+        R_bi = np.array([self.frame(k).R_bi for k in range(K)])
+        p_bi = np.array([self.frame(k).p_bi for k in range(K)])
+        omega_i = self.seg.omega_at_kf[:K] - bg
+        p_ib = -np.einsum("nji,nj->ni", R_bi, p_bi)
+        p_ib_dot = np.zeros((K, 3))
+        if K > 1:
+            p_ib_dot[1:] = np.diff(p_ib, axis=0) / np.diff(self.t_s[:K])[:, None]
+        P15 = np.array([c if c is not None else np.zeros((NB, NB)) for c in covs]).reshape(K, NB, NB)
+        R_wb, p_wb, v_wb, cov = base_outputs(R_wi, p_wi, v_wi, omega_i, R_bi, p_bi, p_ib_dot, P15)
+        traj = Trajectory(t_ns=self.kf.t_ns[:K], p_wb=p_wb, quat_wb=so3.Rs_to_quats(R_wb), v_wb=v_wb,
+                          cov_diag=cov, b_g=bg, b_a=ba, info=info)
+        traj.check_finite()
+        return traj
+
+
+def _p15(R_wi: np.ndarray, cov_x: np.ndarray, cov_v: np.ndarray, cov_b: np.ndarray) -> np.ndarray:
+    """The EKF-ordered 15x15 covariance ``[theta, p_wi (world), v_wi, b_g, b_a]`` from gtsam per-key marginals
+    (Pose3 ``[theta, R_wi^T dp]``, velocity, ConstantBias ``[acc, gyro]``); cross-key blocks left zero."""
+    P = np.zeros((NB, NB))
+    T = np.eye(6)
+    T[3:6, 3:6] = R_wi
+    P[0:6, 0:6] = T @ cov_x @ T.T
+    P[6:9, 6:9] = cov_v
+    P[9:12, 9:12] = cov_b[3:6, 3:6]
+    P[12:15, 12:15] = cov_b[0:3, 0:3]
+    P[9:12, 12:15] = cov_b[3:6, 0:3]
+    P[12:15, 9:12] = cov_b[0:3, 3:6]
+    return 0.5 * (P + P.T)
+
+
+class _GraphEstimator(Estimator):
+    """Options shared by both graph back ends (keyword arguments):
+
+    ``rate_hz`` keyframe rate (default 50), ``robust`` kernel of the contact factors (``huber``, ``cauchy``,
+    ``none``; default huber), ``robust_k`` its threshold in whitened units (default 1.345 Huber, 2.385 Cauchy),
+    ``noise`` a :class:`NoiseParams` (default from the robot config, as the EKF), ``use_mocap_init``,
+    ``sigma_bg0_rad_s`` / ``sigma_ba0_m_s2`` the bias prior std (as the EKF), ``covariance`` (default True:
+    per-keyframe marginals for ``cov_diag``; False leaves it zero, faster)."""
+
+    def __init__(self, robot, weighting: str = "prob", rate_hz: float = 50.0, robust: str = "huber",
+                 robust_k: float | None = None, noise: NoiseParams | None = None, use_mocap_init: bool = True,
+                 sigma_bg0_rad_s: float = 0.005, sigma_ba0_m_s2: float = 0.05, covariance: bool = True,
+                 relinearize_threshold: float = 0.01, factorization: str = "CHOLESKY",
+                 integration_sigma: float = 1e-4, **options):
+        super().__init__(robot, weighting, **options)
+        self.noise = noise or NoiseParams.from_robot(robot)
+        self.use_mocap_init = use_mocap_init
+        self.covariance = bool(covariance)
+        self.relinearize_threshold = float(relinearize_threshold)
+        if factorization not in ("QR", "CHOLESKY"):
+            raise ConfigError(f"graph: factorization must be QR or CHOLESKY, got {factorization!r}")
+        self.factorization = factorization
+        self.model = _GraphModel(robot, weighting, self.noise, rate_hz, robust, robust_k, sigma_bg0_rad_s,
+                                 sigma_ba0_m_s2, integration_sigma=float(integration_sigma))
+
+    def _fixed_lag_pass(self, inputs: EstimatorInputs, init: InitialState, lag_s: float, collect: bool):
+        """Run the fixed-lag smoother over every keyframe. Returns the online per-keyframe states (and, when
+        ``collect``, the whole factor graph and the online values of every key, to seed the batch)."""
+        if not (lag_s > 0 and math.isfinite(lag_s)):
+            raise ConfigError(f"graph-fixed-lag: lag must be a positive number of seconds, got {lag_s}")
+        m = self.model
+        m.prepare(inputs, init)
+        K = len(m.kf.t_ns)
+        smoother = self._new_smoother(lag_s)
+        full = gtsam.NonlinearFactorGraph() if collect else None
+        seed = gtsam.Values() if collect else None
+        g, vals, nav, bias = m.initial_factors()
+        poses, vels, biases, covs = [], [], [], []
+        restarts = 0
+        back_to_default = None  # keyframe at which to return to the default factorisation after a fallback
+        self._factorization_now = self.factorization
+        wall = time.perf_counter()
+        for k in range(K):
+            if k > 0:
+                g, vals = m.step_factors(k, nav, bias)
+            stamps = {key: float(m.t_s[k]) for key in m.keys_of(k)}
+            if back_to_default is not None and k >= back_to_default:
+                # the window no longer holds the keyframes that failed: return to the default (faster)
+                # factorisation, restarting from the previous keyframe's estimate and marginals
+                back_to_default = None
+                self._factorization_now = self.factorization
+                smoother = self._restart(smoother, lag_s, k - 1, poses[-1], vels[-1], biases[-1], g, vals, stamps)
+            else:
+                try:
+                    smoother.update(g, vals, stamps)
+                except RuntimeError as e:
+                    # Cholesky meets an (almost) indeterminate system, typically in the first keyframes while
+                    # the accelerometer bias is barely observable next to the tight bias random walk: restart
+                    # the window from the previous keyframe's estimate and marginals with QR, for one lag
+                    if k == 0 or restarts >= self.max_restarts:
+                        raise EstimationError(f"{self.name}: the smoother failed at keyframe {k} (t = "
+                                              f"{int(m.kf.t_ns[k])} ns): {str(e).strip().splitlines()[0]}") from None
+                    restarts += 1
+                    self._factorization_now = "QR"
+                    smoother = self._restart(smoother, lag_s, k - 1, poses[-1], vels[-1], biases[-1], g, vals,
+                                             stamps)
+                    if self.factorization != "QR":
+                        back_to_default = k + int(math.ceil(1.5 * lag_s * m.rate_hz))
+            if collect:
+                full.push_back(g)
+            x = smoother.calculateEstimatePose3(X(k))
+            v = np.asarray(smoother.calculateEstimateVector(V(k)), dtype=float)
+            bias = smoother.calculateEstimateConstantBias(B(k))
+            nav = gtsam.NavState(x, v)
+            poses.append(x)
+            vels.append(v)
+            biases.append(bias)
+            if self.covariance:
+                covs.append(_p15(x.rotation().matrix(), smoother.marginalCovariance(X(k)),
+                                 smoother.marginalCovariance(V(k)), smoother.marginalCovariance(B(k))))
+            else:
+                covs.append(None)
+            if collect:
+                seed.insert(X(k), x)
+                seed.insert(V(k), v)
+                seed.insert(B(k), bias)
+                for f in m.feet:
+                    seed.insert(m.F(f, k), smoother.calculateEstimatePose3(m.F(f, k)))
+        wall = time.perf_counter() - wall
+        self._restarts = restarts
+        return poses, vels, biases, covs, full, seed, wall
+
+    max_restarts = 20
+
+    def _new_smoother(self, lag_s: float):
+        prm = gtsam.ISAM2Params()
+        prm.setRelinearizeThreshold(self.relinearize_threshold)
+        prm.relinearizeSkip = 1
+        prm.setFactorization(getattr(self, "_factorization_now", self.factorization))
+        return gtsam.IncrementalFixedLagSmoother(lag_s, prm)
+
+    def _restart(self, old, lag_s: float, j: int, x, v, bias, g, vals, stamps):
+        """A new smoother holding keyframe ``j``'s estimate as priors (its marginals when the old smoother
+        still gives them, else the initial standard deviations), then keyframe j+1's factors ``g``."""
+        m, init = self.model, self.model.init
+        keys = m.keys_of(j)
+        defaults = {X(j): np.diag([init.sigma_theta_rad ** 2] * 3 + [init.sigma_p_m ** 2] * 3),
+                    V(j): np.eye(3) * init.sigma_v_m_s ** 2,
+                    B(j): np.diag([m.sigma_ba0 ** 2] * 3 + [m.sigma_bg0 ** 2] * 3)}
+        feet = {}
+        for f in m.feet:
+            key = m.F(f, j)
+            try:
+                feet[key] = old.calculateEstimatePose3(key)
+            except (RuntimeError, IndexError):
+                feet[key] = x.compose(_pose3(m.frame(j).feet[f].R_if, m.frame(j).feet[f].p_if))
+            defaults[key] = np.diag([0.01 ** 2] * 3 + [0.005 ** 2] * 3)
+        cov = {}
+        for key in keys:
+            try:
+                c = np.asarray(old.marginalCovariance(key), dtype=float)
+                np.linalg.cholesky(c)
+                cov[key] = c
+            except (RuntimeError, IndexError, np.linalg.LinAlgError):
+                cov[key] = defaults[key]
+        pg = gtsam.NonlinearFactorGraph()
+        pv = gtsam.Values()
+        Gc = gtsam.noiseModel.Gaussian.Covariance
+        pg.add(gtsam.PriorFactorPose3(X(j), x, Gc(cov[X(j)])))
+        pg.add(gtsam.PriorFactorVector(V(j), v, Gc(cov[V(j)])))
+        pg.add(gtsam.PriorFactorConstantBias(B(j), bias, Gc(cov[B(j)])))
+        pv.insert(X(j), x)
+        pv.insert(V(j), v)
+        pv.insert(B(j), bias)
+        for key, pose in feet.items():
+            pg.add(gtsam.PriorFactorPose3(key, pose, Gc(cov[key])))
+            pv.insert(key, pose)
+        pg.push_back(g)
+        pv.insert(vals)
+        st = {key: float(m.t_s[j]) for key in keys}
+        st.update(stamps)
+        smoother = self._new_smoother(lag_s)
+        smoother.update(pg, pv, st)
+        return smoother
+
+    def _info(self, inputs, init, **extra) -> dict:
+        m = self.model
+        return dict(init=init.source, weighting=self.weighting, contact_source=inputs.contact_source,
+                    keyframes=int(len(m.kf.t_ns)), keyframe_rate_hz=m.rate_hz, robust=m.robust,
+                    robust_k=m.robust_k, smoother_restarts=int(getattr(self, "_restarts", 0)), **extra)
+
+
+@register_estimator("graph-fixed-lag")
+class FixedLagGraph(_GraphEstimator):
+    """The contact graph in an ``IncrementalFixedLagSmoother`` (``lag_s`` seconds, default 2): the online
+    estimate at every keyframe. Options: ``lag_s`` plus those of the graph back ends (see module docstring)."""
+
+    name = "graph-fixed-lag"
+
+    def __init__(self, robot, weighting: str = "prob", lag_s: float = 2.0, **options):
+        super().__init__(robot, weighting, **options)
+        self.lag_s = float(lag_s)
+
+    def run(self, inputs: EstimatorInputs, init: InitialState | None = None) -> Trajectory:
+        if init is None:
+            init = initial_state(inputs, self.robot, use_mocap=self.use_mocap_init)
+        poses, vels, biases, covs, _, _, wall = self._fixed_lag_pass(inputs, init, self.lag_s, collect=False)
+        return self.model.trajectory(poses, vels, biases, covs,
+                                     self._info(inputs, init, lag_s=self.lag_s, smoother_wall_s=wall))
+
+
+@register_estimator("graph")
+class BatchGraph(_GraphEstimator):
+    """The contact graph over the whole log, optimised by Levenberg-Marquardt (seeded by a fixed-lag pass
+    with ``seed_lag_s``, default 2 s). Options: ``max_iterations`` (default 30), ``seed_lag_s``, plus those
+    of the graph back ends (see module docstring)."""
+
+    name = "graph"
+
+    def __init__(self, robot, weighting: str = "prob", max_iterations: int = 30, seed_lag_s: float = 2.0,
+                 lag_s: float | None = None, **options):
+        super().__init__(robot, weighting, **options)
+        self.max_iterations = int(max_iterations)
+        self.seed_lag_s = float(seed_lag_s if lag_s is None else lag_s)
+
+    def run(self, inputs: EstimatorInputs, init: InitialState | None = None) -> Trajectory:
+        if init is None:
+            init = initial_state(inputs, self.robot, use_mocap=self.use_mocap_init)
+        cov_flag = self.covariance
+        self.covariance = False  # the seed pass needs no marginals
+        try:
+            _, _, _, _, full, seed, wall_seed = self._fixed_lag_pass(inputs, init, self.seed_lag_s, collect=True)
+        finally:
+            self.covariance = cov_flag
+        m = self.model
+        K = len(m.kf.t_ns)
+        t = time.perf_counter()
+        prm = gtsam.LevenbergMarquardtParams()
+        prm.setMaxIterations(self.max_iterations)
+        prm.setRelativeErrorTol(1e-6)
+        prm.setAbsoluteErrorTol(1e-9)
+        opt = gtsam.LevenbergMarquardtOptimizer(full, seed, prm)
+        err0 = full.error(seed)
+        result = opt.optimize()
+        err1 = full.error(result)
+        wall_lm = time.perf_counter() - t
+        poses = [result.atPose3(X(k)) for k in range(K)]
+        vels = [np.asarray(result.atVector(V(k)), dtype=float) for k in range(K)]
+        biases = [result.atConstantBias(B(k)) for k in range(K)]
+        covs = [None] * K
+        wall_cov = 0.0
+        if self.covariance:
+            t = time.perf_counter()
+            marg = gtsam.Marginals(full, result)
+            covs = [_p15(poses[k].rotation().matrix(), marg.marginalCovariance(X(k)),
+                         marg.marginalCovariance(V(k)), marg.marginalCovariance(B(k))) for k in range(K)]
+            wall_cov = time.perf_counter() - t
+        info = self._info(inputs, init, seed_lag_s=self.seed_lag_s, lm_iterations=int(opt.iterations()),
+                          error_seed=float(err0), error_final=float(err1), seed_wall_s=wall_seed,
+                          lm_wall_s=wall_lm, marginals_wall_s=wall_cov)
+        return m.trajectory(poses, vels, biases, covs, info)

@@ -1,0 +1,168 @@
+"""Measurement models shared by every estimator back end (EKF, factor graph).
+
+The estimators track the **IMU frame** i (``R_wi``, ``p_wi``, ``v_wi``): the strapdown equations hold there
+exactly, with no lever arm. The base frame b is recovered through the IMU mount ``(R_bi, p_bi)``, which on
+TALOS depends on the torso joints (the IMU sits on ``torso_2_link``), from the robot model at every joint
+sample (:func:`imu_to_base`).
+
+Leg kinematics (:class:`LegKinematics`): for joint positions ``q_j``, each sole's pose relative to the IMU
+frame, ``R_if = R_bi^T R_bf`` and ``p_if = R_bi^T (p_bf - p_bi)``, with its covariance from the encoder
+noise through the Jacobian of that relative pose with respect to **all** joints (legs and torso):
+``Sigma = J_if (sigma_q^2 I) J_if^T + Sigma_floor``, rows ``[p_if (3); theta_if (3)]`` where ``theta_if`` is a
+right perturbation of ``R_if`` (``R_if exp(theta)``, in the sole frame). ``Sigma_floor`` is a small diagonal
+floor for what the encoders do not see (sole compliance, model error), which keeps Sigma SPD.
+
+Contact probability to covariance (:func:`contact_scale`): with ``p`` = P(stable contact) of a foot,
+
+    w(p) = max(p, p_min)           (--weighting prob)
+    w(p) = 1 if p >= 0.5 else p_min (--weighting binary: p only gates)
+    Q_contact(p) = Q_contact_stable / w(p)       (contact-pose random walk, per second)
+    R_kin(p)     = Sigma / w(p)                   (kinematic measurement noise)
+
+i.e. the *information* a foot contributes (the inverse covariance of both its contact-pose random walk and its
+kinematic measurement) is proportional to the probability that it is in stable contact. At p = 1 the foot
+is a fixed anchor up to ``Q_contact_stable``; as p falls its pose is free to move and its kinematics stop
+pulling the base; at p = p_min (default 1e-3) it is a thousand times weaker. A foot whose w(p) rises
+through 0.5 (touchdown) is re-anchored: its contact pose is reset to the kinematic pose.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import so3
+
+GRAVITY_W = np.array([0.0, 0.0, -9.81])  # m/s^2, world frame z up
+WEIGHTINGS = ("prob", "binary")
+
+
+def contact_scale(p: float, weighting: str = "prob", p_min: float = 1e-3) -> float:
+    """The weight w(p) in (p_min, 1] of a foot with stable-contact probability ``p``; covariances are
+    divided by it (see the module docstring)."""
+    if weighting == "prob":
+        return max(float(p), p_min)
+    if weighting == "binary":
+        return 1.0 if p >= 0.5 else p_min
+    raise ValueError(f"unknown weighting '{weighting}' (known: {', '.join(WEIGHTINGS)})")
+
+
+@dataclass
+class NoiseParams:
+    """Noise densities and standard deviations used by the estimators (SI units in the names).
+
+    The IMU white-noise densities default to the robot config's ``noise`` section times
+    ``imu_noise_inflation`` (the config holds the simulator's sensor noise; a filter also has to absorb
+    discretisation and model error); the bias random walks and the encoder noise are the config's."""
+
+    gyro_noise_rad_s_sqrt_hz: float = 0.0005
+    accel_noise_m_s2_sqrt_hz: float = 0.0008
+    gyro_bias_rw_rad_s2_sqrt_hz: float = 0.0006
+    accel_bias_rw_m_s3_sqrt_hz: float = 0.0001
+    encoder_noise_rad: float = 0.0001
+    kin_floor_position_m: float = 0.002
+    kin_floor_orientation_rad: float = 0.004
+    contact_position_rw_m_sqrt_s: float = 0.004
+    contact_orientation_rw_rad_sqrt_s: float = 0.01
+    p_min: float = 1e-3
+
+    @classmethod
+    def from_robot(cls, robot, imu_noise_inflation: float = 10.0, **overrides) -> "NoiseParams":
+        cfg = dict(getattr(robot.config, "noise", {}) or {})
+        kw = {}
+        for name in ("gyro_noise_rad_s_sqrt_hz", "accel_noise_m_s2_sqrt_hz"):
+            if name in cfg:
+                kw[name] = float(cfg[name]) * imu_noise_inflation
+        for name in ("gyro_bias_rw_rad_s2_sqrt_hz", "accel_bias_rw_m_s3_sqrt_hz"):
+            if name in cfg:
+                kw[name] = float(cfg[name])
+        if "encoder_noise_rad" in cfg:
+            kw["encoder_noise_rad"] = float(cfg["encoder_noise_rad"])
+        kw.update({k: float(v) for k, v in overrides.items() if v is not None})
+        return cls(**kw)
+
+
+@dataclass
+class FootMeasurement:
+    """One foot's kinematic measurement relative to the IMU frame: ``R_if`` (3,3), ``p_if`` (3,) m and the
+    covariance ``Sigma`` (6,6) of ``[p_if; theta_if]`` (theta a right perturbation of R_if), before the
+    contact-probability scaling. ``flat`` says whether the orientation rows are used (flat foot); ``J_q``
+    (6, nj) the Jacobian of ``[p_if; theta_if]`` with respect to the joint positions."""
+
+    R_if: np.ndarray
+    p_if: np.ndarray
+    Sigma: np.ndarray
+    flat: bool = True
+    J_q: np.ndarray = None  # (6, nj) d[p_if; theta_if]/dq_j
+
+
+@dataclass
+class KinematicsFrame:
+    """Everything the estimators take from one joint sample: the IMU mount ``R_bi``, ``p_bi`` m (IMU sensor
+    frame in the base frame) and per foot a :class:`FootMeasurement`."""
+
+    R_bi: np.ndarray
+    p_bi: np.ndarray
+    feet: dict = field(default_factory=dict)
+
+
+class LegKinematics:
+    """Leg-kinematics measurement model for a :class:`serow_lcd.robot.Robot` (see the module docstring)."""
+
+    def __init__(self, robot, noise: NoiseParams | None = None):
+        self.robot = robot
+        self.noise = noise or NoiseParams.from_robot(robot)
+        self.feet = list(robot.feet)
+        self.flat = {k: robot.config.feet[k].contact == "flat" for k in self.feet}
+        n = self.noise
+        self._floor = np.diag([n.kin_floor_position_m ** 2] * 3 + [n.kin_floor_orientation_rad ** 2] * 3)
+        self._var_q = n.encoder_noise_rad ** 2
+
+    def measure(self, q_j: np.ndarray) -> KinematicsFrame:
+        """The IMU mount and every foot's pose relative to the IMU frame, for joint positions ``q_j`` (nj,)
+        rad in ``robot.joint_names`` order."""
+        feet_k, imu = self.robot.sensor_kinematics(q_j, jacobians=True)
+        R_bi, p_bi = imu.R_bf, imu.p_bf
+        R_ib = R_bi.T
+        Ji_lin, Ji_ang = imu.J_bf[:3], imu.J_bf[3:]
+        out = {}
+        for k, fk in feet_k.items():
+            d = fk.p_bf - p_bi
+            p_if = R_ib @ d
+            R_if = R_ib @ fk.R_bf
+            J = np.empty((6, fk.J_bf.shape[1]))
+            J[:3] = R_ib @ (fk.J_bf[:3] - Ji_lin + so3.skew(d) @ Ji_ang)
+            J[3:] = fk.R_bf.T @ (fk.J_bf[3:] - Ji_ang)
+            Sigma = self._var_q * (J @ J.T) + self._floor
+            out[k] = FootMeasurement(R_if=R_if, p_if=p_if, Sigma=Sigma, flat=self.flat[k], J_q=J)
+        return KinematicsFrame(R_bi=R_bi, p_bi=p_bi, feet=out)
+
+    @staticmethod
+    def relative_pose(robot, q_j: np.ndarray) -> dict:
+        """Reference (no Jacobian) computation of every foot's ``(R_if, p_if)``: used by the tests to check
+        :meth:`measure`'s Jacobians by finite differences."""
+        feet_k, imu = robot.sensor_kinematics(q_j, jacobians=False)
+        return {k: (imu.R_bf.T @ f.R_bf, imu.R_bf.T @ (f.p_bf - imu.p_bf)) for k, f in feet_k.items()}
+
+
+def imu_to_base(R_wi: np.ndarray, p_wi: np.ndarray, R_bi: np.ndarray, p_bi: np.ndarray):
+    """Base pose ``(R_wb, p_wb)`` from the IMU pose and the IMU mount: ``R_wb = R_wi R_bi^T``,
+    ``p_wb = p_wi - R_wb p_bi``."""
+    R_wb = R_wi @ R_bi.T
+    return R_wb, p_wi - R_wb @ p_bi
+
+
+def base_to_imu(R_wb: np.ndarray, p_wb: np.ndarray, R_bi: np.ndarray, p_bi: np.ndarray):
+    """IMU pose ``(R_wi, p_wi)`` from the base pose and the IMU mount."""
+    return R_wb @ R_bi, p_wb + R_wb @ p_bi
+
+
+def predict_foot_in_imu(R_wi, p_wi, R_wf, p_wf):
+    """The measurement function h(x): the sole pose in the IMU frame from world poses,
+    ``(R_wi^T R_wf, R_wi^T (p_wf - p_wi))``."""
+    return R_wi.T @ R_wf, R_wi.T @ (p_wf - p_wi)
+
+
+def foot_from_kinematics(R_wi, p_wi, m: FootMeasurement):
+    """A foot's world pose from the IMU pose and its kinematic measurement (used for (re-)anchoring)."""
+    return R_wi @ m.R_if, p_wi + R_wi @ m.p_if

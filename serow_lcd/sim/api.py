@@ -1,0 +1,409 @@
+"""``simulate``: TALOS walking in MuJoCo over a scenario's floor, every sensor recorded with noise, plus ground
+truth and contact labels, as a :class:`serow_lcd.log.Log` (written with :func:`serow_lcd.io.write_log`).
+
+Timing: physics 1 kHz (``PHYSICS_DT_S``); whole-body control (placo IK with DCM feedback) 500 Hz with the PD
+target interpolated at 1 kHz; base IMU, foot IMUs, F/T, joints, ground truth and labels 500 Hz; mocap 200 Hz.
+Random streams (floor, gait, sensor noise) are children of one ``numpy.random.SeedSequence(seed)``, so the
+same seed and scenario give the same log on this software stack.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from ..errors import ConfigError
+from ..log import (
+    LABEL_NAMES,
+    LABEL_SLIP,
+    BaseStateStream,
+    ImuStream,
+    JointStream,
+    LabelStream,
+    Log,
+    PoseStream,
+    WrenchStream,
+)
+from ..results import Result
+from ..robot import Robot
+from .labels import LabelThresholds, contact_labels
+from .scenario import FrictionMap, Patch, Scenario, command_schedule, load_scenario
+from .sensors import RESOLUTION as RES
+from .sensors import corrupt, noise_specs, perturb_quaternions, quantize_quat
+from .sensors import quantize as qz
+from .walking import Command, GaitParams, JointPD, Walker
+from .world import World
+
+PHYSICS_DT_S = 0.001
+CONTROL_DECIMATION = 2      # control at 500 Hz
+SENSOR_DECIMATION = 2       # 500 Hz
+MOCAP_DECIMATION = 5        # 200 Hz
+HEADING_GAIN = 0.6          # rad/s per rad of heading error (ground-truth yaw feedback)
+HEADING_MAX_RAD_S = 0.25
+FALL_HEIGHT_M = 0.55       # base below this height (nominal ~0.99 m) ...
+FALL_TILT_RAD = 0.8        # ... or tilted beyond this: the robot fell
+LOW_MU, HIGH_MU = 0.3, 0.8
+
+
+@dataclass
+class SimulateResult(Result):
+    """What one simulation produced. ``log`` (property) is the Log; ``truth`` the noise-free signals."""
+
+    scenario: str
+    seed: int
+    requested_duration_s: float
+    duration_s: float
+    out: str | None
+    fell: bool
+    fell_at_s: float | None
+    distance_m: float             # path length of the base (xy), sampled at 10 Hz
+    displacement_m: float         # straight-line start-to-end distance (xy)
+    wall_s: float
+    realtime_factor: float        # simulated seconds per wall second
+    step_duration_s: float
+    label_shares: dict            # per foot and "all": {"stable", "no_contact", "slip"}
+    shares_by_floor: dict         # {"mu<0.3", "0.3<=mu<0.8", "mu>=0.8"}: label shares of foot-samples there
+    slip_samples_by_floor: dict   # share of all slip samples on each floor class
+    n_patches: int
+    _log: Log | None = field(default=None, repr=False)
+    _truth: dict | None = field(default=None, repr=False)
+
+    @property
+    def log(self) -> Log:
+        return self._log
+
+    @property
+    def truth(self) -> dict:
+        return self._truth
+
+    def summary(self) -> str:
+        lines = [(f"scenario {self.scenario}  seed {self.seed}  simulated {self.duration_s:.1f} s in {self.wall_s:.1f} s "
+                  f"wall ({self.realtime_factor:.2f}x real time)  step {self.step_duration_s:.2f} s"),
+                 f"walked {self.distance_m:.2f} m (path), {self.displacement_m:.2f} m (start to end)"
+                 + ("" if not self.fell else f"  FELL at {self.fell_at_s:.2f} s")]
+        lines.append(f"{'labels':<14}{'stable':>8}{'no_contact':>12}{'slip':>8}")
+        for k, s in list(self.label_shares.items()) + [(f"[{k}]", v) for k, v in self.shares_by_floor.items()]:
+            if s:
+                lines.append(f"{k:<14}{100 * s['stable']:>7.1f}%{100 * s['no_contact']:>11.1f}%{100 * s['slip']:>7.1f}%")
+        if self.slip_samples_by_floor:
+            lines.append("slip samples by floor: " + ", ".join(f"{k} {100 * v:.1f}%" for k, v in self.slip_samples_by_floor.items()))
+        if self.out:
+            lines.append(f"wrote {self.out}")
+        return "\n".join(lines)
+
+
+def _versions() -> dict:
+    from importlib.metadata import PackageNotFoundError, version
+
+    import pinocchio
+    import placo  # noqa: F401
+
+    out = {"mujoco": mujoco.__version__, "pinocchio": pinocchio.__version__}
+    for pkg in ("placo", "serow-lcd", "example-robot-data-loaders"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:  # pragma: no cover - metadata missing in odd installs
+            out[pkg] = "unknown"
+    return out
+
+
+def _yaw_of(R) -> float:
+    return math.atan2(R[1, 0], R[0, 0])
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi
+
+
+def _shares(labels: np.ndarray) -> dict:
+    n = max(len(labels), 1)
+    return {name: float(np.count_nonzero(labels == k)) / n for k, name in LABEL_NAMES.items()}
+
+
+def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = True, robot: str = "talos",
+             compression: str | None = None, thresholds: LabelThresholds | None = None,
+             keep_truth: bool = False) -> SimulateResult:
+    """Simulate ``duration_s`` seconds of the scenario (a name, a YAML path or a :class:`Scenario`) with ``seed``.
+
+    Returns a :class:`SimulateResult` whose ``log`` holds every stream; writes it to ``out`` (``.bag`` ROS1,
+    ``.mcap``, or a ROS2 directory) when given. If the robot falls the simulation stops there, the log ends
+    at the fall and ``fell`` is true. ``keep_truth`` keeps noise-free sensor signals in ``result.truth``."""
+    t_wall0 = time.perf_counter()
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    try:
+        duration_s = float(duration_s)
+    except (TypeError, ValueError):
+        raise ConfigError(f"duration must be a number of seconds, got {duration_s!r}") from None
+    if not (0.1 <= duration_s <= 3600.0):
+        raise ConfigError(f"duration {duration_s} s is outside [0.1, 3600] s")
+    if int(seed) != seed or seed < 0:
+        raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
+    seed = int(seed)
+    th = thresholds or LabelThresholds()
+    rb = Robot(robot)
+    ss = np.random.SeedSequence(seed)
+    rng_floor, rng_gait, rng_noise = (np.random.default_rng(s) for s in ss.spawn(3))
+    fmap = FrictionMap(sc, rng_floor)
+    schedule = command_schedule(sc, duration_s, rng_gait)
+    step_T = float(rng_gait.uniform(*sc.step_duration_s)) if sc.step_duration_s[1] > sc.step_duration_s[0] \
+        else float(sc.step_duration_s[0])
+    gait = GaitParams(step_duration_s=step_T, double_support_ratio=sc.double_support_ratio)
+
+    world = World(rb, PHYSICS_DT_S)
+    walker = Walker(rb, gait, PHYSICS_DT_S * CONTROL_DECIMATION)
+    pd = JointPD(rb)
+    p0, quat0, qj0 = walker.initial_state()
+    world.set_state(p0, quat0, qj0)
+    m, d = world.model, world.data
+    feet = list(world.feet)
+    nj = rb.nj
+
+    n_ticks = round(duration_s / PHYSICS_DT_S)
+    n_s = n_ticks // SENSOR_DECIMATION
+    n_m = n_ticks // MOCAP_DECIMATION
+    # noise-free recordings
+    rec = {
+        "t": np.zeros(n_s, dtype=np.int64),
+        "imu_w": np.zeros((n_s, 3)), "imu_a": np.zeros((n_s, 3)),
+        "q": np.zeros((n_s, nj)), "v": np.zeros((n_s, nj)), "tau": np.zeros((n_s, nj)),
+        "p": np.zeros((n_s, 3)), "quat": np.zeros((n_s, 4)), "vw": np.zeros((n_s, 3)), "wb": np.zeros((n_s, 3)),
+    }
+    for k in feet:
+        rec.update({f"{k}_fimu_w": np.zeros((n_s, 3)), f"{k}_fimu_a": np.zeros((n_s, 3)),
+                    f"{k}_ft_f": np.zeros((n_s, 3)), f"{k}_ft_t": np.zeros((n_s, 3)),
+                    f"{k}_sole_f": np.zeros((n_s, 3)), f"{k}_sole_t": np.zeros((n_s, 3)),
+                    f"{k}_sole_v": np.zeros((n_s, 3)), f"{k}_sole_w": np.zeros((n_s, 3)),
+                    f"{k}_mu": np.zeros(n_s)})
+    mocap_t = np.zeros(n_m, dtype=np.int64)
+    mocap_p = np.zeros((n_m, 3))
+    mocap_q = np.zeros((n_m, 4))
+
+    v6 = np.zeros(6)
+    sched_i = 0
+    cmd = schedule[0][1]
+    yaw_des = 0.0
+    q_prev, _ = world.joint_state()
+    q_tgt, v_tgt = q_prev.copy(), np.zeros(nj)
+    q_interp = q_prev.copy()
+    was_both = True
+    fell_at = None
+    i_s = i_m = 0
+    fp = sc.footstep_patches
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_ticks // 100, file=sys.stderr, desc=f"simulate {sc.name} {duration_s:g} s",
+                   bar_format="{l_bar}{bar}| [{elapsed}<{remaining}]")
+    try:
+        for tick in range(n_ticks):
+            t = tick * PHYSICS_DT_S
+            # ----- friction under each sole (sole centre position from the last step)
+            for k, fg in world.feet.items():
+                x, y = d.xpos[fg.sole_body][:2]
+                world.set_foot_friction(k, fmap.mu_at(float(x), float(y)))
+            # ----- whole-body control at 500 Hz
+            if tick % CONTROL_DECIMATION == 0:
+                while sched_i + 1 < len(schedule) and schedule[sched_i + 1][0] <= t:
+                    sched_i += 1
+                    cmd = schedule[sched_i][1]
+                R_wb = d.xmat[world.base_body].reshape(3, 3)
+                yaw_des = _wrap(yaw_des + cmd.wz * PHYSICS_DT_S * CONTROL_DECIMATION)
+                wz = cmd.wz + float(np.clip(HEADING_GAIN * _wrap(yaw_des - _yaw_of(R_wb)), -HEADING_MAX_RAD_S, HEADING_MAX_RAD_S))
+                walker.set_command(Command(cmd.vx, cmd.vy, wz))
+                mujoco.mj_subtreeVel(m, d)
+                meas = {"com": d.subtree_com[world.base_body].copy(), "com_vel": d.subtree_linvel[world.base_body].copy(),
+                        "p_sole": {k: d.xpos[fg.sole_body].copy() for k, fg in world.feet.items()},
+                        "R_sole": {k: d.xmat[fg.sole_body].reshape(3, 3).copy() for k, fg in world.feet.items()}}
+                q_prev = q_tgt
+                q_tgt, v_tgt = walker.step(meas)
+                q_interp = 0.5 * (q_prev + q_tgt)
+                tr = walker.traj
+                both = tr.support_is_both(walker.t)
+                if fp is not None and was_both and not both and walker.t >= fp.start_after_s:
+                    _maybe_footstep_patch(walker, world, fmap, fp, rng_floor, meas)
+                was_both = both
+                q_cmd = q_interp
+            else:
+                q_cmd = q_tgt
+            # ----- joint PD + bias
+            qpos_pre = d.qpos.copy()
+            qvel_pre = d.qvel.copy()
+            qj, vj = qpos_pre[world.qadr], qvel_pre[world.vadr]
+            tau = pd.torques(qj, vj, q_cmd, v_tgt, d.qfrc_bias[world.vadr])
+            d.qfrc_applied[world.vadr] = tau
+            mujoco.mj_step(m, d)
+            # after mj_step: kinematics, contacts and sensors describe the state at time t (qpos is t + dt)
+            if tick % SENSOR_DECIMATION == 0 and i_s < n_s:
+                j = i_s
+                rec["t"][j] = round(t * 1e9)
+                rec["imu_w"][j] = world.sensor("base_imu_gyro")
+                rec["imu_a"][j] = world.sensor("base_imu_acc")
+                rec["q"][j], rec["v"][j], rec["tau"][j] = qj, vj, tau
+                rec["p"][j] = qpos_pre[:3]
+                w_, x_, y_, z_ = qpos_pre[3:7]
+                rec["quat"][j] = (x_, y_, z_, w_)
+                rec["vw"][j] = qvel_pre[:3]
+                rec["wb"][j] = qvel_pre[3:6]
+                cw = world.foot_contact_wrenches()
+                for k, fg in world.feet.items():
+                    rec[f"{k}_fimu_w"][j] = world.sensor(f"{k}_foot_imu_gyro")
+                    rec[f"{k}_fimu_a"][j] = world.sensor(f"{k}_foot_imu_acc")
+                    P, F, Tf = cw[k]
+                    pa, Ra = d.xpos[fg.ft_body], d.xmat[fg.ft_body].reshape(3, 3)
+                    f_w, tau_w = world.wrench_about(P, F, Tf, pa)
+                    rec[f"{k}_ft_f"][j], rec[f"{k}_ft_t"][j] = Ra.T @ f_w, Ra.T @ tau_w
+                    ps, Rs = d.xpos[fg.sole_body], d.xmat[fg.sole_body].reshape(3, 3)
+                    f_w, tau_w = world.wrench_about(P, F, Tf, ps)
+                    rec[f"{k}_sole_f"][j], rec[f"{k}_sole_t"][j] = Rs.T @ f_w, Rs.T @ tau_w
+                    mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, fg.sole_site, v6, 1)
+                    rec[f"{k}_sole_w"][j], rec[f"{k}_sole_v"][j] = v6[:3], v6[3:]
+                    rec[f"{k}_mu"][j] = m.geom_friction[fg.geom_id, 0]
+                i_s += 1
+            if tick % MOCAP_DECIMATION == 0 and i_m < n_m:
+                mocap_t[i_m] = round(t * 1e9)
+                mocap_p[i_m] = qpos_pre[:3]
+                w_, x_, y_, z_ = qpos_pre[3:7]
+                mocap_q[i_m] = (x_, y_, z_, w_)
+                i_m += 1
+            if bar is not None and tick % 100 == 99:
+                bar.update(1)
+            # ----- fall detection
+            if d.qpos[2] < FALL_HEIGHT_M or d.xmat[world.base_body][8] < math.cos(FALL_TILT_RAD):
+                fell_at = t
+                break
+    finally:
+        if bar is not None:
+            bar.close()
+    n_s, n_m = i_s, i_m
+    for key in rec:
+        rec[key] = rec[key][:n_s]
+    mocap_t, mocap_p, mocap_q = mocap_t[:n_m], mocap_p[:n_m], mocap_q[:n_m]
+
+    # ----- labels (noise-free)
+    labels = {}
+    for k in feet:
+        fc = rb.config.feet[k]
+        lab = contact_labels(rec[f"{k}_sole_f"], rec[f"{k}_sole_t"], rec[f"{k}_sole_v"], rec[f"{k}_sole_w"],
+                             rec[f"{k}_mu"], fc.length_m / 2, fc.width_m / 2, th)
+        labels[k] = LabelStream(t_ns=rec["t"], label=lab, mu=rec[f"{k}_mu"], f_normal=rec[f"{k}_sole_f"][:, 2])
+
+    # ----- sensor noise
+    rate = 1.0 / (PHYSICS_DT_S * SENSOR_DECIMATION)
+    ns = noise_specs(rb.config.noise, rate, rate)
+    t_ns = rec["t"]
+    w_meas, _ = corrupt(rec["imu_w"], ns["gyro"], rng_noise)
+    a_meas, _ = corrupt(rec["imu_a"], ns["accel"], rng_noise)
+    base_imu = ImuStream(t_ns=t_ns, omega=qz(w_meas, RES["gyro"]), accel=qz(a_meas, RES["accel"]), frame_id=rb.config.imu_frame)
+    foot_imu, ft = {}, {}
+    for k in feet:
+        fc = rb.config.feet[k]
+        fw, _ = corrupt(rec[f"{k}_fimu_w"], ns["gyro"], rng_noise)
+        fa, _ = corrupt(rec[f"{k}_fimu_a"], ns["accel"], rng_noise)
+        foot_imu[k] = ImuStream(t_ns=t_ns, omega=qz(fw, RES["gyro"]), accel=qz(fa, RES["accel"]),
+                                frame_id=fc.imu_frame or fc.sole_frame)
+        ff, _ = corrupt(rec[f"{k}_ft_f"], ns["force"], rng_noise)
+        ftq, _ = corrupt(rec[f"{k}_ft_t"], ns["torque"], rng_noise)
+        ft[k] = WrenchStream(t_ns=t_ns, force=qz(ff, RES["force"]), torque=qz(ftq, RES["torque"]), frame_id=fc.ft_frame)
+    qn, _ = corrupt(rec["q"], ns["encoder_q"], rng_noise)
+    vn, _ = corrupt(rec["v"], ns["encoder_v"], rng_noise)
+    taun, _ = corrupt(rec["tau"], ns["effort"], rng_noise)
+    joints = JointStream(t_ns=t_ns, names=tuple(rb.joint_names), q=qz(qn, RES["encoder_q"]), v=qz(vn, RES["encoder_v"]),
+                         tau=qz(taun, RES["effort"]))
+    mp, _ = corrupt(mocap_p, ns["mocap_p"], rng_noise)
+    mq = perturb_quaternions(mocap_q, ns["mocap_R"].white, rng_noise) if n_m else mocap_q
+    mocap = PoseStream(t_ns=mocap_t, p_wb=qz(mp, RES["position"]), quat_wb=quantize_quat(mq) if n_m else mq, frame_id="world")
+    gt = BaseStateStream(t_ns=t_ns, p_wb=qz(rec["p"], RES["position"]), quat_wb=quantize_quat(rec["quat"]) if n_s else rec["quat"],
+                         v_wb=qz(rec["vw"], RES["velocity"]), omega_b=qz(rec["wb"], RES["velocity"]), frame_id="world")
+    for k in feet:
+        labels[k].f_normal = qz(labels[k].f_normal, RES["f_normal"])
+
+    # ----- summary figures
+    all_lab = np.concatenate([labels[k].label for k in feet]) if n_s else np.zeros(0, np.int8)
+    all_mu = np.concatenate([labels[k].mu for k in feet]) if n_s else np.zeros(0)
+    label_shares = {k: _shares(labels[k].label) for k in feet}
+    label_shares["all"] = _shares(all_lab)
+    classes = {f"mu<{LOW_MU}": all_mu < LOW_MU, f"{LOW_MU}<=mu<{HIGH_MU}": (all_mu >= LOW_MU) & (all_mu < HIGH_MU),
+               f"mu>={HIGH_MU}": all_mu >= HIGH_MU}
+    shares_by_floor = {k: _shares(all_lab[msk]) for k, msk in classes.items() if np.any(msk)}
+    n_slip = int(np.count_nonzero(all_lab == LABEL_SLIP))
+    slip_by_floor = {k: float(np.count_nonzero(all_lab[msk] == LABEL_SLIP)) / n_slip for k, msk in classes.items()} if n_slip else {}
+    xy = rec["p"][::50, :2]
+    dist = float(np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1))) if len(xy) > 1 else 0.0
+    disp = float(np.linalg.norm(xy[-1] - xy[0])) if len(xy) > 1 else 0.0
+    sim_dur = n_s * PHYSICS_DT_S * SENSOR_DECIMATION
+
+    meta = {
+        "robot": rb.config.name, "generator": "serow_lcd.sim", "scenario": sc.name, "scenario_source": Path(sc.source).name,
+        "scenario_spec": sc.raw, "seed": seed, "requested_duration_s": duration_s, "duration_s": sim_dur,
+        "fell": fell_at is not None, "fell_at_s": fell_at,
+        "physics": {"engine": "mujoco", "dt_s": PHYSICS_DT_S, "solref": list(map(float, m.geom_solref[0])),
+                    "cone": "pyramidal", "condim": int(m.geom_condim[0]), "feet": "box soles",
+                    "friction": "per-sole coefficient of the patch under the sole centre"},
+        "control": {"walk": "placo WalkPatternGenerator + KinematicsSolver, DCM feedback from the support foot",
+                    "rate_hz": 1.0 / (PHYSICS_DT_S * CONTROL_DECIMATION), "kp_legs": float(pd.kp[0]), "kd_legs": float(pd.kd[0]),
+                    "gait": {k: getattr(gait, k) for k in gait.__dataclass_fields__}},
+        "commands": [{"t_s": round(ts, 3), "vx": round(c.vx, 4), "vy": round(c.vy, 4), "wz": round(c.wz, 4)} for ts, c in schedule],
+        "label_thresholds": th.to_dict(), "label_rule": "serow_lcd.sim.labels (docs/simulation.md)",
+        "floor": fmap.describe(), "patches": fmap.describe()["patches"],
+        "noise_discrete": {k: {"white": v.white, "bias_step": v.bias_step} for k, v in ns.items()},
+        "resolution": dict(RES),
+        "rates_hz": {"imu": rate, "ft": rate, "joints": rate, "ground_truth": rate, "labels": rate,
+                     "mocap": 1.0 / (PHYSICS_DT_S * MOCAP_DECIMATION)},
+        "versions": _versions(),
+    }
+    log = Log(base_imu=base_imu, joints=joints, ft=ft, foot_imu=foot_imu, mocap=mocap, ground_truth=gt,
+              labels=labels, meta=meta)
+    out_s = None
+    if out is not None:
+        from ..io import write_log
+
+        write_log(log, out, config=robot, compression=compression)
+        out_s = str(out)
+    wall = time.perf_counter() - t_wall0
+    truth = None
+    if keep_truth:
+        truth = {"t_ns": t_ns, "q": rec["q"], "v": rec["v"], "tau": rec["tau"],
+                 "base_imu_omega": rec["imu_w"], "base_imu_accel": rec["imu_a"],
+                 "mocap_p": mocap_p, "mocap_quat": mocap_q}
+        for k in feet:
+            truth.update({f"{k}_ft_force": rec[f"{k}_ft_f"], f"{k}_ft_torque": rec[f"{k}_ft_t"],
+                          f"{k}_foot_imu_omega": rec[f"{k}_fimu_w"], f"{k}_foot_imu_accel": rec[f"{k}_fimu_a"],
+                          f"{k}_sole_force": rec[f"{k}_sole_f"], f"{k}_sole_torque": rec[f"{k}_sole_t"], f"{k}_sole_v": rec[f"{k}_sole_v"],
+                          f"{k}_sole_omega": rec[f"{k}_sole_w"]})
+    return SimulateResult(scenario=sc.name, seed=seed, requested_duration_s=duration_s, duration_s=sim_dur, out=out_s,
+                          fell=fell_at is not None, fell_at_s=fell_at, distance_m=dist, displacement_m=disp, wall_s=wall,
+                          realtime_factor=sim_dur / wall if wall > 0 else 0.0, step_duration_s=step_T,
+                          label_shares=label_shares, shares_by_floor=shares_by_floor, slip_samples_by_floor=slip_by_floor,
+                          n_patches=len(fmap.patches), _log=log, _truth=truth)
+
+
+def _maybe_footstep_patch(walker: Walker, world: World, fmap: FrictionMap, fp, rng, meas) -> None:
+    """At lift-off, with probability ``fp.probability``, lay a low-friction patch where the swing foot will land
+    (the plan's landing pose moved into the simulator's world through the support foot)."""
+    if rng.random() >= fp.probability:
+        mu = None
+    else:
+        mu = float(rng.uniform(*fp.mu))
+    tr, t = walker.traj, walker.t
+    side = str(tr.support_side(t))
+    support = "left" if side == "left" else "right"
+    swing = "right" if support == "left" else "left"
+    t_land = tr.get_part_t_end(t)
+    T_land = tr.get_T_world_right(t_land) if swing == "right" else tr.get_T_world_left(t_land)
+    T_sup = tr.get_T_world_left(t) if support == "left" else tr.get_T_world_right(t)
+    if mu is None:
+        return
+    # plan frame -> simulator frame via the measured support sole (yaw and xy only: the floor is flat)
+    yaw_off = _yaw_of(meas["R_sole"][support]) - _yaw_of(T_sup[:3, :3])
+    c, s = math.cos(yaw_off), math.sin(yaw_off)
+    dxy = T_land[:2, 3] - T_sup[:2, 3]
+    p = meas["p_sole"][support][:2] + np.array([c * dxy[0] - s * dxy[1], s * dxy[0] + c * dxy[1]])
+    yaw = _yaw_of(T_land[:3, :3]) + yaw_off
+    fmap.add_patch(Patch(cx=float(p[0]), cy=float(p[1]), hx=fp.size_m[0] / 2, hy=fp.size_m[1] / 2, mu=mu, yaw=yaw,
+                         source="footstep"))

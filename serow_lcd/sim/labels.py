@@ -1,0 +1,61 @@
+"""Ground-truth contact labels (the paper's stable-contact conditions), from noise-free simulator values.
+
+For one foot and one sample, with the contact wrench the floor applies to the sole (``f_sole`` N,
+``tau_sole`` N m, expressed in the sole frame, moment about the sole origin), the sole's linear and angular
+velocity (``v_sole`` m/s, ``omega_sole`` rad/s, sole frame) and the floor friction ``mu`` under the sole:
+
+* stable (0) when all hold: normal force ``f_z > f_min_n``; inside the friction cone
+  ``|f_xy| <= cone_margin * mu * f_z``; centre of pressure inside the sole rectangle shrunk by ``cop_margin_m``;
+  ``|v_sole| < v_max_m_s`` and ``|omega_sole| < omega_max_rad_s``;
+* slip (2) when not stable, the foot is loaded (``f_z > f_min_n``) and slides: tangential speed
+  ``|v_xy| >= v_slip_m_s``, yaw rate ``|omega_z| >= omega_z_slip_rad_s`` or outside the friction cone;
+* no contact (1) otherwise: unloaded, or loaded but only rolling on an edge (heel strike, toe-off: the CoP
+  at the sole border or the foot tilting) -- partial contact that is neither stable nor sliding.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from ..log import LABEL_NO_CONTACT, LABEL_SLIP, LABEL_STABLE
+
+
+@dataclass
+class LabelThresholds:
+    f_min_n: float = 20.0
+    cone_margin: float = 0.95
+    cop_margin_m: float = 0.005
+    v_max_m_s: float = 0.05          # stable: |v_sole| below this
+    omega_max_rad_s: float = 0.3     # stable: |omega_sole| below this
+    v_slip_m_s: float = 0.02         # slip: tangential sole speed at or above this (with load)
+    omega_z_slip_rad_s: float = 0.3  # slip: yaw rate of the sole at or above this (with load)
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def contact_labels(f_sole, tau_sole, v_sole, omega_sole, mu, half_length_m, half_width_m,
+                   th: LabelThresholds | None = None) -> np.ndarray:
+    """Vectorised labels (N,) int8 for arrays f_sole, tau_sole, v_sole, omega_sole (N, 3) and mu (N,)."""
+    th = th or LabelThresholds()
+    f = np.asarray(f_sole, dtype=float).reshape(-1, 3)
+    tau = np.asarray(tau_sole, dtype=float).reshape(-1, 3)
+    v = np.asarray(v_sole, dtype=float).reshape(-1, 3)
+    w = np.asarray(omega_sole, dtype=float).reshape(-1, 3)
+    mu = np.broadcast_to(np.asarray(mu, dtype=float), (len(f),))
+    fz = f[:, 2]
+    loaded = fz > th.f_min_n
+    fz_safe = np.where(loaded, fz, 1.0)
+    in_cone = np.hypot(f[:, 0], f[:, 1]) <= th.cone_margin * mu * fz_safe
+    cop_x = -tau[:, 1] / fz_safe
+    cop_y = tau[:, 0] / fz_safe
+    in_poly = (np.abs(cop_x) <= half_length_m - th.cop_margin_m) & (np.abs(cop_y) <= half_width_m - th.cop_margin_m)
+    v_ok = np.linalg.norm(v, axis=1) < th.v_max_m_s
+    w_ok = np.linalg.norm(w, axis=1) < th.omega_max_rad_s
+    stable = loaded & in_cone & in_poly & v_ok & w_ok
+    sliding = loaded & ((np.hypot(v[:, 0], v[:, 1]) >= th.v_slip_m_s) | (np.abs(w[:, 2]) >= th.omega_z_slip_rad_s) | ~in_cone)
+    out = np.full(len(f), LABEL_NO_CONTACT, dtype=np.int8)
+    out[sliding & ~stable] = LABEL_SLIP
+    out[stable] = LABEL_STABLE
+    return out

@@ -1,0 +1,95 @@
+"""Sensor noise models (paper table "Simulation noise standard deviations"; densities from the robot config).
+
+Continuous-time densities become discrete standard deviations at the sample rate ``f`` (Hz):
+white noise ``sigma_d = sigma_c * sqrt(f)``; bias random walk step ``sigma_b * sqrt(1/f)`` per sample.
+(At 100 Hz this reproduces the paper's "Discrete" column: 0.0008 m/s^2/sqrt(Hz) -> 0.008 m/s^2.)
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class NoiseSpec:
+    """Discrete per-sample noise for one 3-axis quantity: white std and bias random-walk step std."""
+
+    white: float
+    bias_step: float = 0.0
+
+
+def noise_specs(noise: dict, imu_rate_hz: float, ft_rate_hz: float) -> dict:
+    """Discrete noise of every sensor from the config's continuous densities (SI units)."""
+    def g(k, default=0.0):
+        return float(noise.get(k, default))
+    si, sf = np.sqrt(imu_rate_hz), np.sqrt(ft_rate_hz)
+    return {
+        "accel": NoiseSpec(g("accel_noise_m_s2_sqrt_hz") * si, g("accel_bias_rw_m_s3_sqrt_hz") / si),
+        "gyro": NoiseSpec(g("gyro_noise_rad_s_sqrt_hz") * si, g("gyro_bias_rw_rad_s2_sqrt_hz") / si),
+        "force": NoiseSpec(g("ft_force_noise_n_sqrt_hz") * sf, g("ft_force_bias_rw_n_s_sqrt_hz") / sf),
+        "torque": NoiseSpec(g("ft_torque_noise_nm_sqrt_hz") * sf, g("ft_torque_bias_rw_nm_s_sqrt_hz") / sf),
+        "encoder_q": NoiseSpec(g("encoder_noise_rad")),
+        "encoder_v": NoiseSpec(g("encoder_velocity_noise_rad_s")),
+        "effort": NoiseSpec(g("effort_noise_nm")),
+        "mocap_p": NoiseSpec(g("mocap_position_noise_m")),
+        "mocap_R": NoiseSpec(g("mocap_orientation_noise_rad")),
+    }
+
+
+def corrupt(clean: np.ndarray, spec: NoiseSpec, rng: np.random.Generator, bias0=None):
+    """``clean`` (N, d) plus a bias random walk (starting at ``bias0``, default 0) and white noise.
+    Returns ``(measured, bias)``, both (N, d)."""
+    clean = np.asarray(clean, dtype=float)
+    n, d = clean.shape
+    if spec.bias_step > 0:
+        steps = rng.normal(0.0, spec.bias_step, size=(n, d))
+        bias = np.cumsum(steps, axis=0)
+    else:
+        bias = np.zeros((n, d))
+    if bias0 is not None:
+        bias = bias + np.asarray(bias0, dtype=float)
+    white = rng.normal(0.0, spec.white, size=(n, d)) if spec.white > 0 else 0.0
+    return clean + bias + white, bias
+
+
+def perturb_quaternions(quat_xyzw: np.ndarray, std_rad: float, rng: np.random.Generator) -> np.ndarray:
+    """Right-multiply each orientation by exp(w), w ~ N(0, std^2 I3) (a small rotation in the body frame)."""
+    from scipy.spatial.transform import Rotation
+
+    if std_rad <= 0:
+        return np.asarray(quat_xyzw, dtype=float).copy()
+    dR = Rotation.from_rotvec(rng.normal(0.0, std_rad, size=(len(quat_xyzw), 3)))
+    q = (Rotation.from_quat(quat_xyzw) * dR).as_quat()
+    # keep a continuous sign (w >= 0 like the input where possible)
+    flip = np.sum(q * quat_xyzw, axis=1) < 0
+    q[flip] *= -1
+    return q
+
+
+# Sensor resolution: every recorded value is rounded to a power-of-two step far below its noise (or, for
+# ground truth, far below any error that matters). This models ADC / encoder resolution and lets logs
+# compress (the low mantissa bits become zeros). Steps in SI units.
+RESOLUTION = {
+    "accel": 2.0 ** -14,      # 6.1e-5 m/s^2   (white noise 0.018 m/s^2 at 500 Hz)
+    "gyro": 2.0 ** -16,       # 1.5e-5 rad/s   (0.011 rad/s)
+    "force": 2.0 ** -8,       # 3.9e-3 N       (1.6 N)
+    "torque": 2.0 ** -12,     # 2.4e-4 N m     (0.067 N m)
+    "encoder_q": 2.0 ** -20,  # 9.5e-7 rad     (1e-4 rad)
+    "encoder_v": 2.0 ** -14,  # 6.1e-5 rad/s   (0.01 rad/s)
+    "effort": 2.0 ** -10,     # 9.8e-4 N m     (0.1 N m)
+    "position": 2.0 ** -20,   # 9.5e-7 m       (ground truth and mocap positions)
+    "velocity": 2.0 ** -18,   # 3.8e-6 m/s, rad/s (ground truth)
+    "quat": 2.0 ** -22,       # 2.4e-7         (ground truth and mocap quaternions; renormalised)
+    "f_normal": 2.0 ** -8,    # labels' normal force
+}
+
+
+def quantize(x: np.ndarray, step: float) -> np.ndarray:
+    """Round to the nearest multiple of ``step`` (a power of two keeps the result exact in binary)."""
+    return np.round(np.asarray(x, dtype=float) / step) * step
+
+
+def quantize_quat(q: np.ndarray) -> np.ndarray:
+    q = quantize(q, RESOLUTION["quat"])
+    return q / np.linalg.norm(q, axis=1, keepdims=True)

@@ -1,0 +1,183 @@
+"""The MuJoCo world: TALOS (from :mod:`serow_lcd.sim.model`) with box soles on an infinite floor.
+
+Friction patches. The floor is one plane; each sole is a box geom with a higher contact ``priority``, so the
+sole's friction coefficient is the one MuJoCo uses for every sole-floor contact. Before each physics step
+:meth:`World.update_friction` writes into each sole geom the friction coefficient of the floor patch under
+the sole centre (``FrictionMap.mu_at``). This gives unbounded patch layouts (grids, explicit rectangles,
+patches under planned footsteps) without thousands of floor geoms; a foot straddling two patches gets the
+coefficient under its centre, which is also the ``mu`` its label records.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from ..robot import Robot
+from .model import prepared_urdf
+
+SOLE_HALF_THICKNESS_M = 0.01
+CONTACT_SOLREF = (0.005, 1.0)       # stiffer than MuJoCo's default: feet rock less in stance
+CONTACT_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
+TORSIONAL_FRICTION_M = 0.005
+JOINT_ARMATURE_KG_M2 = 0.1            # reflected rotor inertia of each geared joint (not in the URDF)          # condim 4: torsional friction length scale (m)
+
+
+@dataclass
+class FootGeom:
+    name: str           # "left", "right"
+    geom_id: int
+    sole_body: int      # MuJoCo body of the sole frame (left_sole_link...)
+    ft_body: int        # MuJoCo body of the F/T frame (leg_left_6_link...)
+    sole_site: int
+    half_size: np.ndarray  # (3,) m
+
+
+class World:
+    """A compiled MuJoCo model of the robot and the floor, with name lookups and contact read-out."""
+
+    def __init__(self, robot: Robot, timestep_s: float = 0.001):
+        cfg = robot.config
+        spec = mujoco.MjSpec.from_file(str(prepared_urdf(cfg.source or cfg.name)))
+        spec.option.timestep = timestep_s
+        spec.option.gravity = [0.0, 0.0, -9.81]
+        spec.option.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
+        spec.body(cfg.base_frame).add_freejoint()
+        floor = spec.worldbody.add_geom()
+        floor.name = "floor"
+        floor.type = mujoco.mjtGeom.mjGEOM_PLANE
+        floor.size = [0.0, 0.0, 1.0]
+        floor.friction = [1.0, TORSIONAL_FRICTION_M, 0.0001]
+        floor.priority = 0
+        floor.condim = 4
+        floor.solref = list(CONTACT_SOLREF)
+        floor.solimp = list(CONTACT_SOLIMP)
+        self.feet_cfg = cfg.feet
+        for k, f in cfg.feet.items():
+            b = spec.body(f.sole_frame)
+            g = b.add_geom()
+            g.name = f"{k}_sole_box"
+            g.type = mujoco.mjtGeom.mjGEOM_BOX
+            g.size = [f.length_m / 2, f.width_m / 2, SOLE_HALF_THICKNESS_M]
+            g.pos = [0.0, 0.0, SOLE_HALF_THICKNESS_M]   # bottom face on the URDF sole plane
+            g.mass = 0.0
+            g.friction = [1.0, TORSIONAL_FRICTION_M, 0.0001]
+            g.priority = 1
+            g.condim = 4
+            g.solref = list(CONTACT_SOLREF)
+            g.solimp = list(CONTACT_SOLIMP)
+            s = b.add_site()
+            s.name = f"{k}_sole_site"
+            if f.imu_frame and f.imu_frame != f.sole_frame:
+                spec.body(f.imu_frame).add_site().name = f"{k}_foot_imu_site"
+        spec.body(cfg.imu_frame).add_site().name = "base_imu_site"
+        # sensors: MuJoCo's gyro/accelerometer at the IMU sites (accelerometer = specific force, gravity included)
+        for name, site in [("base_imu", "base_imu_site")] + [
+                (f"{k}_foot_imu", f"{k}_foot_imu_site" if (f.imu_frame and f.imu_frame != f.sole_frame)
+                 else f"{k}_sole_site") for k, f in cfg.feet.items()]:
+            for typ, suffix in ((mujoco.mjtSensor.mjSENS_GYRO, "gyro"), (mujoco.mjtSensor.mjSENS_ACCELEROMETER, "acc")):
+                sn = spec.add_sensor()
+                sn.name = f"{name}_{suffix}"
+                sn.type = typ
+                sn.objtype = mujoco.mjtObj.mjOBJ_SITE
+                sn.objname = site
+        for j in spec.joints:
+            if j.type == mujoco.mjtJoint.mjJNT_HINGE:
+                j.armature = JOINT_ARMATURE_KG_M2
+        self.model = spec.compile()
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        self.robot = robot
+        # joint maps: robot.joint_names order <-> MuJoCo qpos/dof addresses
+        self.joint_names = list(robot.joint_names)
+        self.qadr = np.array([m.joint(n).qposadr[0] for n in self.joint_names])
+        self.vadr = np.array([m.joint(n).dofadr[0] for n in self.joint_names])
+        self.base_body = m.body(cfg.base_frame).id
+        self.feet = {}
+        for k, f in cfg.feet.items():
+            self.feet[k] = FootGeom(name=k, geom_id=m.geom(f"{k}_sole_box").id, sole_body=m.body(f.sole_frame).id,
+                                    ft_body=m.body(f.ft_frame).id, sole_site=m.site(f"{k}_sole_site").id,
+                                    half_size=np.array([f.length_m / 2, f.width_m / 2, SOLE_HALF_THICKNESS_M]))
+        self._geom_to_foot = {fg.geom_id: k for k, fg in self.feet.items()}
+        self.imu_site = m.site("base_imu_site").id
+        self._sensor_adr = {m.sensor(i).name: (m.sensor_adr[i], m.sensor_dim[i]) for i in range(m.nsensor)}
+        self.mass_kg = float(np.sum(m.body_mass))
+        self._f6 = np.zeros(6)
+
+    # ----- state
+    def set_state(self, p_wb, quat_wb_xyzw, q_j, v_wb=None, omega_b=None, v_j=None) -> None:
+        d = self.data
+        d.qpos[:3] = p_wb
+        x, y, z, w = quat_wb_xyzw
+        d.qpos[3:7] = (w, x, y, z)
+        d.qpos[self.qadr] = q_j
+        d.qvel[:] = 0.0
+        if v_wb is not None:
+            d.qvel[:3] = v_wb
+        if omega_b is not None:
+            d.qvel[3:6] = omega_b
+        if v_j is not None:
+            d.qvel[self.vadr] = v_j
+        mujoco.mj_forward(self.model, d)
+
+    def joint_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """(q_j, v_j) in ``robot.joint_names`` order."""
+        return self.data.qpos[self.qadr].copy(), self.data.qvel[self.vadr].copy()
+
+    def base_state(self):
+        """Ground truth (p_wb, quat_wb xyzw, v_wb world, omega_b base frame) of the free joint."""
+        d = self.data
+        w, x, y, z = d.qpos[3:7]
+        R_wb = d.xmat[self.base_body].reshape(3, 3)
+        # free joint: qvel[:3] world linear velocity of the base origin, qvel[3:6] angular velocity in the base frame
+        return d.qpos[:3].copy(), np.array([x, y, z, w]), d.qvel[:3].copy(), d.qvel[3:6].copy(), R_wb.copy()
+
+    def sensor(self, name: str) -> np.ndarray:
+        a, n = self._sensor_adr[name]
+        return self.data.sensordata[a:a + n].copy()
+
+    def set_foot_friction(self, foot: str, mu: float) -> None:
+        self.model.geom_friction[self.feet[foot].geom_id, 0] = mu
+
+    # ----- contacts
+    def foot_contact_wrenches(self) -> dict:
+        """Per foot: total contact force f_w (3,) N in the world frame the floor applies to the sole, and the
+        contact points and forces as arrays (for moments about any point)."""
+        m, d = self.model, self.data
+        out = {k: ([], []) for k in self.feet}
+        for i in range(d.ncon):
+            c = d.contact[i]
+            g1, g2 = c.geom1, c.geom2
+            if g1 in self._geom_to_foot:
+                foot, sign = self._geom_to_foot[g1], -1.0
+            elif g2 in self._geom_to_foot:
+                foot, sign = self._geom_to_foot[g2], 1.0
+            else:
+                continue
+            mujoco.mj_contactForce(m, d, i, self._f6)
+            frame = c.frame.reshape(3, 3)           # rows: normal, tangent 1, tangent 2 (world)
+            f_w = sign * (frame.T @ self._f6[:3])
+            tau_w = sign * (frame.T @ self._f6[3:])  # torsional (condim 4) about the normal
+            out[foot][0].append((c.pos.copy(), f_w))
+            out[foot][1].append(tau_w)
+        res = {}
+        for k, (pf, taus) in out.items():
+            if pf:
+                P = np.array([p for p, _ in pf])
+                F = np.array([f for _, f in pf])
+                T = np.sum(np.array(taus), axis=0)
+            else:
+                P, F, T = np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3)
+            res[k] = (P, F, T)
+        return res
+
+    @staticmethod
+    def wrench_about(P: np.ndarray, F: np.ndarray, T_free: np.ndarray, p_w: np.ndarray):
+        """Total force and moment (world frame) of contact forces F (n,3) at points P (n,3) plus the free torque
+        T_free (3,), about the point p_w (3,)."""
+        if len(F) == 0:
+            return np.zeros(3), T_free.copy()
+        r = P - p_w
+        m = r[:, [1, 2, 0]] * F[:, [2, 0, 1]] - r[:, [2, 0, 1]] * F[:, [1, 2, 0]]
+        return F.sum(axis=0), m.sum(axis=0) + T_free

@@ -1,0 +1,80 @@
+"""``serow-lcd run`` end to end on a short synthetic log written as a bag."""
+import json
+
+import numpy as np
+import pytest
+
+from serow_lcd.cli import main
+from serow_lcd.estimation.synthetic import synthetic_log
+from serow_lcd.io import write_log
+from serow_lcd.io.trajectory import read_trajectory_bag, read_tum
+from serow_lcd.robot import Robot
+
+
+@pytest.fixture(scope="module")
+def bag(tmp_path_factory):
+    robot = Robot("talos")
+    log = synthetic_log(robot, "slip", duration_s=2.0, seed=4)
+    path = tmp_path_factory.mktemp("logs") / "slip.bag"
+    write_log(log, path)
+    return path
+
+
+def test_run_writes_every_output_and_metrics_match_evo(bag, tmp_path, capsys):
+    out = tmp_path / "run"
+    rc = main(["run", str(bag), "--estimator", "ekf", "--contact", "truth", "--out", str(out)])
+    printed = capsys.readouterr().out
+    assert rc == 0
+    assert "position RMSE x / y / z [m]" in printed and "real-time factor" in printed
+    for name in ("trajectory.tum", "trajectory.bag", "covariance.csv", "metrics.json", "run.json"):
+        assert (out / name).is_file(), name
+    m = json.loads((out / "metrics.json").read_text())
+    for key in ("position_rmse_m", "orientation_rmse_deg", "ate_m", "rpe_1s_m", "distance_m", "drift_pct",
+                "realtime_factor"):
+        assert key in m
+    assert set(m["position_rmse_m"]) == {"x", "y", "z"} and set(m["orientation_rmse_deg"]) == {"roll", "pitch", "yaw"}
+    assert set(m["ate_m"]) == {"initial", "se3"} and m["realtime_factor"] > 0
+    assert m["ate_m"]["initial"] < 0.005 and m["contact"] == "truth"
+    # the TUM file is what evo reads; evo's APE after origin alignment gives the same ATE against the mocap
+    from evo.core import metrics as em
+    from evo.core import sync
+    from evo.tools import file_interface
+
+    from serow_lcd.io import read_log
+
+    est = file_interface.read_tum_trajectory_file(str(out / "trajectory.tum"))
+    log = read_log(bag)
+    ref_path = tmp_path / "mocap.tum"
+    from serow_lcd.io.trajectory import write_tum
+
+    write_tum(ref_path, log.mocap.t_ns, log.mocap.p_wb, log.mocap.quat_wb)
+    ref = file_interface.read_tum_trajectory_file(str(ref_path))
+    ref, est = sync.associate_trajectories(ref, est, max_diff=0.001)
+    est.align_origin(ref)
+    ape = em.APE(em.PoseRelation.translation_part)
+    ape.process_data((ref, est))
+    assert m["ate_m"]["initial"] == pytest.approx(ape.get_statistic(em.StatisticsType.rmse), rel=1e-3)
+    # the bag and the TUM file hold the same trajectory; the covariance has one row per pose
+    t, p, q = read_tum(out / "trajectory.tum")
+    tb, pb, qb = read_trajectory_bag(out / "trajectory.bag")
+    assert np.array_equal(t, tb) and np.allclose(p, pb, atol=1e-8) and np.allclose(q, qb, atol=1e-8)
+    cov = np.loadtxt(out / "covariance.csv", delimiter=",", skiprows=1)
+    assert cov.shape == (len(t), 16) and np.array_equal(cov[:, 0].astype(np.int64), t)
+    assert np.all(cov[:, 1:] > 0)
+
+
+def test_contact_source_and_weighting_change_the_result(bag, tmp_path, capsys):
+    res = {}
+    for contact, weighting in (("truth", "prob"), ("threshold", "prob"), ("threshold", "binary")):
+        out = tmp_path / f"{contact}-{weighting}"
+        assert main(["run", str(bag), "--contact", contact, "--weighting", weighting, "--out", str(out)]) == 0
+        res[contact, weighting] = json.loads((out / "metrics.json").read_text())["ate_m"]["initial"]
+    capsys.readouterr()
+    # a force threshold cannot see the slip (the foot stays loaded): truth is better
+    assert res["truth", "prob"] < res["threshold", "prob"]
+
+
+def test_bad_input_is_one_line_error(tmp_path, capsys):
+    rc = main(["run", str(tmp_path / "missing.bag"), "--contact", "truth"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.startswith("error: ") and "missing.bag" in err and len(err.strip().splitlines()) == 1
