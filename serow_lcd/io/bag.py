@@ -91,7 +91,7 @@ class _Collector:
         self.frame_id = ""
         self._raws: list = []
 
-    CHUNK = 20000  # raw messages decoded at a time (bounds the memory of the raw bytes)
+    CHUNK = 5000  # raw messages decoded at a time (bounds the memory of the raw bytes)
 
     def add_raw(self, raw, reader, cdr: bool) -> None:
         """Queue one serialized message; decoded in chunks, vectorised where the layout allows."""
