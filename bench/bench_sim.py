@@ -9,7 +9,8 @@ Columns: slip@mu<0.3 / slip@mu>=0.8 = share of all slip samples that lie on such
 slip%|mu>=0.8 = share of the foot-samples on such floor that are slips; slipFz/mg = median normal force of
 the slip samples on mu < 0.3, as a fraction of the robot's weight (slips under load).
 
-The machine is shared: the speed column is what this run got, not a property of the code alone.
+The machine is shared: x_rt (simulated s per wall s) is what this run got; x_cpu (simulated s per CPU s of
+this process) is less sensitive to other processes.
 """
 from __future__ import annotations
 
@@ -38,13 +39,15 @@ def main(argv=None) -> int:
         for sc in a.scenarios or ["mixed-friction"]:
             for s in a.seeds or [1]:
                 runs.append((sc, s))
-    hdr = (f"{'scenario':<16}{'seed':>5}{'sim_s':>7}{'wall_s':>8}{'x_rt':>6}{'fell':>6}{'path_m':>8}{'disp_m':>8}"
+    hdr = (f"{'scenario':<16}{'seed':>5}{'sim_s':>7}{'wall_s':>8}{'x_rt':>6}{'cpu_s':>7}{'x_cpu':>6}{'fell':>6}{'path_m':>8}{'disp_m':>8}"
            f"{'stable':>8}{'no_cont':>8}{'slip':>7}{'slip@mu<0.3':>12}{'slip@mu>=0.8':>13}{'slip%|mu<0.3':>13}"
            f"{'slip%|mu>=0.8':>14}{'slipFz/mg':>10}{'write_s':>8}{'MB':>6}")
     print(f"cpus {os.cpu_count()}  load {os.getloadavg()[0]:.1f}")
     print(hdr)
     for sc, seed in runs:
+        c0 = time.process_time()
         r = simulate(sc, a.duration, seed, progress=False)
+        cpu = time.process_time() - c0
         w_s, mb = float("nan"), float("nan")
         if a.write:
             from serow_lcd.io import write_log
@@ -67,7 +70,7 @@ def main(argv=None) -> int:
         from serow_lcd.robot import Robot
 
         fzw = float(np.median(fz[ice])) / Robot("talos").weight_n if ice.any() else float("nan")
-        print(f"{sc:<16}{seed:>5}{r.duration_s:>7.1f}{r.wall_s:>8.1f}{r.realtime_factor:>6.2f}{r.fell!s:>6}"
+        print(f"{sc:<16}{seed:>5}{r.duration_s:>7.1f}{r.wall_s:>8.1f}{r.realtime_factor:>6.2f}{cpu:>7.1f}{r.duration_s / cpu:>6.2f}{r.fell!s:>6}"
               f"{r.distance_m:>8.2f}{r.displacement_m:>8.2f}{100 * s['stable']:>7.1f}%{100 * s['no_contact']:>7.1f}%"
               f"{100 * s['slip']:>6.1f}%{100 * by.get('mu<0.3', 0):>11.1f}%{100 * by.get('mu>=0.8', 0):>12.1f}%"
               f"{100 * low:>12.1f}%{100 * high:>13.1f}%{fzw:>10.2f}{w_s:>8.1f}{mb:>6.1f}", flush=True)

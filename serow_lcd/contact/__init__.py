@@ -11,7 +11,14 @@
 from __future__ import annotations
 
 from ..errors import ConfigError
-from .base import ContactProbabilities, ContactSource, FootSamples, TruthSource, foot_samples, nearest_labels
+from .base import (
+    ContactProbabilities,
+    ContactSource,
+    FootSamples,
+    TruthSource,
+    foot_samples,
+    nearest_labels,
+)
 
 CONTACT_SOURCES = ("lcd", "lcd-reduced", "threshold", "schmitt", "fcm", "truth")
 

@@ -20,8 +20,7 @@ returns P(label == 0).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Optional
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -85,8 +84,8 @@ class FootSamples:
     t_ns: np.ndarray
     f_ft: np.ndarray
     tau_ft: np.ndarray
-    accel_foot: Optional[np.ndarray] = None
-    omega_foot: Optional[np.ndarray] = None
+    accel_foot: np.ndarray | None = None
+    omega_foot: np.ndarray | None = None
 
 
 def foot_samples(log: Log, foot: str, need_imu: bool = False) -> FootSamples:

@@ -14,6 +14,9 @@ def register(sub) -> None:
                    help="robot of every file (atlas, nao, or a robot config such as talos); default: the file "
                         "name prefix")
     p.add_argument("--name", default=None, help="model name in the metadata (default: the file stem)")
+    p.add_argument("--description", default="", help="free text stored in the metadata (e.g. how the data was made)")
+    p.add_argument("--window", type=int, default=1,
+                   help="temporal variant: input = the current and the previous WINDOW-1 samples (default 1)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_train)
 
@@ -34,6 +37,7 @@ def register(sub) -> None:
                    help="labelled files to tune the threshold/Schmitt baselines on under --scaling model "
                         "(default: the model's training files from data/lcd/)")
     p.add_argument("--robot", default=None, help="robot of every file (default: the file name prefix)")
+    p.add_argument("--per-foot", action="store_true", help="one data set per foot of a log (default: feet pooled)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_eval)
 
@@ -55,7 +59,7 @@ def _train(args) -> int:
     feats = _features(args.features)
     feature_index(feats)  # a clear error for unknown names
     res = train_lcd(args.data, args.out, features=feats, seed=args.seed, epochs=args.epochs, robot=args.robot,
-                    name=args.name)
+                    name=args.name, description=args.description, window=args.window)
     print(res.to_json() if args.json else res.summary())
     return 0
 
@@ -65,6 +69,6 @@ def _eval(args) -> int:
 
     red = None if str(args.reduced_model).lower() == "none" else args.reduced_model
     res = contact_eval(args.data, model=args.model, scaling=args.scaling, reduced_model=red, tune_on=args.tune_on,
-                       robot=args.robot, calibration=args.calibration)
+                       robot=args.robot, calibration=args.calibration, per_stream=args.per_foot)
     print(res.to_json() if args.json else res.summary())
     return 0

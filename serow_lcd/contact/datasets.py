@@ -5,7 +5,7 @@
 * a log (``.bag``, ``.mcap`` or a ROS2 bag directory, read with the robot's config) gives one stream per foot
   with labels: the channels are exactly what the ``lcd`` contact source computes online (F/T, foot IMU
   interpolated onto the F/T stamps and debiased causally by
-  :class:`serow_lcd.contact.features.StanceDebias`), every ``decimation``-th sample kept (500 Hz -> 100 Hz
+  :class:`serow_lcd.contact.features.StanceDebias`), every k-th sample kept (k = round(F/T rate / 100 Hz): 500 Hz -> 100 Hz
   with 5), labels nearest in time.
 
 :func:`load_streams` returns :class:`LabelledStream` objects with channels in robot-independent units.
@@ -21,7 +21,7 @@ from ..errors import SerowError
 from .base import foot_samples, nearest_labels
 from .features import RobotUnits, StanceDebias, to_robot_units
 from .model import sha256_file
-from .profiles import robot_of_file, units_for_file, units_for_robot
+from .profiles import robot_of_file, units_for_file
 
 LOG_SUFFIXES = (".bag", ".mcap")
 
@@ -37,6 +37,7 @@ class LabelledStream:
     units: RobotUnits
     robot: str
     path: str
+    meta: dict | None = None
 
 
 def is_log(path) -> bool:
@@ -44,8 +45,10 @@ def is_log(path) -> bool:
     return p.suffix in LOG_SUFFIXES or (p.is_dir() and any(p.glob("*.db3")))
 
 
-def log_streams(path, robot="talos", decimation: int = 5, stance_weight_fraction: float = 0.3) -> list[LabelledStream]:
-    """Per-foot labelled streams of a log (see the module docstring)."""
+def log_streams(path, robot="talos", decimation: int | None = None,
+                stance_weight_fraction: float = 0.3) -> list[LabelledStream]:
+    """Per-foot labelled streams of a log (see the module docstring); ``decimation`` None keeps every k-th
+    sample with k = round(F/T rate / 100 Hz)."""
     from ..io import read_log
     from ..robot import Robot
 
@@ -56,12 +59,14 @@ def log_streams(path, robot="talos", decimation: int = 5, stance_weight_fraction
         if foot not in log.labels:
             raise SerowError(f"{path}: log has no ground-truth contact labels for foot '{foot}'")
         s = foot_samples(log, foot, need_imu=True)
+        k = decimation or max(1, round(log.ft[foot].rate_hz() / 100.0))
         units = RobotUnits(float(rb.weight_n), float(rb.config.feet[foot].length_m))
         a, w = StanceDebias(units.weight_n, stance_weight_fraction).batch(s.f_ft[:, 2], s.accel_foot, s.omega_foot)
-        X = np.column_stack([s.f_ft, s.tau_ft, a, w])[::decimation]
-        y = nearest_labels(log, foot, s.t_ns)[::decimation]
+        X = np.column_stack([s.f_ft, s.tau_ft, a, w])[::k]
+        y = nearest_labels(log, foot, s.t_ns)[::k]
+        meta = {k: log.meta[k] for k in ("scenario", "seed", "duration_s", "generator") if k in log.meta}
         out.append(LabelledStream(f"{Path(path).stem}_{foot}", to_robot_units(X, units), y, units,
-                                  rb.config.name, str(path)))
+                                  rb.config.name, str(path), meta))
     return out
 
 
@@ -74,7 +79,7 @@ def csv_stream(path, robot=None) -> LabelledStream:
     return LabelledStream(Path(path).stem, to_robot_units(X, units), y, units, name, str(path))
 
 
-def load_streams(path, robot=None, decimation: int = 5) -> list[LabelledStream]:
+def load_streams(path, robot=None, decimation: int | None = None) -> list[LabelledStream]:
     """The labelled per-foot streams of a CSV or a log (a log's robot defaults to ``talos``)."""
     if not Path(path).exists():
         raise SerowError(f"{path}: no such file")
@@ -86,7 +91,8 @@ def load_streams(path, robot=None, decimation: int = 5) -> list[LabelledStream]:
 def file_info(path, streams: list[LabelledStream]) -> dict:
     p = Path(path)
     digest = sha256_file(p) if p.is_file() else None
-    return {"name": p.name, "sha256": digest, "rows": int(sum(len(s.y) for s in streams)),
+    return {"name": p.name, "path": str(p.resolve()), "sha256": digest, "rows": int(sum(len(s.y) for s in streams)),
             "streams": [s.name for s in streams], "robot": streams[0].robot if streams else None,
             "weight_n": streams[0].units.weight_n if streams else None,
-            "foot_length_m": streams[0].units.foot_length_m if streams else None}
+            "foot_length_m": streams[0].units.foot_length_m if streams else None,
+            **({"log_meta": streams[0].meta} if streams and streams[0].meta else {})}

@@ -32,10 +32,10 @@ import numpy as np
 from ..errors import ConfigError, SerowError
 from ..results import Result
 from .fcm import NATURAL_SCALE, FcmSource
-from .features import RobotUnits, per_dataset_scale, to_robot_units
+from .features import RobotUnits, per_dataset_scale
 from .metrics import contact_metrics, operating_point
 from .model import DEFAULT_MODEL, LcdModel, load_model, sha256_file
-from .thresholds import schmitt_filter, tune_schmitt, tune_threshold
+from .thresholds import schmitt_segments, tune_schmitt, tune_threshold
 
 SCALINGS = ("model", "per-dataset", "calibration")
 METRIC_KEYS = ("sc_recall", "uc_recall", "slip_recall", "accuracy", "f1", "roc_auc")
@@ -87,29 +87,30 @@ class ContactEvalResult(Result):
         lines = [f"contact evaluation: model {self.model}, scaling {self.scaling}"
                  + (f" (calibration walks: {', '.join(self.calibration)})" if self.calibration else "")
                  + (f", thresholds tuned on {', '.join(self.tuned_on)}" if self.tuned_on else ""),
-                 "values in %; 'paper' = the paper's figure for the row this file covers; "
-                 "@SC95 = oracle operating point with SC recall >= 95 %"]
-        hdr = (f"{'dataset':<24}{'method':<13}{'SC':>6}{'UC':>6}{'slip':>6}{'acc':>6}{'F1':>6}{'AUC':>6}"
+                 ("values in %; 'paper' = the paper's figure for the row this file covers; "
+                  "@SC95 = oracle operating point with SC recall >= 95 %")]
+        hdr = (f"{'dataset':<32}{'method':<13}{'SC':>6}{'UC':>6}{'slip':>6}{'acc':>6}{'F1':>6}{'AUC':>6}"
                f"{'paperSC':>8}{'paperUC':>8}{'UC@SC95':>8}{'slip@SC95':>10}")
         lines += [hdr, "-" * len(hdr)]
         for stem, methods in self.datasets.items():
             for name, m in methods.items():
                 pp = self.paper.get(stem, {}).get(name, {})
-                f = lambda v: f"{100 * v:6.1f}" if v == v else "   n/a"
+                f = lambda v: "   n/a" if np.isnan(v) else f"{100 * v:6.1f}"
                 ps = f"{pp['sc_recall']:8d}{pp['uc_recall']:8d}" if pp else f"{'':>8}{'':>8}"
                 a = m.get("at_sc95", {})
-                lines.append(f"{stem[:23]:<24}{name:<13}{f(m['sc_recall'])}{f(m['uc_recall'])}{f(m['slip_recall'])}"
+                lines.append(f"{stem[:31]:<32}{name:<13}{f(m['sc_recall'])}{f(m['uc_recall'])}{f(m['slip_recall'])}"
                              f"{f(m['accuracy'])}{f(m['f1'])}{f(m['roc_auc'])}{ps}"
                              f"{100 * a.get('uc_recall', float('nan')):8.1f}{100 * a.get('slip_recall', float('nan')):10.1f}")
         return "\n".join(lines)
 
 
 def find_training_files(model: LcdModel, search=(DATA_DIR,)) -> list[Path]:
-    """The model's training files (by name and sha256 from its metadata) in ``search`` directories."""
+    """The model's training files (by name and sha256 from its metadata) in ``search`` directories or at
+    the path recorded at training time."""
     out = []
     for f in model.meta.get("training", {}).get("files", []):
-        for d in search:
-            p = Path(d) / f["name"]
+        cands = [Path(d) / f["name"] for d in search] + ([Path(f["path"])] if f.get("path") else [])
+        for p in cands:
             if p.is_file() and sha256_file(p) == f.get("sha256"):
                 out.append(p)
                 break
@@ -135,24 +136,28 @@ def tune_baselines(files, robot=None) -> dict:
             "schmitt_high_weight_fraction": hi}
 
 
-def evaluate_methods(Xu: np.ndarray, y: np.ndarray, scaling: str, models: dict, tuned: dict | None,
-                     min_sc: float = 0.95, X_cal: np.ndarray | None = None) -> tuple[dict, dict]:
-    """All methods on one data set (channels in robot units, labels). ``models``: method name -> LcdModel;
-    ``tuned``: weight fractions for T/ST (None: tune on this data set, the paper's practice); ``X_cal``:
-    the calibration walk's channels (robot units) for ``scaling="calibration"``."""
+def evaluate_methods(streams, scaling: str, models: dict, tuned: dict | None, min_sc: float = 0.95,
+                     X_cal: np.ndarray | None = None) -> tuple[dict, dict]:
+    """All methods on one data set: ``streams``, a list of (channels in robot units (N,12), labels (N,)),
+    e.g. the feet of a log; stateful methods run per stream and the metrics pool every row.
+    ``models``: method name -> LcdModel; ``tuned``: weight fractions for T/ST (None: tune on this data set,
+    the paper's practice); ``X_cal``: the calibration walk's channels for ``scaling="calibration"``."""
     res, settings = {}, {}
-    fz = Xu[:, 2]
-    ref = {"per-dataset": Xu, "calibration": X_cal}.get(scaling)
+    Xall = np.vstack([X for X, _ in streams])
+    y = np.concatenate([lab for _, lab in streams])
+    seg = [len(lab) for _, lab in streams]
+    fz = Xall[:, 2]
+    ref = {"per-dataset": Xall, "calibration": X_cal}.get(scaling)
     if scaling == "calibration" and X_cal is None:
         raise SerowError("scaling 'calibration' needs calibration data of the same robot")
     for name, model in models.items():
         scale = None if ref is None else per_dataset_scale(ref[:, model.feature_idx])
-        p = model.predict_units(Xu, scale=scale)
+        p = np.concatenate([model.predict_units(X, scale=scale) for X, _ in streams])
         res[name] = {**contact_metrics(p, y), "at_sc95": operating_point(p, y, min_sc)}
         settings[name] = {"model": model.name, "scale": (model.scale if scale is None else scale).tolist()}
     # vertical-force baselines (fz in weight fractions)
     if tuned is None:
-        lo, hi = tune_schmitt(fz, y, 1.0)
+        lo, hi = tune_schmitt(fz, y, 1.0, segments=seg)
         t = {"threshold_weight_fraction": tune_threshold(fz, y, 1.0), "schmitt_low_weight_fraction": lo,
              "schmitt_high_weight_fraction": hi, "tuned_on": "this data set"}
     else:
@@ -160,19 +165,18 @@ def evaluate_methods(Xu: np.ndarray, y: np.ndarray, scaling: str, models: dict, 
     p = (fz >= t["threshold_weight_fraction"]).astype(float)
     res["threshold"] = {**contact_metrics(p, y), "at_sc95": operating_point(fz, y, min_sc)}
     settings["threshold"] = {"threshold_weight_fraction": t["threshold_weight_fraction"]}
-    p = schmitt_filter(fz, t["schmitt_low_weight_fraction"], t["schmitt_high_weight_fraction"])
-    lo95, hi95 = tune_schmitt(fz, y, 1.0, min_sc_recall=min_sc)
-    p95 = schmitt_filter(fz, lo95, hi95)
-    m95 = contact_metrics(p95, y)
+    p = schmitt_segments(fz, t["schmitt_low_weight_fraction"], t["schmitt_high_weight_fraction"], seg)
+    lo95, hi95 = tune_schmitt(fz, y, 1.0, min_sc_recall=min_sc, segments=seg)
+    m95 = contact_metrics(schmitt_segments(fz, lo95, hi95, seg), y)
     res["schmitt"] = {**contact_metrics(p, y), "at_sc95": {"low": lo95, "high": hi95, "sc_recall": m95["sc_recall"],
                                                            "uc_recall": m95["uc_recall"],
                                                            "slip_recall": m95["slip_recall"]}}
     settings["schmitt"] = {"low_weight_fraction": t["schmitt_low_weight_fraction"],
                            "high_weight_fraction": t["schmitt_high_weight_fraction"]}
-    # fuzzy c-means (unsupervised; the CSV IMU is already debiased)
+    # fuzzy c-means (unsupervised; the IMU channels are already debiased)
     fscale = NATURAL_SCALE if ref is None else per_dataset_scale(ref)
     fcm = FcmSource(None, scale=fscale, debias_imu=False, units=_UNIT)
-    p = fcm.predict_channels(Xu, "foot")
+    p = np.concatenate([fcm.predict_channels(X, f"stream{i}") for i, (X, _) in enumerate(streams)])
     res["fcm"] = {**contact_metrics(p, y), "at_sc95": operating_point(p, y, min_sc)}
     settings["fcm"] = {"scale": np.asarray(fscale).tolist(), "fuzziness": fcm.m, "batch": fcm.batch_size}
     return res, settings
@@ -183,12 +187,14 @@ _UNIT = RobotUnits(weight_n=1.0, foot_length_m=1.0)
 
 
 def contact_eval(data, model: str | None = None, scaling: str = "model", reduced_model: str | None = "lcd-atlas-reduced",
-                 tune_on=None, robot=None, min_sc_recall: float = 0.95, calibration=None) -> ContactEvalResult:
+                 tune_on=None, robot=None, min_sc_recall: float = 0.95, calibration=None,
+                 per_stream: bool = False) -> ContactEvalResult:
     """Evaluate ``model`` (a shipped name or path; ``lcd-atlas`` by default) and the baselines on labelled
     LCD CSV files ``data``. ``reduced_model`` adds the 7-input model as ``lcd-reduced`` (None: leave it out).
     ``tune_on``: files for the T/ST thresholds under ``model`` scaling (default: the model's training files,
     found in data/lcd/ by name and checksum; the robot config's fractions if they are not found).
-    ``calibration``: unlabelled-use calibration files for ``scaling="calibration"`` (robot = name prefix)."""
+    ``calibration``: calibration walks for ``scaling="calibration"`` (robot = name prefix; labels unused).
+    One data set per file (a log's feet pooled), or per foot stream with ``per_stream``."""
     if scaling not in SCALINGS:
         raise ConfigError(f"unknown scaling '{scaling}' (known: {', '.join(SCALINGS)})")
     if not data:
@@ -213,22 +219,27 @@ def contact_eval(data, model: str | None = None, scaling: str = "model", reduced
         if files:
             tuned, tuned_on = tune_baselines(files, robot), [f.name for f in files]
         else:
-            from .thresholds import DEFAULT_SCHMITT_FRACTIONS, DEFAULT_THRESHOLD_FRACTION
+            from .thresholds import (
+                DEFAULT_SCHMITT_FRACTIONS,
+                DEFAULT_THRESHOLD_FRACTION,
+            )
             tuned = {"threshold_weight_fraction": DEFAULT_THRESHOLD_FRACTION,
                      "schmitt_low_weight_fraction": DEFAULT_SCHMITT_FRACTIONS[0],
                      "schmitt_high_weight_fraction": DEFAULT_SCHMITT_FRACTIONS[1]}
             tuned_on = ["defaults (training files not found)"]
     datasets, paper, settings = {}, {}, {}
     for f in data:
-        for st in _streams(f, robot):
+        streams = _streams(f, robot)
+        groups = [(st.name, [st]) for st in streams] if per_stream else [(Path(f).stem, streams)]
+        for name, group in groups:
             X_cal = None
             if scaling == "calibration":
-                if st.robot not in cal:
-                    raise SerowError(f"{f}: no calibration file for robot '{st.robot}' "
-                                     f"(calibration robots: {', '.join(cal)})")
-                X_cal = cal[st.robot]
-            datasets[st.name], settings[st.name] = evaluate_methods(st.X_units, st.y, scaling, models, tuned,
-                                                                    min_sc_recall, X_cal)
-            paper[st.name] = paper_figures(st.name)
+                rb = group[0].robot
+                if rb not in cal:
+                    raise SerowError(f"{f}: no calibration file for robot '{rb}' (calibration robots: {', '.join(cal)})")
+                X_cal = cal[rb]
+            datasets[name], settings[name] = evaluate_methods([(st.X_units, st.y) for st in group], scaling,
+                                                              models, tuned, min_sc_recall, X_cal)
+            paper[name] = paper_figures(name)
     return ContactEvalResult(model=lcd.name, scaling=scaling, datasets=datasets, paper=paper, settings=settings,
                              tuned_on=tuned_on, calibration=[Path(f).name for f in (calibration or [])])

@@ -7,7 +7,8 @@ removed causally by :class:`serow_lcd.contact.features.StanceDebias` (running me
 Channels go into robot-independent units with the robot's weight and that foot's length, then
 |x| / the model's training scale. ``step`` (streaming) and ``batch`` (vectorised) compute the same thing.
 Set ``debias_imu=False`` when the foot IMU has gravity and bias already removed (the paper's CSVs).
-Temporal models (metadata ``window`` > 1) take the current and the previous window-1 samples of the foot;
+``calibration=[walks]`` replaces the model's training scale by the per-feature max of calibration walks
+of the same robot (Logs or log paths; labels unused). Temporal models (metadata ``window`` > 1) take the current and the previous window-1 samples of the foot;
 before a foot has that many samples, its first sample is repeated.
 """
 from __future__ import annotations
@@ -17,7 +18,13 @@ import numpy as np
 from ..errors import ConfigError, SerowError
 from ..log import Log
 from .base import ContactProbabilities, ContactSource, foot_samples
-from .features import REDUCED_FEATURES, RobotUnits, StanceDebias, scale_features, to_robot_units
+from .features import (
+    REDUCED_FEATURES,
+    RobotUnits,
+    StanceDebias,
+    per_dataset_scale,
+    to_robot_units,
+)
 from .model import DEFAULT_MODEL, LcdModel, load_model
 
 DEFAULT_REDUCED_MODEL = "lcd-atlas-reduced"
@@ -29,7 +36,8 @@ class LcdSource(ContactSource):
     needs_imu = True
 
     def __init__(self, robot=None, model: str | LcdModel | None = None, reduced: bool = False,
-                 debias_imu: bool = True, stance_weight_fraction: float = 0.3, units: RobotUnits | None = None):
+                 debias_imu: bool = True, stance_weight_fraction: float = 0.3, units: RobotUnits | None = None,
+                 calibration=None):
         super().__init__(robot)
         self.name = "lcd-reduced" if reduced else "lcd"
         if isinstance(model, LcdModel):
@@ -50,6 +58,9 @@ class LcdSource(ContactSource):
         self._x = np.empty(12)
         self._window = self.model.window
         self._win: dict = {}
+        self.scale = self.model.scale
+        if calibration is not None:
+            self.scale = self.calibrate(calibration)
 
     # ----- per-foot constants and state
     def units(self, foot: str) -> RobotUnits:
@@ -67,7 +78,7 @@ class LcdSource(ContactSource):
                 u = RobotUnits(float(self.robot.weight_n), float(feet[foot].length_m))
             self._units[foot] = u
             # one multiplier from raw SI channels straight to network inputs
-            self._div[foot] = 1.0 / (u.divisors()[self._idx] * self.model.scale)
+            self._div[foot] = 1.0 / (u.divisors()[self._idx] * self.scale)
         return self._units[foot]
 
     def reset(self) -> None:
@@ -122,7 +133,32 @@ class LcdSource(ContactSource):
 
     def predict_channels(self, X: np.ndarray, foot: str) -> np.ndarray:
         """(N,12) raw SI channels of ``foot`` -> (N,) P(stable)."""
-        return self.model.predict_units(to_robot_units(X, self.units(foot)))
+        return self.model.predict_units(to_robot_units(X, self.units(foot)), scale=self.scale)
+
+    def calibrate(self, walks) -> np.ndarray:
+        """Per-robot calibration: the per-feature max |x| (robot units, 3-sigma inliers) over calibration
+        walks of this robot -- Logs or log paths, labels unused -- replaces the model's training scale (the
+        paper's per-dataset scaling without looking at the data being classified)."""
+        from .datasets import log_streams
+
+        chans = []
+        for w in walks if isinstance(walks, (list, tuple)) else [walks]:
+            if isinstance(w, Log):
+                saved = self._debias
+                self._debias = {}
+                for foot in self.feet(w):
+                    _, X = self.channels(w, foot)
+                    chans.append(to_robot_units(X, self.units(foot)))
+                self._debias = saved
+            else:
+                if self.robot is None:
+                    raise ConfigError("calibration from a log file needs the robot")
+                chans += [st.X_units for st in log_streams(w, self.robot)]
+        if not chans:
+            raise SerowError("lcd calibration: no calibration data")
+        self._div = {}
+        self._units = {}
+        return per_dataset_scale(np.vstack(chans)[:, self._idx])
 
     def batch(self, log: Log) -> ContactProbabilities:
         self.reset()

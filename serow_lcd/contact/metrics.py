@@ -34,7 +34,7 @@ def contact_metrics(p_stable, labels, threshold: float = 0.5) -> dict:
     fn = int(np.sum(~pred & sc))
     f1 = 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else float("nan")
     return {"sc_recall": _mean(pred[sc]), "uc_recall": _mean(~pred[uc]), "slip_recall": _mean(~pred[slip]),
-            "accuracy": _mean(pred == sc), "f1": float(f1), "roc_auc": roc_auc(p, sc), "rows": int(len(y))}
+            "accuracy": _mean(pred == sc), "f1": float(f1), "roc_auc": roc_auc(p, sc), "rows": len(y)}
 
 
 def operating_point(p_stable, labels, min_sc_recall: float = 0.95) -> dict:

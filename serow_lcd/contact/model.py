@@ -25,7 +25,14 @@ from scipy.special import expit as _expit
 
 from ..errors import ConfigError
 from ..results import atomic_write_bytes, atomic_write_text
-from .features import FEATURES, RobotUnits, feature_index, lagged, scale_features, to_robot_units
+from .features import (
+    FEATURES,
+    RobotUnits,
+    feature_index,
+    lagged,
+    scale_features,
+    to_robot_units,
+)
 
 MODEL_FORMAT = "serow-lcd-model"
 MODEL_FORMAT_VERSION = 1

@@ -14,7 +14,13 @@ import numpy as np
 
 from ..errors import ConfigError
 from ..log import Log
-from .base import ContactProbabilities, ContactSource, foot_samples, robot_contact_config, robot_weight_n
+from .base import (
+    ContactProbabilities,
+    ContactSource,
+    foot_samples,
+    robot_contact_config,
+    robot_weight_n,
+)
 
 DEFAULT_THRESHOLD_FRACTION = 0.25
 DEFAULT_SCHMITT_FRACTIONS = (0.10, 0.35)
@@ -153,11 +159,19 @@ def tune_threshold(fz: np.ndarray, labels: np.ndarray, weight_n: float, min_sc_r
     return float(fracs[_pick(fracs, res, min_sc_recall)])
 
 
+def schmitt_segments(fz: np.ndarray, low: float, high: float, segments=None) -> np.ndarray:
+    """:func:`schmitt_filter` run separately on consecutive segments (row counts) of ``fz``."""
+    if segments is None:
+        return schmitt_filter(fz, low, high)
+    b = np.cumsum([0, *segments])
+    return np.concatenate([schmitt_filter(fz[i:j], low, high) for i, j in zip(b[:-1], b[1:])])
+
+
 def tune_schmitt(fz: np.ndarray, labels: np.ndarray, weight_n: float, min_sc_recall: float | None = None,
-                 n_grid: int = 41, min_gap: float = 0.05) -> tuple[float, float]:
+                 n_grid: int = 41, min_gap: float = 0.05, segments=None) -> tuple[float, float]:
     """Fit (low, high) weight fractions of a Schmitt trigger on labelled vertical forces, as
     :func:`tune_threshold` (grid of step 0.03 over 0..1.2 with ``high - low >= min_gap``, so the result
-    keeps some hysteresis). ``fz`` must be one continuous stream in time order."""
+    keeps some hysteresis). ``fz`` is one stream in time order, or consecutive streams of ``segments`` rows."""
     fz = np.asarray(fz, dtype=np.float64)
     stable = np.asarray(labels) == 0
     fracs = np.linspace(0.0, 1.2, n_grid)
@@ -167,6 +181,6 @@ def tune_schmitt(fz: np.ndarray, labels: np.ndarray, weight_n: float, min_sc_rec
             if hi - lo < min_gap - 1e-12:
                 continue
             cands.append((lo, hi))
-            res.append(_rates(schmitt_filter(fz, lo * weight_n, hi * weight_n), stable))
+            res.append(_rates(schmitt_segments(fz, lo * weight_n, hi * weight_n, segments), stable))
     lo, hi = cands[_pick(cands, res, min_sc_recall)]
     return float(lo), float(hi)

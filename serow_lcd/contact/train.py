@@ -9,6 +9,7 @@ d-128-128-dropout(0.3)-64-128-2 with ReLU and sigmoid outputs; binary cross-entr
 from __future__ import annotations
 
 import time
+from itertools import pairwise
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -16,9 +17,16 @@ import numpy as np
 
 from ..errors import SerowError
 from ..results import Result
-from .features import FEATURES, feature_index, fit_scale, inlier_mask, lagged, scale_features, to_robot_units
+from .features import (
+    FEATURES,
+    feature_index,
+    fit_scale,
+    inlier_mask,
+    lagged,
+    scale_features,
+)
 from .metrics import contact_metrics
-from .model import HIDDEN, LcdModel, sha256_file
+from .model import HIDDEN, LcdModel
 
 DROPOUT = 0.3
 
@@ -26,7 +34,7 @@ DROPOUT = 0.3
 def build_torch_mlp(n_in: int, sigmoid: bool = True):
     """The paper's network as a torch module: sigmoid outputs, or logits with ``sigmoid=False`` (training
     uses the logits with ``BCEWithLogitsLoss``, which is sigmoid + binary cross-entropy in one stable op)."""
-    import torch.nn as nn
+    from torch import nn
 
     h1, h2, h3, h4 = HIDDEN
     layers = [nn.Linear(n_in, h1), nn.ReLU(), nn.Linear(h1, h2), nn.ReLU(), nn.Dropout(DROPOUT),
@@ -74,7 +82,7 @@ def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=FEATURES, seed: int = 0
     if sum(segments) != len(Xall):
         raise SerowError(f"training segments cover {sum(segments)} rows, the data has {len(Xall)}")
     bounds = np.cumsum([0] + segments)
-    Zall = np.vstack([lagged(scale_features(Xall[a:b], scale), window) for a, b in zip(bounds[:-1], bounds[1:])])
+    Zall = np.vstack([lagged(scale_features(Xall[a:b], scale), window) for a, b in pairwise(bounds)])
     Z = Zall[keep].astype(np.float32)
     T = np.column_stack([(yk == 0), (yk != 0)]).astype(np.float32)
     torch.manual_seed(seed)
@@ -116,7 +124,7 @@ def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=FEATURES, seed: int = 0
                    "torch": torch.__version__, "torch_threads": 1},
         "seed": seed,
     }
-    facts = {"rows_total": int(len(X_units)), "rows_used": int(len(Xf)), "train_time_s": round(train_s, 2),
+    facts = {"rows_total": len(X_units), "rows_used": len(Xf), "train_time_s": round(train_s, 2),
              "loss_per_epoch": [round(v, 5) for v in losses]}
     return LcdModel(W, b, meta), facts
 
@@ -169,7 +177,7 @@ def train_lcd(files, out, features=FEATURES, seed: int = 0, epochs: int = 30, ba
     model, facts = fit_lcd(X, y, features, seed=seed, epochs=epochs, batch_size=batch_size, lr=lr,
                            window=window, segments=segments)
     bounds = np.cumsum([0] + segments)
-    p = np.concatenate([model.predict_units(X[a:b]) for a, b in zip(bounds[:-1], bounds[1:])])
+    p = np.concatenate([model.predict_units(X[a:b]) for a, b in pairwise(bounds)])
     metrics = {"train": contact_metrics(p, y)}
     model.meta.update(name=name or Path(out).with_suffix("").name, description=description,
                       training={"files": info, **facts}, metrics=metrics)

@@ -19,8 +19,8 @@ Factors:
   models' ``[p_if; theta_if]`` ordering to gtsam's Pose3 tangent ``[theta; R_if^T dp]``.
 * contact factor ``BetweenFactorPose3(foot_k, foot_k+1, identity)``: the sole does not move between keyframes,
   up to the contact random walk ``Q_contact_stable dt`` divided by the foot's weight
-  ``w = min over the interval's joint samples of contact_scale(p)`` (the EKF's formula: information
-  proportional to P(stable)), wrapped in a robust kernel (Huber by default, or Cauchy, or none) so that a slip
+  ``w`` the harmonic mean over the interval's joint samples of ``contact_scale(p)`` (the EKF's formula,
+  information proportional to P(stable), and its random walk summed over the interval), wrapped in a robust kernel (Huber by default, or Cauchy, or none) so that a slip
   the contact source misses (p stays high) is down-weighted instead of dragging the base.
 * priors on ``x_0``, ``v_0``, ``b_0`` from :func:`~serow_lcd.estimation.base.initial_state` (the EKF's
   initial standard deviations and bias guesses).
@@ -61,6 +61,13 @@ DEFAULT_ROBUST_K = {"huber": 1.345, "cauchy": 2.3849, "none": 0.0}
 FOOT_KEY_CHARS = "fghjklmnopqrstuw"  # one symbol character per foot (x, v, b are the base keys)
 
 
+def gtsam_error_text(e: Exception) -> str:
+    """A gtsam exception's message on one line (its first sentence, with the variable it names)."""
+    words = " ".join(str(e).split())
+    cut = words.find(" Thrown when")
+    return words[:cut] if cut > 0 else words[:200]
+
+
 def X(k: int) -> int:
     return gtsam.symbol("x", k)
 
@@ -99,8 +106,8 @@ class _Keyframes:
 def select_keyframes(inputs: EstimatorInputs, t0_ns: int, rate_hz: float, weighting: str, p_min: float) -> _Keyframes:
     """Keyframes at joint stamps at least ``1/rate_hz`` apart (within a quarter joint period), the first at
     ``t0_ns`` (the joint sample at or before it supplies its kinematics). A keyframe interval's contact weight
-    is the smallest ``contact_scale(p)`` over the joint samples in it (a slip or lift-off anywhere in the
-    interval weakens the whole interval's contact factor)."""
+    is the harmonic mean of ``contact_scale(p)`` over the joint samples in it: the contact random walk of the
+    interval is then exactly the EKF's, ``Q dt_i / w_i`` summed over the samples."""
     if not (rate_hz > 0 and math.isfinite(rate_hz)):
         raise ConfigError(f"graph: keyframe rate must be a positive number of Hz, got {rate_hz}")
     tk = inputs.t_kin_ns
@@ -130,7 +137,9 @@ def select_keyframes(inputs: EstimatorInputs, t0_ns: int, rate_hz: float, weight
         w = np.ones(len(stamps))
         for k in range(1, len(stamps)):
             a, b = idx[k - 1] + 1, idx[k] + 1  # joint samples in (t_{k-1}, t_k]
-            w[k] = float(w_s[a:b].min()) if b > a else float(w_s[idx[k]])
+            # the contact random walk accumulated over the interval with each joint sample's weight (the
+            # EKF's process noise summed over the interval): sum(Q dt_i / w_i) = Q dt / w_harmonic
+            w[k] = float(1.0 / np.mean(1.0 / w_s[a:b])) if b > a else float(w_s[idx[k]])
         weight[f] = w
     return _Keyframes(t_ns=stamps, kin_idx=idx, weight=weight)
 
@@ -334,13 +343,14 @@ class _GraphEstimator(Estimator):
     def __init__(self, robot, weighting: str = "prob", rate_hz: float = 50.0, robust: str = "huber",
                  robust_k: float | None = None, noise: NoiseParams | None = None, use_mocap_init: bool = True,
                  sigma_bg0_rad_s: float = 0.005, sigma_ba0_m_s2: float = 0.05, covariance: bool = True,
-                 relinearize_threshold: float = 0.01, factorization: str = "CHOLESKY",
-                 integration_sigma: float = 1e-4, **options):
+                 relinearize_threshold: float = 0.01, factorization: str = "QR",
+                 integration_sigma: float = 1e-4, relinearize_skip: int = 1, **options):
         super().__init__(robot, weighting, **options)
         self.noise = noise or NoiseParams.from_robot(robot)
         self.use_mocap_init = use_mocap_init
         self.covariance = bool(covariance)
         self.relinearize_threshold = float(relinearize_threshold)
+        self.relinearize_skip = int(relinearize_skip)
         if factorization not in ("QR", "CHOLESKY"):
             raise ConfigError(f"graph: factorization must be QR or CHOLESKY, got {factorization!r}")
         self.factorization = factorization
@@ -373,7 +383,15 @@ class _GraphEstimator(Estimator):
                 # factorisation, restarting from the previous keyframe's estimate and marginals
                 back_to_default = None
                 self._factorization_now = self.factorization
-                smoother = self._restart(smoother, lag_s, k - 1, poses[-1], vels[-1], biases[-1], g, vals, stamps)
+                try:
+                    smoother = self._restart(smoother, lag_s, k - 1, poses[-1], vels[-1], biases[-1], g, vals,
+                                             stamps)
+                except EstimationError:  # still indeterminate: another lag with QR
+                    restarts += 1
+                    self._factorization_now = "QR"
+                    smoother = self._restart(smoother, lag_s, k - 1, poses[-1], vels[-1], biases[-1], g, vals,
+                                             stamps)
+                    back_to_default = k + int(math.ceil(1.5 * lag_s * m.rate_hz))
             else:
                 try:
                     smoother.update(g, vals, stamps)
@@ -383,7 +401,7 @@ class _GraphEstimator(Estimator):
                     # the window from the previous keyframe's estimate and marginals with QR, for one lag
                     if k == 0 or restarts >= self.max_restarts:
                         raise EstimationError(f"{self.name}: the smoother failed at keyframe {k} (t = "
-                                              f"{int(m.kf.t_ns[k])} ns): {str(e).strip().splitlines()[0]}") from None
+                                              f"{int(m.kf.t_ns[k])} ns): {gtsam_error_text(e)}") from None
                     restarts += 1
                     self._factorization_now = "QR"
                     smoother = self._restart(smoother, lag_s, k - 1, poses[-1], vels[-1], biases[-1], g, vals,
@@ -399,11 +417,11 @@ class _GraphEstimator(Estimator):
             poses.append(x)
             vels.append(v)
             biases.append(bias)
-            if self.covariance:
+            if self.covariance and (k % self.covariance_every == 0 or k == K - 1):
                 covs.append(_p15(x.rotation().matrix(), smoother.marginalCovariance(X(k)),
                                  smoother.marginalCovariance(V(k)), smoother.marginalCovariance(B(k))))
-            else:
-                covs.append(None)
+            else:  # held from the latest keyframe with marginals
+                covs.append(covs[-1] if (self.covariance and covs) else None)
             if collect:
                 seed.insert(X(k), x)
                 seed.insert(V(k), v)
@@ -415,11 +433,12 @@ class _GraphEstimator(Estimator):
         return poses, vels, biases, covs, full, seed, wall
 
     max_restarts = 20
+    covariance_every = 1
 
     def _new_smoother(self, lag_s: float):
         prm = gtsam.ISAM2Params()
         prm.setRelinearizeThreshold(self.relinearize_threshold)
-        prm.relinearizeSkip = 1
+        prm.relinearizeSkip = self.relinearize_skip
         prm.setFactorization(getattr(self, "_factorization_now", self.factorization))
         return gtsam.IncrementalFixedLagSmoother(lag_s, prm)
 
@@ -464,7 +483,11 @@ class _GraphEstimator(Estimator):
         st = {key: float(m.t_s[j]) for key in keys}
         st.update(stamps)
         smoother = self._new_smoother(lag_s)
-        smoother.update(pg, pv, st)
+        try:
+            smoother.update(pg, pv, st)
+        except RuntimeError as e:
+            raise EstimationError(f"{self.name}: the smoother failed again after a restart at keyframe {j + 1} "
+                                  f"(t = {int(m.kf.t_ns[j + 1])} ns): {gtsam_error_text(e)}") from None
         return smoother
 
     def _info(self, inputs, init, **extra) -> dict:
@@ -477,13 +500,18 @@ class _GraphEstimator(Estimator):
 @register_estimator("graph-fixed-lag")
 class FixedLagGraph(_GraphEstimator):
     """The contact graph in an ``IncrementalFixedLagSmoother`` (``lag_s`` seconds, default 2): the online
-    estimate at every keyframe. Options: ``lag_s`` plus those of the graph back ends (see module docstring)."""
+    estimate at every keyframe. Options: ``lag_s``, ``covariance_every`` (the marginals, costly in iSAM2, are
+    computed every that many keyframes, default 5 = 10 Hz, and held in between) plus those of the graph back
+    ends (see the module docstring)."""
 
     name = "graph-fixed-lag"
 
-    def __init__(self, robot, weighting: str = "prob", lag_s: float = 2.0, **options):
+    def __init__(self, robot, weighting: str = "prob", lag_s: float = 2.0, covariance_every: int = 5, **options):
         super().__init__(robot, weighting, **options)
         self.lag_s = float(lag_s)
+        if not (isinstance(covariance_every, int) and covariance_every >= 1):
+            raise ConfigError(f"graph-fixed-lag: covariance_every must be a positive integer, got {covariance_every!r}")
+        self.covariance_every = covariance_every
 
     def run(self, inputs: EstimatorInputs, init: InitialState | None = None) -> Trajectory:
         if init is None:
@@ -523,9 +551,18 @@ class BatchGraph(_GraphEstimator):
         prm.setMaxIterations(self.max_iterations)
         prm.setRelativeErrorTol(1e-6)
         prm.setAbsoluteErrorTol(1e-9)
-        opt = gtsam.LevenbergMarquardtOptimizer(full, seed, prm)
         err0 = full.error(seed)
-        result = opt.optimize()
+        try:
+            opt = gtsam.LevenbergMarquardtOptimizer(full, seed, prm)
+            result = opt.optimize()
+        except RuntimeError:
+            # Cholesky met an (almost) indeterminate system even with LM damping: solve with QR instead
+            prm.setLinearSolverType("MULTIFRONTAL_QR")
+            opt = gtsam.LevenbergMarquardtOptimizer(full, seed, prm)
+            try:
+                result = opt.optimize()
+            except RuntimeError as e:
+                raise EstimationError(f"graph: Levenberg-Marquardt failed: {gtsam_error_text(e)}") from None
         err1 = full.error(result)
         wall_lm = time.perf_counter() - t
         poses = [result.atPose3(X(k)) for k in range(K)]

@@ -36,7 +36,7 @@ from ..errors import ConfigError
 from . import so3
 from .base import EstimationError, Estimator, EstimatorInputs, InitialState, Trajectory, initial_state, register_estimator
 from .ekf import NB, base_outputs
-from .graph import _ImuSegments, select_keyframes
+from .graph import _ImuSegments, gtsam_error_text, select_keyframes
 from .models import LegKinematics, NoiseParams
 
 P_ACTIVE = 0.5  # binary contact threshold on P(stable)
@@ -136,7 +136,11 @@ class _GtsamLeggedPeer(Estimator):
                     counters["touchdowns"] += int(c.touchdown)
                     contacts.append(c)
                 active_prev[f] = on
-            est.processContacts(contacts)
+            try:
+                est.processContacts(contacts)
+            except RuntimeError as e:
+                raise EstimationError(f"{self.name}: gtsam failed at t = {int(kf.t_ns[k])} ns (update {k}): "
+                                      f"{gtsam_error_text(e)}") from None
             counters["updates"] += 1
             counters["contact_measurements"] += len(contacts)
             e = est.estimate()

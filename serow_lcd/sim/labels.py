@@ -28,7 +28,7 @@ class LabelThresholds:
     cop_margin_m: float = 0.005
     v_max_m_s: float = 0.05          # stable: |v_sole| below this
     omega_max_rad_s: float = 0.3     # stable: |omega_sole| below this
-    v_slip_m_s: float = 0.02         # slip: tangential sole speed at or above this (with load)
+    v_slip_m_s: float = 0.05         # slip: tangential sole speed at or above this (with load)
     omega_z_slip_rad_s: float = 0.3  # slip: yaw rate of the sole at or above this (with load)
 
     def to_dict(self) -> dict:

@@ -208,7 +208,7 @@ _MODES = {
     "turn_in_place": ((0.0, 0.0), (0.0, 0.0), (0.15, 0.28)),
     "stop": ((0.0, 0.0), (0.0, 0.0), (0.0, 0.0)),
 }
-DEFAULT_MODE_WEIGHTS = {"forward": 5, "turn": 2, "sideways": 1, "backward": 1, "turn_in_place": 0.5, "stop": 0.7}
+DEFAULT_MODE_WEIGHTS = {"forward": 5, "turn": 2, "sideways": 1, "backward": 1, "turn_in_place": 0.0, "stop": 0.7}
 
 
 def command_schedule(sc: Scenario, duration_s: float, rng: np.random.Generator) -> list:

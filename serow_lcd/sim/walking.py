@@ -47,6 +47,7 @@ class GaitParams:
     com_height_m: float = 0.86            # CoM height above the soles while walking
     feet_spacing_m: float = 0.17
     foot_height_m: float = 0.05           # swing-foot apex
+    foot_rise_ratio: float = 0.4          # share of the swing spent rising / descending vertically (placo)
     max_dx_forward_m: float = 0.26        # per step
     max_dx_backward_m: float = 0.12
     max_dy_m: float = 0.08
@@ -55,6 +56,8 @@ class GaitParams:
     dcm_gain: float = 1.0                 # CoM target correction per metre of DCM error (against the error)
     dcm_max_m: float = 0.08               # clip of the correction
     dcm_filter_s: float = 0.03            # first-order low-pass time constant of the correction
+    reanchor: bool = True                 # match the IK's foot placement to the measured one at touchdown
+    reanchor_max_m: float = 0.15
     startend_double_support_ratio: float = 2.0
     planned_steps: int = 4
     replan_interval_s: float = 0.4       # at most one replan per interval (the jerk-planner QP is the costly part)
@@ -103,7 +106,7 @@ class Walker:
         p.walk_com_height = gait.com_height_m
         p.walk_foot_height = gait.foot_height_m
         p.walk_trunk_pitch = 0.0
-        p.walk_foot_rise_ratio = 0.2
+        p.walk_foot_rise_ratio = gait.foot_rise_ratio
         p.foot_length = float(robot.config.feet["left"].length_m)
         p.foot_width = float(robot.config.feet["left"].width_m)
         p.feet_spacing = gait.feet_spacing_m
@@ -143,6 +146,11 @@ class Walker:
         self.q_idx = np.array([pr.get_joint_offset(n) for n in self.names])
         self.v_idx = np.array([pr.get_joint_v_offset(n) for n in self.names])
         self.dcm_correction = np.zeros(2)
+        # foot re-anchoring: planar offsets (dx, dy, dyaw) of each foot's IK target from the plan
+        self._offset = {"left": np.zeros(3), "right": np.zeros(3)}
+        self._fade = {"left": None, "right": None}   # (t_liftoff, duration) while an offset fades out in swing
+        self._phase = "both"
+        self._stance_offset = np.zeros(2)
 
     # ----- initial posture
     def initial_state(self):
@@ -180,12 +188,14 @@ class Walker:
             self.last_replan = t
             tr = self.traj
         self.tasks.update_tasks_from_trajectory(tr, t)
+        if measured is not None and self.gait.reanchor:
+            self._reanchor(tr, t, measured)
         if measured is not None and self.gait.dcm_gain > 0:
             raw = self._dcm_correction(tr, t, measured)
             a = min(1.0, self.dt / self.gait.dcm_filter_s) if self.gait.dcm_filter_s > 0 else 1.0
             self.dcm_correction = self.dcm_correction + a * (raw - self.dcm_correction)
             tgt = np.array(self.tasks.com_task.target_world)
-            tgt[:2] += self.dcm_correction
+            tgt[:2] += self.dcm_correction + self._stance_offset
             self.tasks.com_task.target_world = tgt
         self.pr.update_kinematics()
         self.solver.solve(True)
@@ -194,6 +204,67 @@ class Walker:
             self.pr.ensure_on_floor()
         self.t = t
         return self.pr.state.q[self.q_idx].copy(), self.pr.state.qd[self.v_idx].copy()
+
+    def _reanchor(self, tr, t, measured) -> None:
+        """Keep the IK's relative foot placement equal to the measured one while both feet are down.
+
+        At each touchdown the landed foot's IK target is moved (in x, y, yaw) so that its pose relative to the
+        other foot's target equals the measured relative pose of the two soles; otherwise a landing error or a
+        slip makes the stiff legs fight in double support and drag a foot across the floor. The offset is
+        kept while the foot is down and fades out during its next swing, so it lands where the plan says."""
+        both = tr.support_is_both(t)
+        phase = "both" if both else str(tr.support_side(t))
+        prev = self._phase
+        if phase != prev:
+            if both and prev in ("left", "right"):
+                landed = "right" if prev == "left" else "left"
+                self._set_offset(tr, t, landed, prev, measured)
+                self._fade[landed] = None
+            elif not both:
+                swing = "right" if phase == "left" else "left"
+                self._fade[swing] = (t, max(self.params.single_support_duration, 1e-3))
+            self._phase = phase
+        for foot, task in (("left", self.tasks.left_foot_task), ("right", self.tasks.right_foot_task)):
+            off = self._offset[foot]
+            if self._fade[foot] is not None:
+                t0, T = self._fade[foot]
+                a = max(0.0, 1.0 - (t - t0) / T)
+                off = off * a
+                if a == 0.0:
+                    self._offset[foot] = np.zeros(3)
+                    self._fade[foot] = None
+            if not np.any(off):
+                continue
+            M = np.array(task.T_world_frame)
+            M[:2, 3] += off[:2]
+            M[:3, :3] = _rz(off[2]) @ M[:3, :3]
+            task.T_world_frame = M
+        if both:
+            self._stance_offset = 0.5 * (self._eff_offset("left") + self._eff_offset("right"))[:2]
+        else:
+            self._stance_offset = self._eff_offset(phase)[:2]
+
+    def _eff_offset(self, foot) -> np.ndarray:
+        return np.zeros(3) if self._fade[foot] is not None else self._offset[foot]
+
+    def _set_offset(self, tr, t, landed, stance, measured) -> None:
+        T_st = tr.get_T_world_left(t) if stance == "left" else tr.get_T_world_right(t)
+        T_ld = tr.get_T_world_left(t) if landed == "left" else tr.get_T_world_right(t)
+        o_st = self._eff_offset(stance)
+        p_st = T_st[:2, 3] + o_st[:2]
+        yaw_st = _yaw(T_st[:3, :3]) + o_st[2]
+        pm_st, pm_ld = measured["p_sole"][stance][:2], measured["p_sole"][landed][:2]
+        ym_st, ym_ld = _yaw(measured["R_sole"][stance]), _yaw(measured["R_sole"][landed])
+        r = _rz(-ym_st)[:2, :2] @ (pm_ld - pm_st)
+        p_des = p_st + _rz(yaw_st)[:2, :2] @ r
+        yaw_des = yaw_st + _wrap(ym_ld - ym_st)
+        off = np.array([p_des[0] - T_ld[0, 3], p_des[1] - T_ld[1, 3], _wrap(yaw_des - _yaw(T_ld[:3, :3]))])
+        lim = self.gait.reanchor_max_m
+        n = np.linalg.norm(off[:2])
+        if n > lim:
+            off[:2] *= lim / n
+        off[2] = float(np.clip(off[2], -0.2, 0.2))
+        self._offset[landed] = off
 
     def _support_ref_and_meas(self, tr, t, measured):
         T_l, T_r = tr.get_T_world_left(t), tr.get_T_world_right(t)

@@ -67,3 +67,52 @@ def test_errors_are_one_line(slices, capsys, tmp_path):
     assert main(["train", "--data", str(slices / "ATLAS_small.csv"), "--out", str(tmp_path / "m"),
                  "--features", "fz,bogus"]) == 2
     assert "unknown LCD feature" in capsys.readouterr().err
+
+
+def _bag_from_rows(path, X, y):
+    """A short two-foot TALOS log (100 Hz) replaying LCD rows scaled to TALOS's weight, gravity added back
+    to the foot IMU, written as a ROS1 bag."""
+    from serow_lcd.io import write_log
+    from serow_lcd.log import ImuStream, JointStream, LabelStream, Log, WrenchStream
+    from serow_lcd.robot import Robot
+
+    robot = Robot("talos")
+    k = robot.weight_n / (175.0 * 9.81)           # ATLAS rows -> TALOS forces
+    n = len(y)
+    t = (np.arange(n) * 10_000_000).astype(np.int64)
+    ft, imu, lab = {}, {}, {}
+    for foot, sh in (("left", 0), ("right", n // 2)):
+        Xs, ys = np.roll(X, sh, axis=0), np.roll(y, sh)
+        ft[foot] = WrenchStream(t, force=Xs[:, :3] * k, torque=Xs[:, 3:6] * k)
+        imu[foot] = ImuStream(t, accel=Xs[:, 6:9] + [0, 0, 9.81], omega=Xs[:, 9:12])
+        lab[foot] = LabelStream(t, label=ys)
+    log = Log(base_imu=ImuStream(t, omega=np.zeros((n, 3)), accel=np.tile([0, 0, -9.81], (n, 1))),
+              joints=JointStream(t, names=tuple(robot.joint_names), q=np.tile(robot.reference_joints(), (n, 1))),
+              ft=ft, foot_imu=imu, labels=lab)
+    write_log(log, path)
+    return path
+
+
+def test_log_through_train_and_eval(slices, tmp_path, capsys):
+    X, y = read_lcd_csv(DATA / "ATLAS_21k_02ground.csv")
+    bag = _bag_from_rows(tmp_path / "walk.bag", X[3000:4500], y[3000:4500])
+    out = tmp_path / "talos-model"
+    assert main(["train", "--data", str(bag), "--out", str(out), "--epochs", "2", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["files"][0]["streams"] == ["walk_left", "walk_right"] and res["files"][0]["robot"] == "talos"
+    assert res["rows_total"] == 3000
+    assert main(["contact-eval", "--data", str(bag), "--json", "--reduced-model", "none"]) == 0
+    ev = json.loads(capsys.readouterr().out)
+    assert set(ev["datasets"]) == {"walk"}
+    # the shipped ATLAS model on ATLAS rows replayed through a TALOS log (weight-scaled forces, gravity added
+    # to the IMU): the Log path (robot units + causal IMU debias) keeps it accurate
+    assert ev["datasets"]["walk"]["lcd"]["accuracy"] > 0.85
+
+
+def test_log_per_foot(tmp_path, capsys):
+    X, y = read_lcd_csv(DATA / "ATLAS_21k_02ground.csv")
+    bag = _bag_from_rows(tmp_path / "walk.bag", X[6000:6800], y[6000:6800])
+    assert main(["contact-eval", "--data", str(bag), "--per-foot", "--json", "--reduced-model", "none"]) == 0
+    ev = json.loads(capsys.readouterr().out)
+    assert set(ev["datasets"]) == {"walk_left", "walk_right"}
+    assert ev["datasets"]["walk_left"]["lcd"]["rows"] == 800

@@ -1,18 +1,18 @@
 """LCD and FCM contact sources on a Log: streaming == batch, IMU debiasing, errors, real data behaviour."""
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from serow_lcd.contact import foot_samples, get_source
-from serow_lcd.contact.features import StanceDebias, to_robot_units
 from serow_lcd.contact.fcm import FcmSource, memberships
+from serow_lcd.contact.features import StanceDebias, to_robot_units
 from serow_lcd.contact.model import load_model
 from serow_lcd.contact.profiles import units_for_file
 from serow_lcd.errors import SerowError
 from serow_lcd.io.lcd_csv import read_lcd_csv
 from serow_lcd.log import ImuStream, JointStream, LabelStream, Log, WrenchStream
 from serow_lcd.robot import Robot
-
-from pathlib import Path
 
 DATA = Path(__file__).resolve().parents[2] / "data" / "lcd"
 
@@ -122,3 +122,22 @@ def test_fcm_separates_stance_from_swing(atlas_rows):
     units = units_for_file("ATLAS_x.csv")
     p = FcmSource(None, debias_imu=False, units=units).predict_channels(X, "foot")
     assert np.mean(p[y == 0] >= 0.5) > 0.8 and np.mean(p[y == 1] < 0.5) > 0.8
+
+
+def test_calibration_walk_sets_the_scale(talos, atlas_rows):
+    X, y = atlas_rows
+    walk, test = _log_from_rows(X[:1500], y[:1500]), _log_from_rows(X[1500:], y[1500:])
+    plain = get_source("lcd", talos)
+    cal = get_source("lcd", talos, calibration=[walk])
+    chans = np.vstack([to_robot_units(plain.channels(walk, f)[1], plain.units(f)) for f in walk.feet])
+    from serow_lcd.contact.features import per_dataset_scale
+    np.testing.assert_allclose(cal.scale, per_dataset_scale(chans[:, cal.model.feature_idx]))
+    assert not np.allclose(cal.scale, plain.scale)
+    a, b = cal.batch(test), plain.batch(test)
+    assert not np.allclose(a.p_stable["left"], b.p_stable["left"])
+    # streaming uses the calibrated scale too
+    cal.reset()
+    s = foot_samples(test, "left")
+    p = [cal.step("left", int(t), f, tq, ac, w) for t, f, tq, ac, w in
+         zip(s.t_ns[:200], s.f_ft[:200], s.tau_ft[:200], s.accel_foot[:200], s.omega_foot[:200])]
+    np.testing.assert_allclose(p, a.p_stable["left"][:200], atol=2e-5)

@@ -102,3 +102,12 @@ def test_missing_and_unknown(tmp_path):
         load_model("lcd-nonexistent")
     with pytest.raises(ConfigError, match="do not match"):
         load_model("lcd-atlas", expect_features=REDUCED_FEATURES)
+
+
+def test_shipped_talos_model_provenance():
+    m = load_model("lcd-talos", expect_features=FEATURES)
+    files = m.meta["training"]["files"]
+    seeds = {(f["log_meta"]["scenario"], f["log_meta"]["seed"]) for f in files}
+    assert seeds == {("mixed-friction", 1), ("mixed-friction", 3), ("single-friction", 2)}
+    assert all(f["robot"] == "talos" and len(f["sha256"]) == 64 for f in files)
+    assert m.meta["metrics"]["train"]["uc_recall"] > 0.9

@@ -8,7 +8,6 @@ from serow_lcd.errors import SerowError
 from serow_lcd.log import ImuStream, JointStream, LabelStream, Log, WrenchStream
 from serow_lcd.robot import Robot
 
-
 _ROBOT = None
 
 

@@ -87,11 +87,13 @@ def test_base_imu_matches_ground_truth_motion_in_the_imu_frame(sim, robot):
     sigma_w = ns["gyro"].white
     res_w = w_meas - w_fd
     assert np.std(res_w) == pytest.approx(sigma_w / np.sqrt(2), rel=0.25)
-    # accelerometer: over 0.1 s windows, mean world-frame specific force = velocity change / T + g (up)
+    # accelerometer: over 0.5 s windows, mean world-frame specific force = velocity change / T + g (up)
+    # (long windows average out the 1 kHz contact spikes the 500 Hz samples alias; a 1 degree IMU-frame error
+    # would show as 0.1 m/s^2)
     a_w = np.einsum("nij,nj->ni", R_wi, log.base_imu.accel[sl])
     a_w_clean = np.einsum("nij,nj->ni", R_wi, tr["base_imu_accel"][sl])
     v = (p_wi[2:] - p_wi[:-2]) / (2 * dt)       # velocity at samples 1..N-2
-    W = 50
+    W = 250
     errs, errs_clean = [], []
     for k in range(1, len(v) - W, W):
         dv = (v[k + W - 1] - v[k - 1]) / (W * dt)          # mean acceleration over samples k..k+W-1 (approx.)

@@ -7,7 +7,7 @@ floor:
   grid:
     cell_m: 0.8
     mu_values: [0.05, 0.1, 0.2, 0.3, 0.5, 0.8, 1.0, 1.2]
-    weights:   [0.4,  0.6, 0.8, 1.0, 1.0, 1.0, 1.0, 1.0]
+    weights:   [0.25, 0.35, 0.5, 1.0, 1.0, 1.0, 1.0, 1.0]
     clear_radius_m: 0.6
 gait:
   step_duration_s: [0.7, 0.9]

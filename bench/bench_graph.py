@@ -1,0 +1,138 @@
+"""Factor-graph back ends against the EKF and gtsam's legged estimators, on simulated walks.
+
+    python bench/bench_graph.py [--logs PATH ...] [--scenarios mixed-friction ice] [--seeds 1 2]
+                                [--seconds 60] [--contacts lcd truth] [--configs NAME ...] [--json OUT]
+
+Without ``--logs`` it uses (or, when missing, simulates with ``serow_lcd.sim.api.simulate``) the 60 s walks
+the EKF benchmark uses, ``/work/tmp/logs/ekf/<scenario>_<seconds>s_seed<seed>.bag`` (override the directory
+with ``--log-dir``; never inside the repository). For every log and contact source the contact probabilities
+are computed once, then every configuration runs on the same inputs and is scored with
+``serow_lcd.evaluation.metrics.evaluate`` against the log's mocap (as ``serow-lcd run`` does).
+
+Configurations (``--configs``, default all):
+
+* ``ekf`` / ``ekf-binary``: the contact-aware EKF, ``--weighting prob`` / ``binary``;
+* ``graph`` (batch, Huber kernel), ``graph-binary``, ``graph-nokernel`` (no robust kernel), ``graph-cauchy``;
+* ``graph-fixed-lag`` (lag 2 s, online estimates);
+* ``gtsam-inekf``, ``gtsam-fls`` (binary contact p >= 0.5).
+
+Printed per row: position RMSE x/y/z and its norm (mm), roll/pitch RMSE (deg), drift (% of distance),
+and the estimator's wall and CPU time with the real-time factor (log duration / CPU time of the estimator
+alone, contact inference excluded; the machine is shared, so CPU time is the figure to read). Fixed seeds:
+the logs are deterministic given scenario and seed; the estimators are deterministic.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("MKL_NUM_THREADS", "1")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import numpy as np  # noqa: E402
+
+CONFIGS = {
+    "ekf": ("ekf", "prob", {}),
+    "ekf-binary": ("ekf", "binary", {}),
+    "graph": ("graph", "prob", {}),
+    "graph-binary": ("graph", "binary", {}),
+    "graph-nokernel": ("graph", "prob", {"robust": "none"}),
+    "graph-cauchy": ("graph", "prob", {"robust": "cauchy"}),
+    "graph-fixed-lag": ("graph-fixed-lag", "prob", {}),
+    "gtsam-inekf": ("gtsam-inekf", "prob", {}),
+    "gtsam-fls": ("gtsam-fls", "prob", {}),
+}
+
+
+def _logs(args):
+    if args.logs:
+        return [Path(p) for p in args.logs]
+    out = []
+    d = Path(args.log_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    for sc in args.scenarios:
+        for seed in args.seeds:
+            p = d / f"{sc}_{args.seconds:g}s_seed{seed}.bag"
+            if not p.exists():
+                from serow_lcd.sim.api import simulate
+
+                print(f"simulating {p} ...", flush=True)
+                simulate(sc, float(args.seconds), int(seed), out=str(p), progress=False)
+            out.append(p)
+    return out
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--logs", nargs="*", default=None)
+    ap.add_argument("--log-dir", default="/work/tmp/logs/ekf")
+    ap.add_argument("--scenarios", nargs="*", default=["mixed-friction", "ice"])
+    ap.add_argument("--seeds", nargs="*", type=int, default=[1, 2])
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--contacts", nargs="*", default=["lcd", "truth"])
+    ap.add_argument("--configs", nargs="*", default=list(CONFIGS), choices=list(CONFIGS))
+    ap.add_argument("--covariance", action="store_true",
+                    help="graph back ends also compute per-keyframe marginals (slower; off by default here)")
+    ap.add_argument("--json", default=None, help="write every row as JSON to this file")
+    args = ap.parse_args(argv)
+
+    from serow_lcd.contact import get_source
+    from serow_lcd.estimation.api import get_robot
+    from serow_lcd.estimation.base import get_estimator, prepare_inputs
+    from serow_lcd.evaluation.metrics import evaluate
+    from serow_lcd.io import read_log
+
+    robot = get_robot("talos")
+    rows = []
+    hdr = (f"{'log':<28} {'contact':<8} {'config':<16} {'x':>6} {'y':>6} {'z':>6} {'|p|':>6} "
+           f"{'roll':>6} {'pitch':>6} {'drift%':>6} {'wall s':>7} {'cpu s':>7} {'RTF':>6}")
+    print(f"load average at start: {os.getloadavg()}")
+    print("position RMSE in mm, orientation RMSE in deg; RTF = log duration / estimator CPU time")
+    print(hdr)
+    print("-" * len(hdr))
+    for path in _logs(args):
+        log = read_log(path, config=robot.config)
+        for contact in args.contacts:
+            probs = get_source(contact, robot).batch(log)
+            inputs = prepare_inputs(log, robot, probs)
+            dur = inputs.duration_s
+            for cname in args.configs:
+                est_name, weighting, opts = CONFIGS[cname]
+                opts = dict(opts)
+                if est_name.startswith("graph") and not args.covariance:
+                    opts["covariance"] = False
+                est = get_estimator(est_name)(robot, weighting=weighting, **opts)
+                w0, c0 = time.perf_counter(), time.process_time()
+                try:
+                    traj = est.run(inputs)
+                except Exception as e:  # a failure is a figure too: print it and go on
+                    print(f"{path.stem:<28} {contact:<8} {cname:<16} FAILED: {type(e).__name__}: {e}", flush=True)
+                    rows.append(dict(log=str(path), contact=contact, config=cname, error=str(e)))
+                    continue
+                wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+                m = evaluate(traj, log.mocap, realtime_factor=dur / cpu).to_dict()
+                p, o = m["position_rmse_m"], m["orientation_rmse_deg"]
+                pn = float(np.sqrt(p["x"] ** 2 + p["y"] ** 2 + p["z"] ** 2))
+                print(f"{path.stem:<28} {contact:<8} {cname:<16} {p['x'] * 1e3:6.1f} {p['y'] * 1e3:6.1f} "
+                      f"{p['z'] * 1e3:6.1f} {pn * 1e3:6.1f} {o['roll']:6.3f} {o['pitch']:6.3f} {m['drift_pct']:6.2f} "
+                      f"{wall:7.1f} {cpu:7.1f} {dur / cpu:6.1f}", flush=True)
+                info = {k: v for k, v in traj.info.items() if isinstance(v, (int, float, str))}
+                rows.append(dict(log=str(path), contact=contact, config=cname, estimator=est_name,
+                                 weighting=weighting, options=opts, duration_s=dur, wall_s=wall, cpu_s=cpu,
+                                 position_rmse_norm_m=pn, metrics=m, info=info))
+    if args.json:
+        from serow_lcd.results import atomic_write_text
+
+        atomic_write_text(args.json, json.dumps(rows, indent=1) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
