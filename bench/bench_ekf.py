@@ -15,20 +15,20 @@ Wall-clock and CPU (process) times are both printed with the load average: the m
 """
 from __future__ import annotations
 
+import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # one core: before numpy loads its BLAS
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import argparse
 import cProfile
 import io
-import os
 import pstats
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
 def _log(args, robot):
@@ -41,11 +41,16 @@ def _log(args, robot):
     return synthetic_log(robot, "step", duration_s=args.seconds, seed=0)
 
 
-def streaming(log, robot, contact: str, model=None):
+def streaming(log, robot, contact: str, model=None, **ekf_options):
     """The online loop; returns (wall s, cpu s, n IMU samples, estimator)."""
     from serow_lcd.contact import get_source
     from serow_lcd.contact.base import foot_samples
-    from serow_lcd.estimation.base import ImuSample, KinematicsSample, initial_state, prepare_inputs
+    from serow_lcd.estimation.base import (
+        ImuSample,
+        KinematicsSample,
+        initial_state,
+        prepare_inputs,
+    )
     from serow_lcd.estimation.ekf import ContactEKF
 
     inputs = prepare_inputs(log, robot, None)
@@ -54,7 +59,7 @@ def streaming(log, robot, contact: str, model=None):
     fs = {f: foot_samples(log, f) for f in feet}
     t_imu, om, ac = log.base_imu.t_ns, log.base_imu.omega, log.base_imu.accel
     t_kin, q = inputs.t_kin_ns, inputs.q_j
-    ekf = ContactEKF(robot)
+    ekf = ContactEKF(robot, **ekf_options)
     ekf.initialize(initial_state(inputs, robot))
     p = {f: 1.0 for f in feet}
     j = {f: 0 for f in feet}
@@ -88,6 +93,8 @@ def main(argv=None) -> int:
     ap.add_argument("--contact", default="lcd", help="contact source (default lcd)")
     ap.add_argument("--model", default=None)
     ap.add_argument("--profile", type=int, default=15, help="cProfile entries to print (0: none)")
+    ap.add_argument("--kin-rates", type=lambda x: [float(v) for v in x.split(",")], default=[0.0, 250.0, 100.0],
+                    help="kinematic update rates to time, Hz, 0 = every joint sample (default 0,250,100)")
     args = ap.parse_args(argv)
     try:
         import torch
@@ -100,21 +107,28 @@ def main(argv=None) -> int:
     robot = get_robot("talos")
     log = _log(args, robot)
     dur = log.duration_s
-    print(f"log: {args.log or f'synthetic step, seed 0'}; {dur:.1f} s; base IMU {log.base_imu.rate_hz():.0f} Hz, "
+    print(f"log: {args.log or 'synthetic step, seed 0'}; {dur:.1f} s; base IMU {log.base_imu.rate_hz():.0f} Hz, "
           f"joints {log.joints.rate_hz():.0f} Hz; contact source {args.contact}")
     print(f"load average at start: {os.getloadavg()[0]:.2f} (2 cores, shared)")
-    wall, cpu, n, ekf = streaming(log, robot, args.contact, args.model)
-    res = run(log, contact=args.contact, model=args.model)
-    rows = [("streaming (step per sample, contact step, estimate)", wall / n * 1e6, cpu / n * 1e6, dur / wall, dur / cpu),
-            ("batch (api.run: contact batch + EKF)", res.timings_s["total_s"] / n * 1e6, float("nan"),
-             res.realtime_factor, float("nan"))]
+    rows = []
+    for hz in args.kin_rates:
+        opts = {} if hz == 0 else {"kin_update_hz": hz}
+        rate = "every joint sample" if hz == 0 else f"kinematics at {hz:g} Hz"
+        wall, cpu, n, _ = streaming(log, robot, args.contact, args.model, **opts)
+        rows.append((f"streaming, {rate} (contact step, ekf.step, estimate)", wall / n * 1e6, cpu / n * 1e6,
+                     dur / wall, dur / cpu))
+        t0c = time.process_time()
+        res = run(log, contact=args.contact, model=args.model, estimator_options=opts)
+        cpu_b = time.process_time() - t0c
+        rows.append((f"batch, {rate} (api.run: contact batch + EKF)", res.timings_s["total_s"] / n * 1e6,
+                     cpu_b / n * 1e6, res.realtime_factor, dur / cpu_b))
     print()
     print("| path | us / IMU sample (wall) | us / IMU sample (cpu) | real-time factor (wall) | real-time factor (cpu) |")
     print("|---|---|---|---|---|")
     for name, a, b, c, d in rows:
         print(f"| {name} | {a:.0f} | {b:.0f} | {c:.1f}x | {d:.1f}x |")
-    print(f"\nbatch timings: contact {res.timings_s['contact_s']:.2f} s, estimator {res.timings_s['estimate_s']:.2f} s "
-          f"for {dur:.1f} s of log; EKF counters {ekf.counters}")
+    print(f"\nlast batch run: contact {res.timings_s['contact_s']:.2f} s, estimator {res.timings_s['estimate_s']:.2f} s "
+          f"for {dur:.1f} s of log; load average at the end {os.getloadavg()[0]:.2f}")
     if args.profile:
         pr = cProfile.Profile()
         pr.enable()

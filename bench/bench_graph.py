@@ -12,7 +12,8 @@ are computed once, then every configuration runs on the same inputs and is score
 Configurations (``--configs``, default all):
 
 * ``ekf`` / ``ekf-binary``: the contact-aware EKF, ``--weighting prob`` / ``binary``;
-* ``graph`` (batch, Huber kernel), ``graph-binary``, ``graph-nokernel`` (no robust kernel), ``graph-cauchy``;
+* ``graph`` (batch, Huber kernel), ``graph-binary``, ``graph-nokernel`` (no robust kernel), ``graph-cauchy``,
+  ``graph-100hz`` (keyframes at 100 Hz), ``graph-p0.03`` (every probability times 0.03: the SEROW experiment);
 * ``graph-fixed-lag`` (lag 2 s, online estimates);
 * ``gtsam-inekf``, ``gtsam-fls`` (binary contact p >= 0.5).
 
@@ -44,6 +45,8 @@ CONFIGS = {
     "graph-binary": ("graph", "binary", {}),
     "graph-nokernel": ("graph", "prob", {"robust": "none"}),
     "graph-cauchy": ("graph", "prob", {"robust": "cauchy"}),
+    "graph-100hz": ("graph", "prob", {"rate_hz": 100.0}),
+    "graph-p0.03": ("graph", "prob", {}),  # every probability scaled by 0.03 (the SEROW experiment)
     "graph-fixed-lag": ("graph-fixed-lag", "prob", {}),
     "gtsam-inekf": ("gtsam-inekf", "prob", {}),
     "gtsam-fls": ("gtsam-fls", "prob", {}),
@@ -103,6 +106,10 @@ def main(argv=None) -> int:
             inputs = prepare_inputs(log, robot, probs)
             dur = inputs.duration_s
             for cname in args.configs:
+                run_inputs = inputs
+                if cname.endswith("-p0.03"):
+                    run_inputs = prepare_inputs(log, robot, probs)
+                    run_inputs.p_stable = {f: 0.03 * v for f, v in inputs.p_stable.items()}
                 est_name, weighting, opts = CONFIGS[cname]
                 opts = dict(opts)
                 if est_name.startswith("graph") and not args.covariance:
@@ -110,7 +117,7 @@ def main(argv=None) -> int:
                 est = get_estimator(est_name)(robot, weighting=weighting, **opts)
                 w0, c0 = time.perf_counter(), time.process_time()
                 try:
-                    traj = est.run(inputs)
+                    traj = est.run(run_inputs)
                 except Exception as e:  # a failure is a figure too: print it and go on
                     print(f"{path.stem:<28} {contact:<8} {cname:<16} FAILED: {type(e).__name__}: {e}", flush=True)
                     rows.append(dict(log=str(path), contact=contact, config=cname, error=str(e)))

@@ -2,7 +2,10 @@
 comparison with the tuned baselines, and the cross-robot matrix (ATLAS, NAO, simulated TALOS).
 
     python bench/eval_contact.py --data-dir /work/shared/datasets/lcd \\
-        --talos-test /tmp/talos/test_mixed_s11.bag /tmp/talos/test_mixed_s12.bag
+        --talos-test /tmp/talos/talos_mixed_s11.bag /tmp/talos/talos_mixed_s12.bag /tmp/talos/talos_mixed_s13.bag
+
+(the TALOS test walks: ``serow-lcd simulate --scenario mixed-friction --duration 30 --seed 11 --out
+talos_mixed_s11.bag``, the same with seed 12, and ``--duration 40 --seed 13``)
 
 Models: the shipped lcd-atlas / lcd-atlas-reduced / lcd-talos (if present) and, for the matrix's NAO row, a
 model trained here on NAO_05ground with the same recipe (seed 0, cached in --work). Protocol: models train
@@ -118,6 +121,8 @@ def main() -> None:
     models = {"ATLAS (lcd-atlas)": "lcd-atlas", "NAO (NAO_05ground)": str(nao_model) + ".json"}
     if "lcd-talos" in shipped_models():
         models["TALOS sim (lcd-talos)"] = "lcd-talos"
+    if "lcd-talos-atlas" in shipped_models():
+        models["TALOS sim + ATLAS"] = "lcd-talos-atlas"
     tests = {"ATLAS": [str(d / f) for f in ATLAS_TEST], "NAO mixed": [str(d / f) for f in NAO_TEST]}
     if args.talos_test:
         tests["TALOS sim mixed"] = list(args.talos_test)
@@ -127,10 +132,10 @@ def main() -> None:
         head = f"{'trained on':<24}" + "".join(f"{t:>24}" for t in tests)
         print(head)
         print("-" * len(head))
-        for mpath in models.values():
+        for mname, mpath in models.items():
             load_model(mpath)
-            row = f"{next(k for k, v in models.items() if v == mpath):<24}"
-            for t, files in tests.items():
+            row = f"{mname:<24}"
+            for files in tests.values():
                 r = contact_eval(files, model=mpath, scaling=s, reduced_model=None)
                 stems = list(r.datasets)
                 p = pooled(r, stems, "lcd")

@@ -11,8 +11,12 @@ feel. Prints one Markdown table per log and the mean over logs per setting.
 """
 from __future__ import annotations
 
-import argparse
 import os
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")  # before numpy loads its BLAS
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse
 import subprocess
 import sys
 from concurrent.futures import ProcessPoolExecutor
@@ -21,8 +25,6 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-os.environ.setdefault("OMP_NUM_THREADS", "1")
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 SETTINGS = [  # (contact, weighting, p_scale)
     ("lcd", "prob", 1.0), ("lcd", "binary", 1.0), ("schmitt", "prob", 1.0), ("threshold", "prob", 1.0),

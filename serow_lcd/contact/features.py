@@ -112,6 +112,8 @@ class StanceDebias:
         self._n = 0
         self._sa = np.zeros(3)
         self._sw = np.zeros(3)
+        self._ba = self._A0.copy()      # current bias estimates (gravity + accelerometer bias, gyro bias)
+        self._bw = np.zeros(3)
 
     # before any stance sample: gravity along the sole's z axis, no gyro bias
     _A0 = np.array([0.0, 0.0, GRAVITY_M_S2])
@@ -119,13 +121,20 @@ class StanceDebias:
     def step(self, fz_n: float, accel, omega):
         a = np.asarray(accel, dtype=np.float64)
         w = np.asarray(omega, dtype=np.float64)
+        out_a, out_w = np.empty(3), np.empty(3)
+        self.step_into(fz_n, a, w, out_a, out_w)
+        return out_a, out_w
+
+    def step_into(self, fz_n: float, accel, omega, out_a, out_w) -> None:
+        """:meth:`step` writing into ``out_a`` and ``out_w`` (3,) (the allocation-free streaming path)."""
         if fz_n >= self.threshold_n:
             self._n += 1
-            self._sa += a
-            self._sw += w
-        if self._n == 0:
-            return a - self._A0, w.copy()
-        return a - self._sa / self._n, w - self._sw / self._n
+            self._sa += accel
+            self._sw += omega
+            np.divide(self._sa, self._n, out=self._ba)
+            np.divide(self._sw, self._n, out=self._bw)
+        np.subtract(accel, self._ba, out=out_a)
+        np.subtract(omega, self._bw, out=out_w)
 
     def batch(self, fz_n, accel, omega):
         fz = np.asarray(fz_n, dtype=np.float64)
@@ -140,4 +149,5 @@ class StanceDebias:
         bw = np.where(n[:, None] > 0, sw / safe, 0.0)
         if len(fz):
             self._n, self._sa, self._sw = int(n[-1]), sa[-1].copy(), sw[-1].copy()
+            self._ba, self._bw = ba[-1].copy(), bw[-1].copy()
         return a - ba, w - bw

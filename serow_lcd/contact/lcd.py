@@ -55,6 +55,7 @@ class LcdSource(ContactSource):
         self._div: dict = {}
         self._debias: dict = {}
         self._idx = self.model.feature_idx
+        self._full = bool(np.array_equal(self._idx, np.arange(12)))
         self._x = np.empty(12)
         self._window = self.model.window
         self._win: dict = {}
@@ -102,13 +103,12 @@ class LcdSource(ContactSource):
         x[0:3] = f_ft
         x[3:6] = tau_ft
         if self.debias_imu:
-            a, w = self._debiaser(foot).step(float(x[2]), accel_foot, omega_foot)
-            x[6:9] = a
-            x[9:12] = w
+            d = self._debias.get(foot) or self._debiaser(foot)
+            d.step_into(x[2], accel_foot, omega_foot, x[6:9], x[9:12])
         else:
             x[6:9] = accel_foot
             x[9:12] = omega_foot
-        z = np.abs(x[self._idx])
+        z = np.abs(x) if self._full else np.abs(x[self._idx])
         z *= self._div[foot]
         if self._window > 1:                 # temporal model: [z_t, z_t-1, ...], the first sample repeated
             buf = self._win.get(foot)

@@ -10,6 +10,8 @@ The outputs are binary probabilities (1.0 stable, 0.0 unstable).
 """
 from __future__ import annotations
 
+from itertools import pairwise
+
 import numpy as np
 
 from ..errors import ConfigError
@@ -164,7 +166,7 @@ def schmitt_segments(fz: np.ndarray, low: float, high: float, segments=None) -> 
     if segments is None:
         return schmitt_filter(fz, low, high)
     b = np.cumsum([0, *segments])
-    return np.concatenate([schmitt_filter(fz[i:j], low, high) for i, j in zip(b[:-1], b[1:])])
+    return np.concatenate([schmitt_filter(fz[i:j], low, high) for i, j in pairwise(b)])
 
 
 def tune_schmitt(fz: np.ndarray, labels: np.ndarray, weight_n: float, min_sc_recall: float | None = None,

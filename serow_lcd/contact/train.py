@@ -9,8 +9,8 @@ d-128-128-dropout(0.3)-64-128-2 with ReLU and sigmoid outputs; binary cross-entr
 from __future__ import annotations
 
 import time
-from itertools import pairwise
 from dataclasses import dataclass, field
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np

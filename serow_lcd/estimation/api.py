@@ -14,7 +14,6 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional
 
 import numpy as np
 
@@ -48,18 +47,18 @@ class RunResult(Result):
     contact: str
     weighting: str
     robot: str
-    model: Optional[str]
+    model: str | None
     duration_s: float
     n_poses: int
     timings_s: dict
     realtime_factor: float
-    metrics: Optional[dict]
+    metrics: dict | None
     files: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
-    _trajectory: Optional[Trajectory] = None
+    _trajectory: Trajectory | None = None
 
     @property
-    def trajectory(self) -> Optional[Trajectory]:
+    def trajectory(self) -> Trajectory | None:
         return self._trajectory
 
     def summary(self) -> str:
@@ -100,7 +99,7 @@ def _covariance_csv(traj: Trajectory) -> str:
 
 
 def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "prob", out=None, robot="talos",
-        model: Optional[str] = None, p_scale: float = 1.0, estimator_options: Optional[dict] = None) -> RunResult:
+        model: str | None = None, p_scale: float = 1.0, estimator_options: dict | None = None) -> RunResult:
     """Run ``estimator`` on ``log`` (a path or a :class:`Log`) with the contact source ``contact``.
 
     ``weighting``: ``prob`` (the probability scales the contact covariances) or ``binary`` (it only gates at

@@ -19,16 +19,27 @@ from __future__ import annotations
 
 import importlib
 import importlib.util
+from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Iterator, Optional
 
 import numpy as np
 
 from ..errors import ConfigError, LogError, SerowError
 from ..log import ImuStream, Log, PoseStream
 from . import so3
-from .models import (GRAVITY_W, WEIGHTINGS, FootMeasurement, KinematicsFrame, LegKinematics, NoiseParams,  # noqa: F401
-                     base_to_imu, contact_scale, foot_from_kinematics, imu_to_base, predict_foot_in_imu)
+from .models import (  # noqa: F401
+    GRAVITY_W,
+    WEIGHTINGS,
+    FootMeasurement,
+    KinematicsFrame,
+    LegKinematics,
+    NoiseParams,
+    base_to_imu,
+    contact_scale,
+    foot_from_kinematics,
+    imu_to_base,
+    predict_foot_in_imu,
+)
 
 
 class EstimationError(SerowError):
@@ -55,8 +66,8 @@ class Trajectory:
     quat_wb: np.ndarray
     v_wb: np.ndarray
     cov_diag: np.ndarray
-    b_g: Optional[np.ndarray] = None
-    b_a: Optional[np.ndarray] = None
+    b_g: np.ndarray | None = None
+    b_a: np.ndarray | None = None
     info: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -123,7 +134,7 @@ class EstimatorInputs:
     t_kin_ns: np.ndarray
     q_j: np.ndarray
     p_stable: dict
-    mocap: Optional[PoseStream] = None
+    mocap: PoseStream | None = None
     contact_source: str = ""
     feet: list = field(default_factory=list)
 
@@ -133,7 +144,7 @@ class EstimatorInputs:
         t1 = max(int(self.imu.t_ns[-1]), int(self.t_kin_ns[-1]))
         return (t1 - t0) * 1e-9
 
-    def between(self, t0_ns: int, t1_ns: int) -> "EstimatorInputs":
+    def between(self, t0_ns: int, t1_ns: int) -> EstimatorInputs:
         m = (self.t_kin_ns >= t0_ns) & (self.t_kin_ns < t1_ns)
         return EstimatorInputs(imu=self.imu.between(t0_ns, t1_ns), t_kin_ns=self.t_kin_ns[m], q_j=self.q_j[m],
                                p_stable={k: v[m] for k, v in self.p_stable.items()},
@@ -200,7 +211,7 @@ def prepare_inputs(log: Log, robot, contact=None) -> EstimatorInputs:
                            feet=feet)
 
 
-def iter_samples(inputs: EstimatorInputs, t_start_ns: int = None) -> Iterator:
+def iter_samples(inputs: EstimatorInputs, t_start_ns: int | None = None) -> Iterator:
     """The inputs as one time-ordered stream of :class:`ImuSample` and :class:`KinematicsSample` (an IMU
     sample before a joint sample of the same stamp), from ``t_start_ns`` on."""
     ti, tk = inputs.imu.t_ns, inputs.t_kin_ns

@@ -18,6 +18,8 @@ def register(sub) -> None:
     p.add_argument("--model", default=None, help="LCD model name or file for --contact lcd/lcd-reduced")
     p.add_argument("--robot", default="talos", help="robot name or config file (default: talos)")
     p.add_argument("--out", default=None, help="output directory (trajectory.tum/.bag, covariance.csv, metrics.json)")
+    p.add_argument("--kin-update-hz", type=float, default=None,
+                   help="ekf: run the kinematic update at most at this rate (default: every joint sample)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_run)
 
@@ -25,7 +27,8 @@ def register(sub) -> None:
 def _run(args) -> int:
     from .api import run
 
+    opts = {"kin_update_hz": args.kin_update_hz} if args.kin_update_hz is not None else None
     res = run(args.log, estimator=args.estimator, contact=args.contact, weighting=args.weighting, out=args.out,
-              robot=args.robot, model=args.model)
+              robot=args.robot, model=args.model, estimator_options=opts)
     print(res.to_json() if args.json else res.summary())
     return 0

@@ -34,10 +34,20 @@ from dataclasses import dataclass
 import numpy as np
 from filterpy.kalman import update as kf_update
 
-from ..errors import LogError
+from ..errors import ConfigError, LogError
 from . import so3
-from .base import (EstimationError, Estimator, EstimatorInputs, ImuSample, InitialState, KinematicsSample,
-                   Trajectory, initial_state, iter_samples, register_estimator)
+from .base import (
+    EstimationError,
+    Estimator,
+    EstimatorInputs,
+    ImuSample,
+    InitialState,
+    KinematicsSample,
+    Trajectory,
+    initial_state,
+    iter_samples,
+    register_estimator,
+)
 from .models import GRAVITY_W, LegKinematics, NoiseParams, contact_scale
 
 TH, P, V, BG, BA = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
@@ -73,6 +83,8 @@ class ContactEKF(Estimator):
     def __init__(self, robot, weighting: str = "prob", noise: NoiseParams | None = None, use_mocap_init: bool = True,
                  sigma_bg0_rad_s: float = 0.005, sigma_ba0_m_s2: float = 0.05, max_substep_s: float = 0.005,
                  check_spd: bool = True, kin_update_hz: float | None = None, **options):
+        if kin_update_hz is not None and not kin_update_hz > 0:
+            raise ConfigError(f"ekf: kin_update_hz must be positive, got {kin_update_hz}")
         super().__init__(robot, weighting, **options)
         self.noise = noise or NoiseParams.from_robot(robot)
         self.kin = LegKinematics(robot, self.noise)
@@ -400,9 +412,22 @@ class ContactEKF(Estimator):
                 self.Pc[:NB, :NB])
 
     def estimate(self) -> BaseEstimate:
-        """The current base estimate (pose, velocity, covariance diagonal, biases)."""
-        R_wb, p_wb, v_wb, cov = base_outputs(*(np.asarray(x)[None] for x in self._raw()))
-        return BaseEstimate(self.t, R_wb[0], p_wb[0], v_wb[0], cov[0], self.bg.copy(), self.ba.copy())
+        """The current base estimate (pose, velocity, covariance diagonal, biases): :func:`base_outputs` for
+        one row, written out for a single sample (the batch rows, computed vectorised, are checked equal to
+        it in tests/unit/test_ekf_filter.py)."""
+        R_wi, p_wi, v_wi, w, R_bi, p_bi, p_ib_dot, P15 = self._raw()
+        R_ib = R_bi.T
+        p_ib = -(R_ib @ p_bi)
+        R_wb = R_wi @ R_ib
+        lever = so3.cross(w, p_ib) + p_ib_dot
+        T = np.eye(NB)
+        T[TH, TH] = R_bi
+        Sp = R_wi @ so3.skew(p_ib)
+        T[P, TH] = -Sp
+        T[V, TH] = -R_wi @ so3.skew(lever)
+        T[V, BG] = Sp
+        cov = ((T @ P15) * T).sum(axis=1)
+        return BaseEstimate(self.t, R_wb, p_wi + R_wi @ p_ib, v_wi + R_wi @ lever, cov, self.bg.copy(), self.ba.copy())
 
     @property
     def covariance(self) -> np.ndarray:
@@ -489,7 +514,7 @@ class _RowBuffer:
         self.k = 0      # rows in the chunk
         self.row = 0    # rows done
 
-    def add(self, ekf: "ContactEKF") -> None:
+    def add(self, ekf: ContactEKF) -> None:
         i = self.row + self.k
         self.t[i] = ekf.t
         self.bg[i] = ekf.bg

@@ -20,16 +20,20 @@ Factors:
 * contact factor ``BetweenFactorPose3(foot_k, foot_k+1, identity)``: the sole does not move between keyframes,
   up to the contact random walk ``Q_contact_stable dt`` divided by the foot's weight
   ``w`` the harmonic mean over the interval's joint samples of ``contact_scale(p)`` (the EKF's formula,
-  information proportional to P(stable), and its random walk summed over the interval), wrapped in a robust kernel (Huber by default, or Cauchy, or none) so that a slip
+  information proportional to P(stable), and its random walk summed over the interval); an interval whose
+  every sample sits at the weight floor (p ~ 0: lifted or sliding) gets no contact factor, so the foot's old
+  pose stops pulling on it (a chain of weak factors across a swing would act as a spring dragging the base
+  back at every step; cutting it is the graph form of the EKF's re-anchoring at touchdown), wrapped in a robust kernel (Huber by default, or Cauchy, or none) so that a slip
   the contact source misses (p stays high) is down-weighted instead of dragging the base.
 * priors on ``x_0``, ``v_0``, ``b_0`` from :func:`~serow_lcd.estimation.base.initial_state` (the EKF's
   initial standard deviations and bias guesses).
 
 Back ends:
 
-* ``graph-fixed-lag`` (:class:`FixedLagGraph`): ``gtsam.IncrementalFixedLagSmoother`` (iSAM2, lag 2 s by
-  default). One update per keyframe, using only the data up to it; the trajectory row of keyframe k is the
-  *online* estimate right after that update (not the later, smoothed value).
+* ``graph-fixed-lag`` (:class:`FixedLagGraph`): ``gtsam.IncrementalFixedLagSmoother`` (iSAM2 with QR, lag 2 s
+  by default, keys leaving in 0.5 s chunks). One update per keyframe, using only the data up to it; the
+  trajectory row of keyframe k is the *online* estimate right after that update (not the later, smoothed
+  value).
 * ``graph`` (:class:`BatchGraph`): the same factors over the whole log, optimised together by
   Levenberg-Marquardt, initialised from the fixed-lag pass (a 60 s walk is far beyond what dead reckoning
   can initialise). The best offline estimate.
@@ -103,7 +107,11 @@ class _Keyframes:
     weight: dict              # foot -> (K,) weight of the interval ending at keyframe k (k >= 1)
 
 
-def select_keyframes(inputs: EstimatorInputs, t0_ns: int, rate_hz: float, weighting: str, p_min: float) -> _Keyframes:
+INTERVAL_WEIGHTS = ("harmonic", "mean", "min")
+
+
+def select_keyframes(inputs: EstimatorInputs, t0_ns: int, rate_hz: float, weighting: str, p_min: float,
+                     interval_weight: str = "harmonic") -> _Keyframes:
     """Keyframes at joint stamps at least ``1/rate_hz`` apart (within a quarter joint period), the first at
     ``t0_ns`` (the joint sample at or before it supplies its kinematics). A keyframe interval's contact weight
     is the harmonic mean of ``contact_scale(p)`` over the joint samples in it: the contact random walk of the
@@ -139,7 +147,14 @@ def select_keyframes(inputs: EstimatorInputs, t0_ns: int, rate_hz: float, weight
             a, b = idx[k - 1] + 1, idx[k] + 1  # joint samples in (t_{k-1}, t_k]
             # the contact random walk accumulated over the interval with each joint sample's weight (the
             # EKF's process noise summed over the interval): sum(Q dt_i / w_i) = Q dt / w_harmonic
-            w[k] = float(1.0 / np.mean(1.0 / w_s[a:b])) if b > a else float(w_s[idx[k]])
+            if b <= a:
+                w[k] = float(w_s[idx[k]])
+            elif interval_weight == "harmonic":
+                w[k] = float(1.0 / np.mean(1.0 / w_s[a:b]))
+            elif interval_weight == "mean":
+                w[k] = float(np.mean(w_s[a:b]))
+            else:
+                w[k] = float(np.min(w_s[a:b]))
         weight[f] = w
     return _Keyframes(t_ns=stamps, kin_idx=idx, weight=weight)
 
@@ -194,6 +209,10 @@ class _GraphModel:
         if robust != "none" and not self.robust_k > 0:
             raise ConfigError(f"graph: robust kernel threshold must be positive, got {robust_k}")
         self.sigma_bg0, self.sigma_ba0 = sigma_bg0, sigma_ba0
+        # an interval whose every joint sample is at the weight floor (p ~ 0: the foot is lifted or sliding)
+        # gets no contact factor: the foot's previous pose then no longer pulls on it (the EKF's re-anchoring)
+        self.cut_below = 1.05 * noise.p_min
+        self.interval_weight = "harmonic"
         pp = gtsam.PreintegrationCombinedParams.MakeSharedU(9.81)
         I3 = np.eye(3)
         pp.setGyroscopeCovariance(I3 * noise.gyro_noise_rad_s_sqrt_hz ** 2)
@@ -210,7 +229,8 @@ class _GraphModel:
     def prepare(self, inputs: EstimatorInputs, init: InitialState):
         self.inputs = inputs
         self.init = init
-        self.kf = select_keyframes(inputs, int(init.t_ns), self.rate_hz, self.weighting, self.noise.p_min)
+        self.kf = select_keyframes(inputs, int(init.t_ns), self.rate_hz, self.weighting, self.noise.p_min,
+                                   self.interval_weight)
         self.seg = _ImuSegments(inputs, self.kf.t_ns)
         self.t_s = (self.kf.t_ns - self.kf.t_ns[0]).astype(np.float64) * 1e-9
         self.frames = [None] * len(self.kf.t_ns)
@@ -278,6 +298,8 @@ class _GraphModel:
         dt = self.t_s[k] - self.t_s[k - 1]
         for f in self.feet:
             w = float(self.kf.weight[f][k])
+            if w < self.cut_below:
+                continue
             g.add(gtsam.BetweenFactorPose3(self.F(f, k - 1), self.F(f, k), gtsam.Pose3(),
                                            self._contact_noise(dt, w, self.flat[f])))
         pred = pim.predict(nav_prev, bias_prev)
@@ -336,6 +358,10 @@ class _GraphEstimator(Estimator):
 
     ``rate_hz`` keyframe rate (default 50), ``robust`` kernel of the contact factors (``huber``, ``cauchy``,
     ``none``; default huber), ``robust_k`` its threshold in whitened units (default 1.345 Huber, 2.385 Cauchy),
+    ``factorization`` of iSAM2 (``QR`` default, ``CHOLESKY`` faster but it meets numerically indeterminate
+    systems: then the window restarts with QR for a while), ``marginalize_every_s`` (default 0.5: keys leave
+    the window in chunks of that length, see :meth:`_stamp`), ``relinearize_threshold`` / ``relinearize_skip``
+    (iSAM2, 0.01 / 1), ``integration_sigma`` (preintegration, 1e-4),
     ``noise`` a :class:`NoiseParams` (default from the robot config, as the EKF), ``use_mocap_init``,
     ``sigma_bg0_rad_s`` / ``sigma_ba0_m_s2`` the bias prior std (as the EKF), ``covariance`` (default True:
     per-keyframe marginals for ``cov_diag``; False leaves it zero, faster)."""
@@ -344,13 +370,17 @@ class _GraphEstimator(Estimator):
                  robust_k: float | None = None, noise: NoiseParams | None = None, use_mocap_init: bool = True,
                  sigma_bg0_rad_s: float = 0.005, sigma_ba0_m_s2: float = 0.05, covariance: bool = True,
                  relinearize_threshold: float = 0.01, factorization: str = "QR",
-                 integration_sigma: float = 1e-4, relinearize_skip: int = 1, **options):
+                 integration_sigma: float = 1e-4, relinearize_skip: int = 1, marginalize_every_s: float = 0.5,
+                 **options):
         super().__init__(robot, weighting, **options)
         self.noise = noise or NoiseParams.from_robot(robot)
         self.use_mocap_init = use_mocap_init
         self.covariance = bool(covariance)
         self.relinearize_threshold = float(relinearize_threshold)
         self.relinearize_skip = int(relinearize_skip)
+        self.marginalize_every_s = float(marginalize_every_s)
+        if not (self.marginalize_every_s >= 0 and math.isfinite(self.marginalize_every_s)):
+            raise ConfigError(f"graph: marginalize_every_s must be >= 0, got {marginalize_every_s}")
         if factorization not in ("QR", "CHOLESKY"):
             raise ConfigError(f"graph: factorization must be QR or CHOLESKY, got {factorization!r}")
         self.factorization = factorization
@@ -373,11 +403,12 @@ class _GraphEstimator(Estimator):
         restarts = 0
         back_to_default = None  # keyframe at which to return to the default factorisation after a fallback
         self._factorization_now = self.factorization
+        self._update_s = []  # wall time of every smoother update (for the benchmark)
         wall = time.perf_counter()
         for k in range(K):
             if k > 0:
                 g, vals = m.step_factors(k, nav, bias)
-            stamps = {key: float(m.t_s[k]) for key in m.keys_of(k)}
+            stamps = {key: self._stamp(m.t_s[k]) for key in m.keys_of(k)}
             if back_to_default is not None and k >= back_to_default:
                 # the window no longer holds the keyframes that failed: return to the default (faster)
                 # factorisation, restarting from the previous keyframe's estimate and marginals
@@ -394,7 +425,9 @@ class _GraphEstimator(Estimator):
                     back_to_default = k + int(math.ceil(1.5 * lag_s * m.rate_hz))
             else:
                 try:
+                    tu = time.perf_counter()
                     smoother.update(g, vals, stamps)
+                    self._update_s.append(time.perf_counter() - tu)
                 except RuntimeError as e:
                     # Cholesky meets an (almost) indeterminate system, typically in the first keyframes while
                     # the accelerometer bias is barely observable next to the tight bias random walk: restart
@@ -434,6 +467,14 @@ class _GraphEstimator(Estimator):
 
     max_restarts = 20
     covariance_every = 1
+
+    def _stamp(self, t_s: float) -> float:
+        """The smoother timestamp of a keyframe's keys: its time floored to ``marginalize_every_s``. Keys then
+        leave the window in chunks: each marginalisation re-eliminates the whole window in iSAM2 (the leaving
+        keys must become leaves), so doing it once per chunk instead of at every keyframe keeps the update cost
+        flat. The window spans between ``lag_s`` and ``lag_s + marginalize_every_s``."""
+        c = self.marginalize_every_s
+        return float(math.floor(t_s / c + 1e-9) * c) if c > 0 else float(t_s)
 
     def _new_smoother(self, lag_s: float):
         prm = gtsam.ISAM2Params()
@@ -480,7 +521,7 @@ class _GraphEstimator(Estimator):
             pv.insert(key, pose)
         pg.push_back(g)
         pv.insert(vals)
-        st = {key: float(m.t_s[j]) for key in keys}
+        st = {key: self._stamp(m.t_s[j]) for key in keys}
         st.update(stamps)
         smoother = self._new_smoother(lag_s)
         try:

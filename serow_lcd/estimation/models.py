@@ -63,11 +63,11 @@ class NoiseParams:
     kin_floor_position_m: float = 0.0005
     kin_floor_orientation_rad: float = 0.001
     contact_position_rw_m_sqrt_s: float = 0.004
-    contact_orientation_rw_rad_sqrt_s: float = 0.01
+    contact_orientation_rw_rad_sqrt_s: float = 0.003
     p_min: float = 1e-3
 
     @classmethod
-    def from_robot(cls, robot, imu_noise_inflation: float = 3.0, **overrides) -> "NoiseParams":
+    def from_robot(cls, robot, imu_noise_inflation: float = 3.0, **overrides) -> NoiseParams:
         cfg = dict(getattr(robot.config, "noise", {}) or {})
         kw = {}
         for name in ("gyro_noise_rad_s_sqrt_hz", "accel_noise_m_s2_sqrt_hz"):

@@ -14,8 +14,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..log import (LABEL_NO_CONTACT, LABEL_SLIP, LABEL_STABLE, BaseStateStream, ImuStream, JointStream,
-                   LabelStream, Log, PoseStream, WrenchStream)
+from ..log import (
+    LABEL_NO_CONTACT,
+    LABEL_SLIP,
+    LABEL_STABLE,
+    BaseStateStream,
+    ImuStream,
+    JointStream,
+    LabelStream,
+    Log,
+    PoseStream,
+    WrenchStream,
+)
 from . import so3
 
 SCENARIOS = ("sway", "step", "slip")

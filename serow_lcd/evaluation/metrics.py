@@ -139,7 +139,7 @@ def evaluate(estimate, reference, realtime_factor: float = float("nan"), max_dt_
     k = max(1, int(round(delta_s / dt_med))) if np.isfinite(dt_med) and dt_med > 0 else 1
     if len(t) > k:
         Ri, Rj, pi_r, pj_r = R_r[:-k], R_r[k:], p_r[:-k], p_r[k:]
-        Ei, Ej, pi_e, pj_e = R_e[:-k], R_e[k:], p_e[:-k], p_e[k:]
+        Ei, pi_e, pj_e = R_e[:-k], p_e[:-k], p_e[k:]
         # relative motions in the frame of pose i
         dR_r = np.swapaxes(Ri, 1, 2) @ Rj
         dp_r = np.einsum("nji,nj->ni", Ri, pj_r - pi_r)
@@ -160,7 +160,7 @@ def evaluate(estimate, reference, realtime_factor: float = float("nan"), max_dt_
         orientation_rmse_deg={"roll": _rmse(d_deg[:, 0]), "pitch": _rmse(d_deg[:, 1]), "yaw": _rmse(d_deg[:, 2])},
         ate_m={"initial": _rmse(np.linalg.norm(e, axis=1)), "se3": _rmse(np.linalg.norm(e_u, axis=1))},
         rpe_1s_m=rpe, distance_m=distance, drift_pct=drift, realtime_factor=float(realtime_factor),
-        n_poses=int(len(ie)), duration_s=float((t[-1] - t[0]) * 1e-9), reference=reference_name,
+        n_poses=len(ie), duration_s=float((t[-1] - t[0]) * 1e-9), reference=reference_name,
     )
 
 

@@ -387,18 +387,14 @@ def _maybe_footstep_patch(walker: Walker, world: World, fmap: FrictionMap, fp, r
     """At lift-off, with probability ``fp.probability``, lay a low-friction patch where the swing foot will land
     (the plan's landing pose moved into the simulator's world through the support foot)."""
     if rng.random() >= fp.probability:
-        mu = None
-    else:
-        mu = float(rng.uniform(*fp.mu))
+        return
+    mu = float(rng.uniform(*fp.mu))
     tr, t = walker.traj, walker.t
-    side = str(tr.support_side(t))
-    support = "left" if side == "left" else "right"
+    support = "left" if str(tr.support_side(t)) == "left" else "right"
     swing = "right" if support == "left" else "left"
     t_land = tr.get_part_t_end(t)
     T_land = tr.get_T_world_right(t_land) if swing == "right" else tr.get_T_world_left(t_land)
     T_sup = tr.get_T_world_left(t) if support == "left" else tr.get_T_world_right(t)
-    if mu is None:
-        return
     # plan frame -> simulator frame via the measured support sole (yaw and xy only: the floor is flat)
     yaw_off = _yaw_of(meas["R_sole"][support]) - _yaw_of(T_sup[:3, :3])
     c, s = math.cos(yaw_off), math.sin(yaw_off)

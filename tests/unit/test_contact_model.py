@@ -111,3 +111,10 @@ def test_shipped_talos_model_provenance():
     assert seeds == {("mixed-friction", 1), ("mixed-friction", 3), ("single-friction", 2)}
     assert all(f["robot"] == "talos" and len(f["sha256"]) == 64 for f in files)
     assert m.meta["metrics"]["train"]["uc_recall"] > 0.9
+
+
+def test_shipped_two_robot_model_provenance():
+    m = load_model("lcd-talos-atlas", expect_features=FEATURES)
+    robots = sorted(f["robot"] for f in m.meta["training"]["files"])
+    assert robots == ["atlas", "talos", "talos", "talos"]
+    assert not any("NAO" in f["name"] for f in m.meta["training"]["files"])

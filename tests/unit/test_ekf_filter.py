@@ -8,8 +8,14 @@ from serow_lcd.contact import get_source
 from serow_lcd.contact.base import ContactProbabilities
 from serow_lcd.errors import LogError, SerowError
 from serow_lcd.estimation import so3
-from serow_lcd.estimation.base import (ImuSample, KinematicsSample, get_estimator, initial_state, iter_samples,
-                                       prepare_inputs)
+from serow_lcd.estimation.base import (
+    ImuSample,
+    KinematicsSample,
+    get_estimator,
+    initial_state,
+    iter_samples,
+    prepare_inputs,
+)
 from serow_lcd.estimation.ekf import ContactEKF
 from serow_lcd.estimation.models import contact_scale
 from serow_lcd.estimation.synthetic import synthetic_log
@@ -185,3 +191,14 @@ def test_second_robot_icub():
     blind = ContactEKF(icub).run(prepare_inputs(log, icub, None))
     assert _ate(traj, log) < 0.003 and _ate(blind, log) > 3 * _ate(traj, log)
     assert traj.info["reanchors"] == 1
+
+
+def test_kinematic_update_rate_option(robot, logs):
+    log = logs["step"]
+    inputs = prepare_inputs(log, robot, _truth(robot, log))
+    traj = ContactEKF(robot, kin_update_hz=100.0).run(inputs)
+    n = traj.info["kin_updates"]
+    assert abs(n - 100 * log.duration_s) <= 2 and traj.info["kin_skipped"] > 3 * n
+    assert _ate(traj, log) < 0.004
+    with pytest.raises(SerowError, match="kin_update_hz must be positive"):
+        ContactEKF(robot, kin_update_hz=0.0)

@@ -5,7 +5,11 @@ import pytest
 from serow_lcd.estimation import so3
 from serow_lcd.estimation.base import InitialState
 from serow_lcd.estimation.ekf import NB, ContactEKF, base_error_jacobian, base_outputs
-from serow_lcd.estimation.models import LegKinematics, foot_from_kinematics, predict_foot_in_imu
+from serow_lcd.estimation.models import (
+    LegKinematics,
+    foot_from_kinematics,
+    predict_foot_in_imu,
+)
 from serow_lcd.robot import Robot
 
 EPS = 1e-6
@@ -155,7 +159,7 @@ def test_anchor_jacobian_by_finite_differences(robot):
 def test_base_output_jacobian_by_finite_differences(robot):
     """The base-state error [theta_b, p_wb, v_wb, b_g, b_a] from the IMU-state error: T by finite differences,
     and cov_diag = diag(T P T^T)."""
-    ekf, q = _ekf(robot, 6)
+    ekf, _ = _ekf(robot, 6)
     ekf._omega = np.array([0.3, -0.2, 0.5])
     ekf._p_ib_dot = np.array([0.01, 0.02, -0.01])
     x0 = ekf.nominal()

@@ -129,3 +129,36 @@ def test_bad_options(robot):
         BatchGraph(robot, weighting="soft")
     with pytest.raises(ConfigError):
         BatchGraph(robot, robust="huber", robust_k=-1.0)
+
+
+def test_interval_weights_and_swing_cut(robot, slip):
+    from serow_lcd.estimation.base import initial_state
+    from serow_lcd.estimation.graph import select_keyframes
+
+    moving = robot.feet[-1]
+    inp = prepare_inputs(slip, robot, None)
+    p = np.ones(len(inp.t_kin_ns))
+    p[12] = 0.0           # one sample at p = 0 inside the interval (10, 20]
+    p[41:51] = 0.0        # a whole interval (40, 50] at p = 0
+    inp.p_stable[moving] = p
+    t0 = int(inp.t_kin_ns[0])
+    kf = select_keyframes(inp, t0, 50.0, "prob", 1e-3)
+    assert list(kf.kin_idx[:6]) == [0, 10, 20, 30, 40, 50]
+    w = kf.weight[moving]
+    # the interval's random walk sums the per-sample ones: harmonic mean of the weights
+    assert w[2] == pytest.approx(10.0 / (9.0 + 1000.0))
+    assert w[1] == 1.0 and w[5] == pytest.approx(1e-3)
+    assert np.all(kf.weight[robot.feet[0]] == 1.0)
+    kb = select_keyframes(inp, t0, 50.0, "binary", 1e-3)
+    assert kb.weight[moving][2] == pytest.approx(10.0 / (9.0 + 1000.0))
+    # an interval entirely at the weight floor (foot lifted or sliding) gets no contact factor at all
+    est = BatchGraph(robot, covariance=False)
+    m = est.model
+    m.prepare(inp, initial_state(inp, robot))
+    _, _, nav, bias = m.initial_factors()
+    n_contact = []
+    for k in (2, 5):
+        g, _ = m.step_factors(k, nav, bias)
+        n_contact.append(sum(type(g.at(i)).__name__ == "BetweenFactorPose3" for i in range(g.size())))
+    # kinematic factors (one per foot) plus contact factors (one per foot unless cut)
+    assert n_contact == [4, 3]

@@ -84,7 +84,7 @@ def test_metrics_match_evo():
 
 
 def test_known_answers():
-    ref, rng = _ref(seed=1)
+    ref, _ = _ref(seed=1)
     # identical trajectory seen from another frame: every error is zero after the initial alignment
     Ro, to = so3.exp([0.3, 0.2, -1.0]), np.array([5.0, 1.0, -1.0])
     R = Ro[None] @ so3.quats_to_Rs(ref.quat_wb)
