@@ -93,8 +93,8 @@ def main(argv=None) -> int:
     ap.add_argument("--contact", default="lcd", help="contact source (default lcd)")
     ap.add_argument("--model", default=None)
     ap.add_argument("--profile", type=int, default=15, help="cProfile entries to print (0: none)")
-    ap.add_argument("--kin-rates", type=lambda x: [float(v) for v in x.split(",")], default=[0.0, 250.0, 100.0],
-                    help="kinematic update rates to time, Hz, 0 = every joint sample (default 0,250,100)")
+    ap.add_argument("--kin-rates", type=lambda x: [float(v) for v in x.split(",")], default=[100.0, 250.0, 0.0],
+                    help="kinematic update rates to time, Hz, 0 = every joint sample (default 100,250,0)")
     args = ap.parse_args(argv)
     try:
         import torch
@@ -112,7 +112,7 @@ def main(argv=None) -> int:
     print(f"load average at start: {os.getloadavg()[0]:.2f} (2 cores, shared)")
     rows = []
     for hz in args.kin_rates:
-        opts = {} if hz == 0 else {"kin_update_hz": hz}
+        opts = {"kin_update_hz": None} if hz == 0 else {"kin_update_hz": hz}
         rate = "every joint sample" if hz == 0 else f"kinematics at {hz:g} Hz"
         wall, cpu, n, _ = streaming(log, robot, args.contact, args.model, **opts)
         rows.append((f"streaming, {rate} (contact step, ekf.step, estimate)", wall / n * 1e6, cpu / n * 1e6,

@@ -36,7 +36,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
 CONFIGS = {
     "ekf": ("ekf", "prob", {}),
@@ -71,6 +71,36 @@ def _logs(args):
     return out
 
 
+def summarize(rows) -> str:
+    """Markdown: per contact source, every configuration's position RMSE norm (mm) per log and the mean over
+    logs, and the mean real-time factor."""
+    out = []
+    for contact in sorted({r["contact"] for r in rows}):
+        rs = [r for r in rows if r["contact"] == contact]
+        logs = sorted({Path(r["log"]).stem for r in rs})
+        configs = [c for c in CONFIGS if any(r["config"] == c for r in rs)]
+        out.append(f"\ncontact `{contact}`: position RMSE |p| in mm (drift % in parentheses)\n")
+        out.append("| config | " + " | ".join(logs) + " | mean | RTF (CPU) |")
+        out.append("|---" * (len(logs) + 3) + "|")
+        for c in configs:
+            cells, vals, rtfs = [], [], []
+            for lg in logs:
+                r = next((r for r in rs if r["config"] == c and Path(r["log"]).stem == lg), None)
+                if r is None:
+                    cells.append("")
+                elif "error" in r:
+                    cells.append("failed")
+                else:
+                    vals.append(r["position_rmse_norm_m"] * 1e3)
+                    rtfs.append(r["duration_s"] / r["cpu_s"])
+                    cells.append(f"{vals[-1]:.1f} ({r['metrics']['drift_pct']:.2f})")
+            mean = f"{np.mean(vals):.1f}" if vals and len(vals) == len(logs) else (f"{np.mean(vals):.1f}*" if vals else "")
+            rtf = f"{np.mean(rtfs):.1f}x" if rtfs else ""
+            out.append(f"| {c} | " + " | ".join(cells) + f" | {mean} | {rtf} |")
+    out.append("\n(* mean over the logs where it ran)")
+    return "\n".join(out)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--logs", nargs="*", default=None)
@@ -83,7 +113,13 @@ def main(argv=None) -> int:
     ap.add_argument("--covariance", action="store_true",
                     help="graph back ends also compute per-keyframe marginals (slower; off by default here)")
     ap.add_argument("--json", default=None, help="write every row as JSON to this file")
+    ap.add_argument("--summarize", nargs="*", default=None,
+                    help="only print the Markdown summary of JSON files written by earlier runs")
     args = ap.parse_args(argv)
+    if args.summarize:
+        rows = [r for f in args.summarize for r in json.loads(Path(f).read_text())]
+        print(summarize(rows))
+        return 0
 
     from serow_lcd.contact import get_source
     from serow_lcd.estimation.api import get_robot
@@ -118,7 +154,7 @@ def main(argv=None) -> int:
                 w0, c0 = time.perf_counter(), time.process_time()
                 try:
                     traj = est.run(run_inputs)
-                except Exception as e:  # a failure is a figure too: print it and go on
+                except Exception as e:  # noqa: BLE001 - a failure is a figure too: print it and go on
                     print(f"{path.stem:<28} {contact:<8} {cname:<16} FAILED: {type(e).__name__}: {e}", flush=True)
                     rows.append(dict(log=str(path), contact=contact, config=cname, error=str(e)))
                     continue
@@ -133,6 +169,7 @@ def main(argv=None) -> int:
                 rows.append(dict(log=str(path), contact=contact, config=cname, estimator=est_name,
                                  weighting=weighting, options=opts, duration_s=dur, wall_s=wall, cpu_s=cpu,
                                  position_rmse_norm_m=pn, metrics=m, info=info))
+    print(summarize(rows))
     if args.json:
         from serow_lcd.results import atomic_write_text
 

@@ -41,7 +41,7 @@ def _simulate(path: Path, scenario: str, duration: float, seed: int) -> None:
 
 
 def _eval_log(job):
-    path, estimator, settings = job
+    path, estimator, settings, opts = job
     import torch
 
     torch.set_num_threads(1)
@@ -51,7 +51,8 @@ def _eval_log(job):
     log = read_log(path)
     rows = []
     for contact, weighting, p_scale in settings:
-        res = run(log, estimator=estimator, contact=contact, weighting=weighting, p_scale=p_scale)
+        res = run(log, estimator=estimator, contact=contact, weighting=weighting, p_scale=p_scale,
+                  estimator_options=opts or None)
         m = res.metrics
         pos = m["position_rmse_m"]
         pos_norm = float(np.sqrt(sum(v ** 2 for v in pos.values())))
@@ -89,6 +90,10 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=60.0)
     ap.add_argument("--estimator", default="ekf")
     ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--kin-update-hz", type=float, default=None,
+                    help="ekf: kinematic update rate in Hz (default: the EKF's, 100; 0: every joint sample)")
+    ap.add_argument("--settings", default=None,
+                    help="subset, e.g. lcd/prob,lcd/binary (default: all, with the p x0.03 rows)")
     args = ap.parse_args(argv)
     seeds = [int(s) for s in args.seeds.split(",")]
     paths = []
@@ -97,14 +102,19 @@ def main(argv=None) -> int:
             p = Path(args.dir) / f"{sc}_{args.duration:g}s_seed{seed}.bag"
             _simulate(p, sc, args.duration, seed)
             paths.append(p)
-    jobs = [(str(p), args.estimator, SETTINGS) for p in paths]
+    settings = SETTINGS
+    if args.settings:
+        want = set(args.settings.split(","))
+        settings = [x for x in SETTINGS if f"{x[0]}/{x[1]}" in want and x[2] == 1.0]
+    opts = {} if args.kin_update_hz is None else {"kin_update_hz": args.kin_update_hz or None}
+    jobs = [(str(p), args.estimator, settings, opts) for p in paths]
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as ex:
             results = list(ex.map(_eval_log, jobs))
     else:
         results = [_eval_log(j) for j in jobs]
     print(f"# {args.estimator} on {len(paths)} simulated walks of {args.duration:g} s "
-          f"(scenarios {args.scenarios}, seeds {args.seeds})\n")
+          f"(scenarios {args.scenarios}, seeds {args.seeds}; options {opts or 'default'})\n")
     for rows in results:
         print(f"## {rows[0]['log']} (distance {rows[0]['distance_m']:.2f} m)\n")
         print(HEAD)
@@ -117,7 +127,7 @@ def main(argv=None) -> int:
         print(f"## mean over {sc} seeds {args.seeds}\n")
         print(HEAD)
         print(SEP)
-        for k in range(len(SETTINGS)):
+        for k in range(len(settings)):
             rs = [rows[k] for rows in sel]
             mean = {key: float(np.mean([r[key] for r in rs])) for key in rs[0] if isinstance(rs[0][key], float)}
             print(_row(_label(rs[0]), mean))

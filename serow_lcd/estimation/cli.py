@@ -19,7 +19,7 @@ def register(sub) -> None:
     p.add_argument("--robot", default="talos", help="robot name or config file (default: talos)")
     p.add_argument("--out", default=None, help="output directory (trajectory.tum/.bag, covariance.csv, metrics.json)")
     p.add_argument("--kin-update-hz", type=float, default=None,
-                   help="ekf: run the kinematic update at most at this rate (default: every joint sample)")
+                   help="ekf: run the kinematic update at most at this rate in Hz (default 100; 0: every joint sample)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_run)
 
@@ -27,7 +27,9 @@ def register(sub) -> None:
 def _run(args) -> int:
     from .api import run
 
-    opts = {"kin_update_hz": args.kin_update_hz} if args.kin_update_hz is not None else None
+    opts = None
+    if args.kin_update_hz is not None:
+        opts = {"kin_update_hz": args.kin_update_hz if args.kin_update_hz > 0 else None}
     res = run(args.log, estimator=args.estimator, contact=args.contact, weighting=args.weighting, out=args.out,
               robot=args.robot, model=args.model, estimator_options=opts)
     print(res.to_json() if args.json else res.summary())

@@ -75,14 +75,17 @@ class ContactEKF(Estimator):
     Options (keyword arguments): ``noise`` (a :class:`NoiseParams`, default from the robot config),
     ``use_mocap_init`` (default True), ``sigma_bg0_rad_s`` / ``sigma_ba0_m_s2`` initial bias std,
     ``max_substep_s`` the longest single prediction step (longer gaps are split), ``check_spd`` (default True),
-    ``kin_update_hz``: run the kinematic update at most at this rate (default None: every joint sample).
+    ``kin_update_hz``: run the kinematic update at most at this rate (default 100 Hz; None: every joint
+    sample). On the 60 s simulated walks 100 Hz is both faster and slightly more accurate than every 500 Hz
+    joint sample: the kinematic errors are correlated in time, and treating 500 independent measurements a
+    second as such makes the filter over-confident (bench/eval_estimators.py, docs/estimation.md).
     """
 
     name = "ekf"
 
     def __init__(self, robot, weighting: str = "prob", noise: NoiseParams | None = None, use_mocap_init: bool = True,
                  sigma_bg0_rad_s: float = 0.005, sigma_ba0_m_s2: float = 0.05, max_substep_s: float = 0.005,
-                 check_spd: bool = True, kin_update_hz: float | None = None, **options):
+                 check_spd: bool = True, kin_update_hz: float | None = 100.0, **options):
         if kin_update_hz is not None and not kin_update_hz > 0:
             raise ConfigError(f"ekf: kin_update_hz must be positive, got {kin_update_hz}")
         super().__init__(robot, weighting, **options)

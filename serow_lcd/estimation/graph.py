@@ -54,8 +54,15 @@ import numpy as np
 
 from ..errors import ConfigError
 from . import so3
-from .base import (EstimationError, Estimator, EstimatorInputs, InitialState, Trajectory, initial_state,
-                   register_estimator)
+from .base import (
+    EstimationError,
+    Estimator,
+    EstimatorInputs,
+    InitialState,
+    Trajectory,
+    initial_state,
+    register_estimator,
+)
 from .ekf import NB, base_outputs
 from .models import LegKinematics, NoiseParams, contact_scale
 
@@ -422,7 +429,7 @@ class _GraphEstimator(Estimator):
                     self._factorization_now = "QR"
                     smoother = self._restart(smoother, lag_s, k - 1, poses[-1], vels[-1], biases[-1], g, vals,
                                              stamps)
-                    back_to_default = k + int(math.ceil(1.5 * lag_s * m.rate_hz))
+                    back_to_default = k + math.ceil(1.5 * lag_s * m.rate_hz)
             else:
                 try:
                     tu = time.perf_counter()
@@ -440,7 +447,7 @@ class _GraphEstimator(Estimator):
                     smoother = self._restart(smoother, lag_s, k - 1, poses[-1], vels[-1], biases[-1], g, vals,
                                              stamps)
                     if self.factorization != "QR":
-                        back_to_default = k + int(math.ceil(1.5 * lag_s * m.rate_hz))
+                        back_to_default = k + math.ceil(1.5 * lag_s * m.rate_hz)
             if collect:
                 full.push_back(g)
             x = smoother.calculateEstimatePose3(X(k))
@@ -534,7 +541,7 @@ class _GraphEstimator(Estimator):
     def _info(self, inputs, init, **extra) -> dict:
         m = self.model
         return dict(init=init.source, weighting=self.weighting, contact_source=inputs.contact_source,
-                    keyframes=int(len(m.kf.t_ns)), keyframe_rate_hz=m.rate_hz, robust=m.robust,
+                    keyframes=len(m.kf.t_ns), keyframe_rate_hz=m.rate_hz, robust=m.robust,
                     robust_k=m.robust_k, smoother_restarts=int(getattr(self, "_restarts", 0)), **extra)
 
 
@@ -571,8 +578,9 @@ class BatchGraph(_GraphEstimator):
     name = "graph"
 
     def __init__(self, robot, weighting: str = "prob", max_iterations: int = 30, seed_lag_s: float = 2.0,
-                 lag_s: float | None = None, **options):
+                 lag_s: float | None = None, lm_relative_tol: float = 1e-6, **options):
         super().__init__(robot, weighting, **options)
+        self.lm_relative_tol = float(lm_relative_tol)
         self.max_iterations = int(max_iterations)
         self.seed_lag_s = float(seed_lag_s if lag_s is None else lag_s)
 
@@ -590,7 +598,7 @@ class BatchGraph(_GraphEstimator):
         t = time.perf_counter()
         prm = gtsam.LevenbergMarquardtParams()
         prm.setMaxIterations(self.max_iterations)
-        prm.setRelativeErrorTol(1e-6)
+        prm.setRelativeErrorTol(self.lm_relative_tol)
         prm.setAbsoluteErrorTol(1e-9)
         err0 = full.error(seed)
         try:
@@ -613,7 +621,19 @@ class BatchGraph(_GraphEstimator):
         wall_cov = 0.0
         if self.covariance:
             t = time.perf_counter()
-            marg = gtsam.Marginals(full, result)
+            try:
+                marg = gtsam.Marginals(full, result)  # Cholesky
+            except RuntimeError:
+                # numerically indeterminate for Cholesky: the same marginals from a QR-factored Bayes tree
+                prm_q = gtsam.ISAM2Params()
+                prm_q.setFactorization("QR")
+                prm_q.enableRelinearization = False
+                marg = gtsam.ISAM2(prm_q)
+                try:
+                    marg.update(full, result)
+                except RuntimeError as e:
+                    raise EstimationError(f"graph: the marginal covariances failed ({gtsam_error_text(e)}); "
+                                          f"run with covariance=False") from None
             covs = [_p15(poses[k].rotation().matrix(), marg.marginalCovariance(X(k)),
                          marg.marginalCovariance(V(k)), marg.marginalCovariance(B(k))) for k in range(K)]
             wall_cov = time.perf_counter() - t

@@ -34,7 +34,15 @@ import numpy as np
 
 from ..errors import ConfigError
 from . import so3
-from .base import EstimationError, Estimator, EstimatorInputs, InitialState, Trajectory, initial_state, register_estimator
+from .base import (
+    EstimationError,
+    Estimator,
+    EstimatorInputs,
+    InitialState,
+    Trajectory,
+    initial_state,
+    register_estimator,
+)
 from .ekf import NB, base_outputs
 from .graph import _ImuSegments, gtsam_error_text, select_keyframes
 from .models import LegKinematics, NoiseParams

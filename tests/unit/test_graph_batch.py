@@ -7,7 +7,11 @@ import pytest
 from serow_lcd.errors import ConfigError
 from serow_lcd.estimation import so3
 from serow_lcd.estimation.base import get_estimator, prepare_inputs
-from serow_lcd.estimation.graph import BatchGraph, FixedLagGraph, kinematic_covariance_gtsam
+from serow_lcd.estimation.graph import (
+    BatchGraph,
+    FixedLagGraph,
+    kinematic_covariance_gtsam,
+)
 from serow_lcd.estimation.synthetic import synthetic_log
 from serow_lcd.robot import Robot
 
