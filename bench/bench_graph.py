@@ -2,6 +2,8 @@
 
     python bench/bench_graph.py [--logs PATH ...] [--scenarios mixed-friction ice] [--seeds 1 2]
                                 [--seconds 60] [--contacts lcd truth] [--configs NAME ...] [--json OUT]
+    python bench/bench_graph.py --summarize OUT.json ...   # the Markdown summary of saved runs
+    python bench/bench_graph.py --synthetic-slip           # robust kernel vs an unreported 6 cm slip
 
 Without ``--logs`` it uses (or, when missing, simulates with ``serow_lcd.sim.api.simulate``) the 60 s walks
 the EKF benchmark uses, ``/work/tmp/logs/ekf/<scenario>_<seconds>s_seed<seed>.bag`` (override the directory
@@ -101,6 +103,28 @@ def summarize(rows) -> str:
     return "\n".join(out)
 
 
+def synthetic_slip() -> str:
+    """The robust kernel against a slip no contact source reports: a 3 s synthetic ``slip`` log (seed 0), the
+    last foot sliding 6 cm while loaded, every P(stable) = 1; batch graph position error per kernel."""
+    from serow_lcd.estimation.api import get_robot
+    from serow_lcd.estimation.base import prepare_inputs
+    from serow_lcd.estimation.graph import BatchGraph
+    from serow_lcd.estimation.synthetic import synthetic_log
+
+    robot = get_robot("talos")
+    log = synthetic_log(robot, "slip", duration_s=3.0, seed=0)
+    inp = prepare_inputs(log, robot, None)
+    gt = log.ground_truth
+    out = ["| kernel | threshold (whitened) | x RMSE mm | final x error mm |", "|---|---|---|---|"]
+    for kernel, k in (("none", None), ("huber", None), ("cauchy", None), ("cauchy", 1.0)):
+        tr = BatchGraph(robot, robust=kernel, robust_k=k, covariance=False).run(inp)
+        i = np.searchsorted(gt.t_ns, tr.t_ns)
+        e = tr.p_wb - gt.p_wb[i]
+        out.append(f"| {kernel} | {tr.info['robust_k']:.3f} | {np.sqrt((e[:, 0] ** 2).mean()) * 1e3:.1f} | "
+                   f"{abs(e[-1, 0]) * 1e3:.1f} |")
+    return "\n".join(out)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--logs", nargs="*", default=None)
@@ -115,7 +139,12 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None, help="write every row as JSON to this file")
     ap.add_argument("--summarize", nargs="*", default=None,
                     help="only print the Markdown summary of JSON files written by earlier runs")
+    ap.add_argument("--synthetic-slip", action="store_true",
+                    help="only the robust-kernel experiment on a synthetic unreported slip")
     args = ap.parse_args(argv)
+    if args.synthetic_slip:
+        print(synthetic_slip())
+        return 0
     if args.summarize:
         rows = [r for f in args.summarize for r in json.loads(Path(f).read_text())]
         print(summarize(rows))

@@ -71,6 +71,7 @@ class RunResult(Result):
                          f"(real-time factor {self.realtime_factor:.1f}x)")
         else:
             p, o = m["position_rmse_m"], m["orientation_rmse_deg"]
+            lines[0] += f" | against {m.get('reference', 'mocap')}"
             rows = [
                 ("position RMSE x / y / z [m]", f"{p['x']:.4f} / {p['y']:.4f} / {p['z']:.4f}"),
                 ("orientation RMSE roll / pitch / yaw [deg]", f"{o['roll']:.3f} / {o['pitch']:.3f} / {o['yaw']:.3f}"),
@@ -78,7 +79,7 @@ class RunResult(Result):
                 ("RPE over 1 s [m]", f"{m['rpe_1s_m']:.4f}"),
                 ("distance walked [m]", f"{m['distance_m']:.3f}"),
                 ("drift [% of distance]", f"{m['drift_pct']:.3f}"),
-                (f"real-time factor (vs {m.get('reference', 'mocap')})", f"{self.realtime_factor:.1f}x"),
+                ("real-time factor", f"{self.realtime_factor:.1f}x"),
             ]
             w = max(len(a) for a, _ in rows)
             lines += [f"  {a:<{w}}  {b}" for a, b in rows]

@@ -1,6 +1,7 @@
 """``serow-lcd run``: one estimator over one log (thin wrapper over :func:`serow_lcd.estimation.api.run`)."""
 from __future__ import annotations
 
+from ..errors import ConfigError
 from .base import ESTIMATOR_MODULES
 from .models import WEIGHTINGS
 
@@ -20,8 +21,21 @@ def register(sub) -> None:
     p.add_argument("--out", default=None, help="output directory (trajectory.tum/.bag, covariance.csv, metrics.json)")
     p.add_argument("--kin-update-hz", type=float, default=None,
                    help="ekf: run the kinematic update at most at this rate in Hz (default 100; 0: every joint sample)")
+    p.add_argument("--keyframe-rate", type=float, default=None, metavar="HZ",
+                   help="graph, graph-fixed-lag: keyframe rate in Hz (default 50)")
+    p.add_argument("--lag", type=float, default=None, metavar="SECONDS",
+                   help="graph-fixed-lag: smoother lag in seconds (default 2)")
+    p.add_argument("--robust", default=None, choices=["huber", "cauchy", "none"],
+                   help="graph, graph-fixed-lag: robust kernel of the contact factors (default huber)")
+    p.add_argument("--robust-k", type=float, default=None, help="graph, graph-fixed-lag: robust kernel width")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_run)
+
+
+# CLI flag -> (estimator option, back ends that take it)
+_GRAPHS = ("graph", "graph-fixed-lag")
+_BACKEND_FLAGS = {"keyframe_rate": ("rate_hz", _GRAPHS), "lag": ("lag_s", ("graph-fixed-lag",)),
+                  "robust": ("robust", _GRAPHS), "robust_k": ("robust_k", _GRAPHS)}
 
 
 def _run(args) -> int:
@@ -29,7 +43,21 @@ def _run(args) -> int:
 
     opts = None
     if args.kin_update_hz is not None:
+        if args.kin_update_hz < 0:
+            raise ConfigError(f"--kin-update-hz must be >= 0 (0: every joint sample), got {args.kin_update_hz:g}")
         opts = {"kin_update_hz": args.kin_update_hz if args.kin_update_hz > 0 else None}
+        if args.estimator != "ekf":
+            raise ConfigError(f"--kin-update-hz applies to --estimator ekf, not {args.estimator}")
+    for flag, (option, backends) in _BACKEND_FLAGS.items():
+        value = getattr(args, flag)
+        if value is None:
+            continue
+        if args.estimator not in backends:
+            raise ConfigError(f"--{flag.replace('_', '-')} applies to --estimator {' or '.join(backends)}, "
+                              f"not {args.estimator}")
+        if isinstance(value, float) and not value > 0:
+            raise ConfigError(f"--{flag.replace('_', '-')} must be positive, got {value:g}")
+        opts = dict(opts or {}, **{option: value})
     res = run(args.log, estimator=args.estimator, contact=args.contact, weighting=args.weighting, out=args.out,
               robot=args.robot, model=args.model, estimator_options=opts)
     print(res.to_json() if args.json else res.summary())

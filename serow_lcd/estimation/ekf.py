@@ -52,6 +52,7 @@ from .models import GRAVITY_W, LegKinematics, NoiseParams, contact_scale
 
 TH, P, V, BG, BA = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
 NB = 15  # base error-state size
+_I3, _I15 = np.eye(3), np.eye(NB)  # copied, never written
 
 
 @dataclass
@@ -238,13 +239,14 @@ class ContactEKF(Estimator):
         a = a_m - self.ba
         phi = w * dt
         R0 = self.R
-        F = np.eye(NB)
+        F = _I15.copy()
         Ra = R0 @ so3.skew(a)
         F[TH, TH] = so3.exp(phi).T
-        F[TH, BG] = -so3.right_jacobian(phi) * dt
-        F[P, TH] = -0.5 * dt * dt * Ra
-        F[P, V] = np.eye(3) * dt
-        F[P, BA] = -0.5 * dt * dt * R0
+        F[TH, BG] = so3.right_jacobian(phi) * -dt
+        hdt2 = -0.5 * dt * dt
+        F[P, TH] = hdt2 * Ra
+        F[P, V] = _I3 * dt
+        F[P, BA] = hdt2 * R0
         F[V, TH] = -dt * Ra
         F[V, BA] = -dt * R0
         return F
@@ -423,7 +425,7 @@ class ContactEKF(Estimator):
         p_ib = -(R_ib @ p_bi)
         R_wb = R_wi @ R_ib
         lever = so3.cross(w, p_ib) + p_ib_dot
-        T = np.eye(NB)
+        T = _I15.copy()
         T[TH, TH] = R_bi
         Sp = R_wi @ so3.skew(p_ib)
         T[P, TH] = -Sp

@@ -458,8 +458,15 @@ class _GraphEstimator(Estimator):
             vels.append(v)
             biases.append(bias)
             if self.covariance and (k % self.covariance_every == 0 or k == K - 1):
-                covs.append(_p15(x.rotation().matrix(), smoother.marginalCovariance(X(k)),
-                                 smoother.marginalCovariance(V(k)), smoother.marginalCovariance(B(k))))
+                try:
+                    covs.append(_p15(x.rotation().matrix(), smoother.marginalCovariance(X(k)),
+                                     smoother.marginalCovariance(V(k)), smoother.marginalCovariance(B(k))))
+                except RuntimeError as e:
+                    if not covs:
+                        raise EstimationError(f"{self.name}: marginal covariance failed at the first keyframe "
+                                              f"({gtsam_error_text(e)}); run with covariance=False") from None
+                    covs.append(covs[-1])  # held from the latest keyframe where it could be computed
+                    self._cov_failures = getattr(self, "_cov_failures", 0) + 1
             else:  # held from the latest keyframe with marginals
                 covs.append(covs[-1] if (self.covariance and covs) else None)
             if collect:
@@ -621,21 +628,24 @@ class BatchGraph(_GraphEstimator):
         wall_cov = 0.0
         if self.covariance:
             t = time.perf_counter()
+            def marginals(marg):
+                return [_p15(poses[k].rotation().matrix(), marg.marginalCovariance(X(k)),
+                             marg.marginalCovariance(V(k)), marg.marginalCovariance(B(k))) for k in range(K)]
+
             try:
-                marg = gtsam.Marginals(full, result)  # Cholesky
+                covs = marginals(gtsam.Marginals(full, result))  # Cholesky
             except RuntimeError:
                 # numerically indeterminate for Cholesky: the same marginals from a QR-factored Bayes tree
                 prm_q = gtsam.ISAM2Params()
                 prm_q.setFactorization("QR")
                 prm_q.enableRelinearization = False
-                marg = gtsam.ISAM2(prm_q)
+                isam = gtsam.ISAM2(prm_q)
                 try:
-                    marg.update(full, result)
+                    isam.update(full, result)
+                    covs = marginals(isam)
                 except RuntimeError as e:
                     raise EstimationError(f"graph: the marginal covariances failed ({gtsam_error_text(e)}); "
                                           f"run with covariance=False") from None
-            covs = [_p15(poses[k].rotation().matrix(), marg.marginalCovariance(X(k)),
-                         marg.marginalCovariance(V(k)), marg.marginalCovariance(B(k))) for k in range(K)]
             wall_cov = time.perf_counter() - t
         info = self._info(inputs, init, seed_lag_s=self.seed_lag_s, lm_iterations=int(opt.iterations()),
                           error_seed=float(err0), error_final=float(err1), seed_wall_s=wall_seed,

@@ -12,6 +12,7 @@ import math
 import numpy as np
 
 _EPS = 1e-8
+_I3 = np.eye(3)  # never written
 
 
 def skew(v) -> np.ndarray:
@@ -72,9 +73,9 @@ def right_jacobian(phi) -> np.ndarray:
     t2 = float(phi @ phi)
     K = skew(phi)
     if t2 < 1e-10:
-        return np.eye(3) - 0.5 * K + K @ K / 6.0
+        return _I3 - 0.5 * K + K @ K / 6.0
     t = math.sqrt(t2)
-    return np.eye(3) - (1.0 - math.cos(t)) / t2 * K + (t - math.sin(t)) / (t2 * t) * (K @ K)
+    return _I3 - (1.0 - math.cos(t)) / t2 * K + (t - math.sin(t)) / (t2 * t) * (K @ K)
 
 
 def right_jacobian_inv(phi) -> np.ndarray:

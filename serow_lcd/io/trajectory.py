@@ -84,7 +84,7 @@ def write_trajectory_bag(path, t_ns, p_wb, quat_wb, v_wb, cov_diag=None, topic: 
             conn = w.add_connection(topic, "nav_msgs/msg/Odometry", typestore=ts)
             for i in range(len(t_ns)):
                 cov = zero36.copy()
-                if cov_diag is not None:
+                if cov_diag is not None and np.shape(cov_diag)[1] >= 6:  # back ends may report none
                     c = cov_diag[i]
                     cov[[0, 7, 14]] = c[3:6]
                     cov[[21, 28, 35]] = c[0:3]

@@ -179,6 +179,7 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
                     f"{k}_sole_f": np.zeros((n_s, 3)), f"{k}_sole_t": np.zeros((n_s, 3)),
                     f"{k}_sole_v": np.zeros((n_s, 3)), f"{k}_sole_w": np.zeros((n_s, 3)),
                     f"{k}_mu": np.zeros(n_s)})
+    imu_n = np.zeros(n_s)  # physics ticks summed into each IMU sample
     mocap_t = np.zeros(n_m, dtype=np.int64)
     mocap_p = np.zeros((n_m, 3))
     mocap_q = np.zeros((n_m, 4))
@@ -242,6 +243,9 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
             if tick % SENSOR_DECIMATION == 0 and i_s < n_s:
                 j = i_s
                 rec["t"][j] = round(t * 1e9)
+                # IMUs: the boxcar mean over the sensor period [t, t + period), as an IMU's anti-aliasing
+                # filter and decimation give; instantaneous samples would alias the 500 Hz control ripple
+                imu_n[j] = 1
                 rec["imu_w"][j] = world.sensor("base_imu_gyro")
                 rec["imu_a"][j] = world.sensor("base_imu_acc")
                 rec["q"][j], rec["v"][j], rec["tau"][j] = qj, vj, tau
@@ -265,6 +269,14 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
                     rec[f"{k}_sole_w"][j], rec[f"{k}_sole_v"][j] = v6[:3], v6[3:]
                     rec[f"{k}_mu"][j] = m.geom_friction[fg.geom_id, 0]
                 i_s += 1
+            elif 0 < i_s and imu_n[i_s - 1] < SENSOR_DECIMATION:
+                j = i_s - 1
+                imu_n[j] += 1
+                rec["imu_w"][j] += world.sensor("base_imu_gyro")
+                rec["imu_a"][j] += world.sensor("base_imu_acc")
+                for k in world.feet:
+                    rec[f"{k}_fimu_w"][j] += world.sensor(f"{k}_foot_imu_gyro")
+                    rec[f"{k}_fimu_a"][j] += world.sensor(f"{k}_foot_imu_acc")
             if tick % MOCAP_DECIMATION == 0 and i_m < n_m:
                 mocap_t[i_m] = round(t * 1e9)
                 mocap_p[i_m] = qpos_pre[:3]
@@ -283,6 +295,9 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
     n_s, n_m = i_s, i_m
     for key in rec:
         rec[key] = rec[key][:n_s]
+    imu_n = imu_n[:n_s, None]
+    for key in ["imu_w", "imu_a"] + [f"{k}_fimu_{c}" for k in feet for c in "wa"]:
+        rec[key] /= imu_n
     mocap_t, mocap_p, mocap_q = mocap_t[:n_m], mocap_p[:n_m], mocap_q[:n_m]
 
     # ----- labels (noise-free)
