@@ -141,10 +141,12 @@ def plot(directory, out=None) -> PlotResult:
 
             extra = [Patch(color="tab:green", alpha=0.3, label="truth: stable"),
                      Patch(color="tab:red", alpha=0.4, label="truth: slip")] if foot in log.labels else []
-            ax.legend(h1 + h2 + extra, l1 + l2 + [e.get_label() for e in extra], fontsize=8, loc="upper right", ncol=3)
+            legend = (h1 + h2 + extra, l1 + l2 + [e.get_label() for e in extra])
             ax.set_title(f"{foot} foot: contact probability over the vertical ankle force")
         axes[-1, 0].set_xlabel("time [s]")
-        fig.tight_layout()
+        # one legend for both feet, below the plots, so that it hides no data
+        fig.legend(*legend, loc="lower center", ncol=min(len(legend[0]), 7), fontsize=9, frameon=False)
+        fig.tight_layout(rect=(0, 0.05, 1, 1))
         figures.append(_save(fig, out / f"contact_{stem}.png", lines))
         plt.close(fig)
 
