@@ -6,7 +6,7 @@ import pytest
 from serow_lcd.errors import LogError
 from serow_lcd.io import read_lcd_csv, write_lcd_csv
 
-SHARED = Path(__file__).resolve().parents[3] / "shared" / "datasets" / "lcd"
+BUNDLED = Path(__file__).resolve().parents[2] / "data" / "lcd"  # copied from the paper's repository, MIT
 
 
 def test_round_trip(tmp_path):
@@ -18,9 +18,8 @@ def test_round_trip(tmp_path):
     assert np.array_equal(X, X2) and np.array_equal(y, y2)
 
 
-@pytest.mark.skipif(not SHARED.is_dir(), reason="the team's LCD datasets are not beside the project")
 def test_reads_the_paper_dataset():
-    X, y = read_lcd_csv(SHARED / "NAO_05ground.csv")
+    X, y = read_lcd_csv(BUNDLED / "NAO_05ground.csv")
     assert X.shape == (7286, 12)
     assert abs(np.mean(y == 0) - 0.69) < 0.01
     assert np.all(X[y == 1, :6] == 0.0)  # no-contact rows carry a zero wrench
