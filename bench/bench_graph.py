@@ -6,7 +6,7 @@
     python bench/bench_graph.py --synthetic-slip           # robust kernel vs an unreported 6 cm slip
 
 Without ``--logs`` it uses (or, when missing, simulates with ``serow_lcd.sim.api.simulate``) the 60 s walks
-the EKF benchmark uses, ``/work/tmp/logs/ekf/<scenario>_<seconds>s_seed<seed>.bag`` (override the directory
+the EKF benchmark uses, ``$SEROW_LCD_BENCH_LOGS/<scenario>_<seconds>s_seed<seed>.bag`` (default: a folder in the system temp dir) (override the directory
 with ``--log-dir``; never inside the repository). For every log and contact source the contact probabilities
 are computed once, then every configuration runs on the same inputs and is scored with
 ``serow_lcd.evaluation.metrics.evaluate`` against the log's mocap (as ``serow-lcd run`` does).
@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import tempfile
 import sys
 import time
 from pathlib import Path
@@ -128,7 +129,7 @@ def synthetic_slip() -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--logs", nargs="*", default=None)
-    ap.add_argument("--log-dir", default="/work/tmp/logs/ekf")
+    ap.add_argument("--log-dir", default=os.environ.get("SEROW_LCD_BENCH_LOGS", os.path.join(tempfile.gettempdir(), "serow-lcd-bench-logs")))
     ap.add_argument("--scenarios", nargs="*", default=["mixed-friction", "ice"])
     ap.add_argument("--seeds", nargs="*", type=int, default=[1, 2])
     ap.add_argument("--seconds", type=float, default=60.0)

@@ -1,7 +1,7 @@
 """Reproducible LCD evaluation: the paper-layout table (paper protocol vs leak-free), the equal-SC-recall
 comparison with the tuned baselines, and the cross-robot matrix (ATLAS, NAO, simulated TALOS).
 
-    python bench/eval_contact.py --data-dir /work/shared/datasets/lcd \\
+    python bench/eval_contact.py --data-dir PATH/TO/lcd-datasets \\
         --talos-test /tmp/talos/talos_mixed_s11.bag /tmp/talos/talos_mixed_s12.bag /tmp/talos/talos_mixed_s13.bag
 
 (the TALOS test walks: ``serow-lcd simulate --scenario mixed-friction --duration 30 --seed 11 --out
@@ -75,7 +75,7 @@ def pooled(res, stems, method) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--data-dir", default=os.environ.get("SEROW_LCD_DATA", "/work/shared/datasets/lcd"),
+    ap.add_argument("--data-dir", default=os.environ.get("SEROW_LCD_DATA", "data/lcd"),
                     help="directory of the LCD CSVs (ATLAS_*, NAO_*)")
     ap.add_argument("--talos-test", nargs="*", default=[], help="held-out simulated TALOS logs (labelled)")
     ap.add_argument("--work", default="/tmp/serow_lcd_eval", help="cache for models trained here (NAO row)")

@@ -1,6 +1,6 @@
 """Accuracy of the EKF per contact source and weighting on 60 s simulated walks (fixed seeds).
 
-    python bench/eval_estimators.py [--dir /work/tmp/logs/ekf] [--seeds 1,2,3] [--scenarios mixed-friction,ice]
+    python bench/eval_estimators.py [--dir $SEROW_LCD_BENCH_LOGS] [--seeds 1,2,3] [--scenarios mixed-friction,ice]
                                     [--duration 60] [--estimator ekf] [--jobs 1]
 
 Logs are ``DIR/{scenario}_{duration}s_seed{seed}.bag``, simulated first (``serow-lcd simulate``) when
@@ -12,6 +12,7 @@ feel. Prints one Markdown table per log and the mean over logs per setting.
 from __future__ import annotations
 
 import os
+import tempfile
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # before numpy loads its BLAS
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
@@ -84,7 +85,7 @@ def _row(label, r) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--dir", default="/work/tmp/logs/ekf")
+    ap.add_argument("--dir", default=os.environ.get("SEROW_LCD_BENCH_LOGS", os.path.join(tempfile.gettempdir(), "serow-lcd-bench-logs")))
     ap.add_argument("--seeds", default="1,2,3")
     ap.add_argument("--scenarios", default="mixed-friction,ice")
     ap.add_argument("--duration", type=float, default=60.0)
