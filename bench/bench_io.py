@@ -73,8 +73,8 @@ def main() -> None:
             rows.append((st, path.stat().st_size / 2**20, w, r["read_s"], r["peak_rss_mb"], r["samples"]))
             path.unlink()
     print(f"{args.minutes:g}-minute log at 500 Hz, every stream")
-    print(f"| storage | file MB | write s | read s | reader peak RSS MB | IMU samples |")
-    print(f"|---|---:|---:|---:|---:|---:|")
+    print("| storage | file MB | write s | read s | reader peak RSS MB | IMU samples |")
+    print("|---|---:|---:|---:|---:|---:|")
     for st, mb, w, r, rss, n in rows:
         print(f"| {st} | {mb:.0f} | {w:.1f} | {r:.1f} | {rss:.0f} | {n} |")
 

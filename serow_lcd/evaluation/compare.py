@@ -83,7 +83,7 @@ def compare(logs, estimators=("ekf",), contacts=("lcd", "schmitt", "threshold", 
             progress: bool = True) -> CompareResult:
     """Run every combination of ``estimators`` x ``contacts`` on every log and tabulate the metrics."""
     from ..contact import CONTACT_SOURCES
-    from ..estimation.base import available_estimators, get_estimator
+    from ..estimation.base import get_estimator
 
     logs = [str(Path(p)) for p in logs]
     if not logs:

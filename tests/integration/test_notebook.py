@@ -2,7 +2,6 @@
 from pathlib import Path
 
 import nbformat
-import pytest
 from nbclient import NotebookClient
 
 NB = Path(__file__).resolve().parents[2] / "notebooks" / "walkthrough.ipynb"
