@@ -144,10 +144,6 @@ class Robot:
             pin.loadReferenceConfigurations(self.model, str(srdf), False)
             if cfg.reference_posture in self.model.referenceConfigurations:
                 self._q_ref = self.model.referenceConfigurations[cfg.reference_posture].copy()
-        self._base_id = self.model.getFrameId(cfg.base_frame)
-        self._imu_id = self.model.getFrameId(cfg.imu_frame)
-        self._sole_ids = {k: self.model.getFrameId(f.sole_frame) for k, f in cfg.feet.items()}
-        self._q = pin.neutral(self.model)
 
     # ----- joint bookkeeping
     @property
@@ -200,18 +196,6 @@ class Robot:
         if km is None:
             km = self._kin_model = _KinModel(self)
         return km
-
-    def _fk(self, q_j: np.ndarray, jacobians: bool) -> None:
-        self._q[7:] = q_j
-        self._q[:7] = (0, 0, 0, 0, 0, 0, 1)
-        if jacobians:
-            pin.computeJointJacobians(self.model, self.data, self._q)
-        else:
-            pin.forwardKinematics(self.model, self.data, self._q)
-        pin.updateFramePlacements(self.model, self.data)
-
-    def _M_b_inv(self):
-        return self.data.oMf[self._base_id].inverse()
 
     def foot_kinematics(self, q_j: np.ndarray, jacobians: bool = True) -> dict:
         """Every foot's sole pose in the base frame (and its Jacobian wrt ``q_j``): ``{foot: FootKinematics}``."""

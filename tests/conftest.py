@@ -48,3 +48,19 @@ def random_log(duration_s=1.0, rate_hz=500.0, seed=0, joint_names=None, t0_ns=1_
 @pytest.fixture
 def make_log():
     return random_log
+
+
+@pytest.fixture(scope="session")
+def robot():
+    """The TALOS model, built once for the whole run (tests must not change it)."""
+    from serow_lcd.robot import Robot
+
+    return Robot("talos")
+
+
+def truth_inputs(robot, log):
+    """Estimator inputs of a log with its ground-truth contact labels as the contact source."""
+    from serow_lcd.contact import get_source
+    from serow_lcd.estimation.base import prepare_inputs
+
+    return prepare_inputs(log, robot, get_source("truth", robot).batch(log))

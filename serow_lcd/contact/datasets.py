@@ -88,10 +88,22 @@ def load_streams(path, robot=None, decimation: int | None = None) -> list[Labell
     return [csv_stream(path, robot)]
 
 
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
+
+
+def recorded_path(path) -> str | None:
+    """A training file's path as model metadata records it: relative to the project for files inside it,
+    else None (name and sha256 identify the file; a machine's absolute paths do not belong in a shipped model)."""
+    try:
+        return Path(path).resolve().relative_to(PROJECT_ROOT).as_posix()
+    except ValueError:
+        return None
+
+
 def file_info(path, streams: list[LabelledStream]) -> dict:
     p = Path(path)
     digest = sha256_file(p) if p.is_file() else None
-    return {"name": p.name, "path": str(p.resolve()), "sha256": digest, "rows": int(sum(len(s.y) for s in streams)),
+    return {"name": p.name, "path": recorded_path(p), "sha256": digest, "rows": int(sum(len(s.y) for s in streams)),
             "streams": [s.name for s in streams], "robot": streams[0].robot if streams else None,
             "weight_n": streams[0].units.weight_n if streams else None,
             "foot_length_m": streams[0].units.foot_length_m if streams else None,

@@ -31,6 +31,7 @@ import numpy as np
 
 from ..errors import ConfigError, SerowError
 from ..results import Result
+from .datasets import PROJECT_ROOT
 from .fcm import NATURAL_SCALE, FcmSource
 from .features import RobotUnits, per_dataset_scale
 from .metrics import contact_metrics, operating_point
@@ -39,7 +40,7 @@ from .thresholds import schmitt_segments, tune_schmitt, tune_threshold
 
 SCALINGS = ("model", "per-dataset", "calibration")
 METRIC_KEYS = ("sc_recall", "uc_recall", "slip_recall", "accuracy", "f1", "roc_auc")
-DATA_DIR = Path(__file__).resolve().parents[2] / "data" / "lcd"
+DATA_DIR = PROJECT_ROOT / "data" / "lcd"
 
 # the paper's table "LCD evaluation on variable friction datasets" (SC %, UC %), rows these files cover
 PAPER_EVAL = {
@@ -109,7 +110,7 @@ def find_training_files(model: LcdModel, search=(DATA_DIR,)) -> list[Path]:
     the path recorded at training time."""
     out = []
     for f in model.meta.get("training", {}).get("files", []):
-        cands = [Path(d) / f["name"] for d in search] + ([Path(f["path"])] if f.get("path") else [])
+        cands = [Path(d) / f["name"] for d in search] + ([PROJECT_ROOT / f["path"]] if f.get("path") else [])
         for p in cands:
             if p.is_file() and sha256_file(p) == f.get("sha256"):
                 out.append(p)

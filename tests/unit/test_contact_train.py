@@ -51,3 +51,17 @@ def test_scaling_helpers():
     assert not m[0] and m[1:].mean() > 0.95
     s = per_dataset_scale(X)
     assert s[2] < 2.0                                        # the outlier does not set the max
+
+
+def test_model_metadata_records_no_machine_paths(tmp_path):
+    import json
+    from pathlib import Path
+
+    from serow_lcd.contact.datasets import PROJECT_ROOT, recorded_path
+
+    inside = PROJECT_ROOT / "data" / "lcd" / "ATLAS_21k_02ground.csv"
+    assert recorded_path(inside) == "data/lcd/ATLAS_21k_02ground.csv"
+    assert recorded_path(tmp_path / "walk.bag") is None
+    for meta in (PROJECT_ROOT / "models").glob("*.json"):
+        for f in json.loads(meta.read_text())["training"]["files"]:
+            assert f["path"] is None or not Path(f["path"]).is_absolute(), (meta.name, f["path"])

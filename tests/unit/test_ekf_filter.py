@@ -24,11 +24,6 @@ from serow_lcd.robot import Robot
 
 
 @pytest.fixture(scope="module")
-def robot():
-    return Robot("talos")
-
-
-@pytest.fixture(scope="module")
 def logs(robot):
     return {sc: synthetic_log(robot, sc, duration_s=2.5, seed=1) for sc in ("step", "slip")}
 

@@ -13,14 +13,8 @@ from serow_lcd.estimation.graph import (
     kinematic_covariance_gtsam,
 )
 from serow_lcd.estimation.synthetic import synthetic_log
-from serow_lcd.robot import Robot
 
 gtsam = pytest.importorskip("gtsam")
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return Robot("talos")
 
 
 @pytest.fixture(scope="module")

@@ -4,25 +4,17 @@ import numpy as np
 import pytest
 
 from serow_lcd.errors import ConfigError
-from serow_lcd.estimation.base import prepare_inputs
 from serow_lcd.estimation.graph import BatchGraph, FixedLagGraph
 from serow_lcd.estimation.synthetic import synthetic_log
-from serow_lcd.robot import Robot
+from conftest import truth_inputs
 
 pytest.importorskip("gtsam")
 
 
 @pytest.fixture(scope="module")
-def robot():
-    return Robot("talos")
-
-
-@pytest.fixture(scope="module")
 def step_inputs(robot):
     log = synthetic_log(robot, "step", duration_s=2.0, seed=1)
-    from serow_lcd.contact import get_source
-
-    return log, prepare_inputs(log, robot, get_source("truth", robot).batch(log))
+    return log, truth_inputs(robot, log)
 
 
 def test_fixed_lag_tracks_truth_and_matches_batch(robot, step_inputs):

@@ -7,22 +7,15 @@ from serow_lcd.errors import ConfigError
 from serow_lcd.estimation.base import get_estimator, prepare_inputs
 from serow_lcd.estimation.peers import GtsamFixedLagSmoother, GtsamInvariantEKF
 from serow_lcd.estimation.synthetic import synthetic_log
-from serow_lcd.robot import Robot
+from conftest import truth_inputs
 
 gtsam = pytest.importorskip("gtsam")
 
 
 @pytest.fixture(scope="module")
-def robot():
-    return Robot("talos")
-
-
-@pytest.fixture(scope="module")
 def step(robot):
-    from serow_lcd.contact import get_source
-
     log = synthetic_log(robot, "step", duration_s=2.0, seed=2)
-    return log, prepare_inputs(log, robot, get_source("truth", robot).batch(log))
+    return log, truth_inputs(robot, log)
 
 
 @pytest.mark.parametrize("name", ["gtsam-inekf", "gtsam-fls"])

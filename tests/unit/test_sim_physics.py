@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from serow_lcd.robot import GRAVITY, Robot
+from serow_lcd.robot import GRAVITY
 from serow_lcd.sim.api import PHYSICS_DT_S, SENSOR_DECIMATION, simulate
 from serow_lcd.sim.sensors import noise_specs
 
@@ -15,11 +15,6 @@ DURATION_S = 7.0
 @pytest.fixture(scope="module")
 def sim():
     return simulate("flat", DURATION_S, seed=3, progress=False, keep_truth=True)
-
-
-@pytest.fixture(scope="module")
-def robot():
-    return Robot("talos")
 
 
 def test_walks_without_falling_and_moves(sim):
