@@ -2,7 +2,7 @@
 comparison with the tuned baselines, and the cross-robot matrix (ATLAS, NAO, simulated TALOS).
 
     python bench/eval_contact.py --data-dir PATH/TO/lcd-datasets \\
-        --talos-test /tmp/talos/talos_mixed_s11.bag /tmp/talos/talos_mixed_s12.bag /tmp/talos/talos_mixed_s13.bag
+        --talos-test mixed_s11.bag mixed_s12.bag mixed_s13.bag   # serow-lcd simulate --scenario mixed-friction --seed 11/12/13
 
 (the TALOS test walks: ``serow-lcd simulate --scenario mixed-friction --duration 30 --seed 11 --out
 talos_mixed_s11.bag``, the same with seed 12, and ``--duration 40 --seed 13``)
