@@ -7,7 +7,8 @@ Logs are ``DIR/{scenario}_{duration}s_seed{seed}.bag``, simulated first (``serow
 missing. For every log: ``--contact`` lcd, schmitt, threshold, truth with ``--weighting prob``, plus lcd with
 ``binary`` (the 0/1 sources give identical results under both weightings, checked on one log), plus the
 SEROW experiment: every probability scaled by 0.03 (``p_scale``), which a probability-aware estimator must
-feel. Prints one Markdown table per log and the mean over logs per setting.
+feel, plus lcd, schmitt and threshold with the EKF's slip gate off (``gate=None``: the filter before the gate,
+side by side with it). Prints one Markdown table per log and the mean over logs per setting.
 """
 from __future__ import annotations
 
@@ -27,9 +28,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-SETTINGS = [  # (contact, weighting, p_scale)
+SETTINGS = [  # (contact, weighting, p_scale[, EKF options]); the last rows are the comparisons (old vs new)
     ("lcd", "prob", 1.0), ("lcd", "binary", 1.0), ("schmitt", "prob", 1.0), ("threshold", "prob", 1.0),
     ("truth", "prob", 1.0), ("truth", "prob", 0.03), ("lcd", "prob", 0.03),
+    ("lcd", "prob", 1.0, {"gate": None}), ("schmitt", "prob", 1.0, {"gate": None}),
+    ("threshold", "prob", 1.0, {"gate": None}),
 ]
 
 
@@ -51,26 +54,33 @@ def _eval_log(job):
 
     log = read_log(path)
     rows = []
-    for contact, weighting, p_scale in settings:
+    for contact, weighting, p_scale, *extra in settings:
+        o = dict(opts or {}, **(extra[0] if extra else {}))
+        if estimator != "ekf":
+            o.pop("gate", None)
+            if extra:
+                continue
         res = run(log, estimator=estimator, contact=contact, weighting=weighting, p_scale=p_scale,
-                  estimator_options=opts or None)
+                  estimator_options=o or None)
         m = res.metrics
         pos = m["position_rmse_m"]
         pos_norm = float(np.sqrt(sum(v ** 2 for v in pos.values())))
         rows.append({"log": Path(path).stem, "contact": contact, "weighting": weighting, "p_scale": p_scale,
+                     "gate": "off" if extra and extra[0].get("gate", 0.999) is None else "on",
                      "pos_rmse_m": pos_norm, "pos_rmse_pct": 100 * pos_norm / m["distance_m"],
                      "roll_deg": m["orientation_rmse_deg"]["roll"], "pitch_deg": m["orientation_rmse_deg"]["pitch"],
                      "yaw_deg": m["orientation_rmse_deg"]["yaw"], "ate_se3_m": m["ate_m"]["se3"],
                      "rpe_1s_m": m["rpe_1s_m"], "distance_m": m["distance_m"], "drift_pct": m["drift_pct"],
                      "rtf": res.realtime_factor})
-        print(f"  {Path(path).stem} {contact}/{weighting}/x{p_scale}: pos RMSE {pos_norm:.4f} m "
+        print(f"  {Path(path).stem} {_label(rows[-1])}: pos RMSE {pos_norm:.4f} m "
               f"({rows[-1]['pos_rmse_pct']:.2f} %)", file=sys.stderr, flush=True)
     return rows
 
 
 def _label(r) -> str:
     s = f"{r['contact']} / {r['weighting']}"
-    return s + (f" / p x{r['p_scale']:g}" if r["p_scale"] != 1.0 else "")
+    s += f" / p x{r['p_scale']:g}" if r["p_scale"] != 1.0 else ""
+    return s + (" / no slip gate" if r.get("gate") == "off" else "")
 
 
 HEAD = ("| setting | position RMSE [m] | % of distance | roll RMSE [deg] | pitch RMSE [deg] | yaw RMSE [deg] | "
@@ -106,7 +116,7 @@ def main(argv=None) -> int:
     settings = SETTINGS
     if args.settings:
         want = set(args.settings.split(","))
-        settings = [x for x in SETTINGS if f"{x[0]}/{x[1]}" in want and x[2] == 1.0]
+        settings = [x for x in SETTINGS if f"{x[0]}/{x[1]}" in want and x[2] == 1.0 and len(x) == 3]
     opts = {} if args.kin_update_hz is None else {"kin_update_hz": args.kin_update_hz or None}
     jobs = [(str(p), args.estimator, settings, opts) for p in paths]
     if args.jobs > 1:
@@ -128,7 +138,7 @@ def main(argv=None) -> int:
         print(f"## mean over {sc} seeds {args.seeds}\n")
         print(HEAD)
         print(SEP)
-        for k in range(len(settings)):
+        for k in range(len(sel[0]) if sel else 0):
             rs = [rows[k] for rows in sel]
             mean = {key: float(np.mean([r[key] for r in rs])) for key in rs[0] if isinstance(rs[0][key], float)}
             print(_row(_label(rs[0]), mean))

@@ -21,6 +21,9 @@ def register(sub) -> None:
     p.add_argument("--out", default=None, help="output directory (trajectory.tum/.bag, covariance.csv, metrics.json)")
     p.add_argument("--kin-update-hz", type=float, default=None,
                    help="ekf: run the kinematic update at most at this rate in Hz (default 100; 0: every joint sample)")
+    p.add_argument("--slip-gate", default=None, metavar="LEVEL|off",
+                   help="ekf: chi-square level of the slip gate on the world velocity of feet the contact source "
+                        "calls stable (default 0.999; off: no gate)")
     p.add_argument("--keyframe-rate", type=float, default=None, metavar="HZ",
                    help="graph, graph-fixed-lag: keyframe rate in Hz (default 50)")
     p.add_argument("--lag", type=float, default=None, metavar="SECONDS",
@@ -48,6 +51,19 @@ def _run(args) -> int:
         opts = {"kin_update_hz": args.kin_update_hz if args.kin_update_hz > 0 else None}
         if args.estimator != "ekf":
             raise ConfigError(f"--kin-update-hz applies to --estimator ekf, not {args.estimator}")
+    if args.slip_gate is not None:
+        if args.estimator != "ekf":
+            raise ConfigError(f"--slip-gate applies to --estimator ekf, not {args.estimator}")
+        if args.slip_gate == "off":
+            gate = None
+        else:
+            try:
+                gate = float(args.slip_gate)
+            except ValueError:
+                gate = -1.0
+            if not 0.0 < gate < 1.0:
+                raise ConfigError(f"--slip-gate must be a level in (0, 1) or 'off', got '{args.slip_gate}'")
+        opts = dict(opts or {}, gate=gate)
     for flag, (option, backends) in _BACKEND_FLAGS.items():
         value = getattr(args, flag)
         if value is None:

@@ -86,9 +86,12 @@ class ContactEKF(Estimator):
 
     def __init__(self, robot, weighting: str = "prob", noise: NoiseParams | None = None, use_mocap_init: bool = True,
                  sigma_bg0_rad_s: float = 0.005, sigma_ba0_m_s2: float = 0.05, max_substep_s: float = 0.005,
-                 check_spd: bool = True, kin_update_hz: float | None = 100.0, **options):
+                 check_spd: bool = True, kin_update_hz: float | None = 100.0, gate: float | None = 0.999,
+                 slip_speed_floor_m_s: float = 0.02, gate_release: float = 0.9, **options):
         if kin_update_hz is not None and not kin_update_hz > 0:
             raise ConfigError(f"ekf: kin_update_hz must be positive, got {kin_update_hz}")
+        if gate is not None and not 0.0 < gate < 1.0:
+            raise ConfigError(f"ekf: gate must be a probability in (0, 1) or None (off), got {gate}")
         super().__init__(robot, weighting, **options)
         self.noise = noise or NoiseParams.from_robot(robot)
         self.kin = LegKinematics(robot, self.noise)
@@ -97,6 +100,8 @@ class ContactEKF(Estimator):
         self.max_substep_s = max_substep_s
         self.check_spd = check_spd
         self.kin_update_hz = kin_update_hz
+        self.gate = gate
+        self.slip_speed_floor = float(slip_speed_floor_m_s)
         self._kin_period_ns = int(1e9 / kin_update_hz) if kin_update_hz else 0
         self.feet = list(robot.feet)
         self.flat = dict(self.kin.flat)
@@ -106,6 +111,13 @@ class ContactEKF(Estimator):
             self.off[f] = n
             n += 6 if self.flat[f] else 3
         self.n = n
+        self._gate_d2 = {}
+        if gate is not None:
+            from scipy.stats import chi2
+
+            for f in self.feet:
+                self._gate_d2[f] = float(chi2.ppf(gate, 3))
+            self._release_d2 = float(chi2.ppf(gate_release, 3))
         self._I3 = np.eye(3)
         self._diag = np.arange(n)
         self._q_key, self._qd = None, None
@@ -139,8 +151,11 @@ class ContactEKF(Estimator):
         self._omega = np.zeros(3)
         self._p_ib_prev = None
         self._p_ib_dot = np.zeros(3)
-        self.counters = {"imu_samples": 0, "kin_updates": 0, "kin_skipped": 0, "reanchors": 0}
+        self.counters = {"imu_samples": 0, "kin_updates": 0, "kin_skipped": 0, "reanchors": 0,
+                         "gated": 0}
         self._last_kin_ns = None
+        self._kin_prev = {}
+        self._slipping = {}
         self._initialized = True
 
     # ----- streaming
@@ -218,7 +233,7 @@ class ContactEKF(Estimator):
     # ----- prediction
     def _propagate(self, t_ns: int, w_m: np.ndarray, a_m: np.ndarray) -> None:
         dt_total = (t_ns - self.t) * 1e-9
-        nsub = max(1, int(math.ceil(dt_total / self.max_substep_s - 1e-9)))
+        nsub = max(1, math.ceil(dt_total / self.max_substep_s - 1e-9))
         dt = dt_total / nsub
         for _ in range(nsub):
             self._predict(dt, w_m, a_m)
@@ -350,8 +365,45 @@ class ContactEKF(Estimator):
                 Rn[sl, sl] = m.Sigma / weights[f]
             else:
                 Rn[sl, sl] = m.Sigma[:3, :3] / weights[f]
+        if self._gate_d2:
+            self._gate(frame, weights)
         dx, Pn = kf_update(self._zero_x, self.Pc, r, Rn, H)  # Joseph form, additive: error state only
         self._inject(dx, Pn)
+
+    def _gate(self, frame, weights) -> None:
+        """Slip gate: a foot the contact source calls stable (w(p) >= 0.5) must not move in the world. Its
+        world velocity from the state and the kinematics, ``v_f = v_wi + R_wi (omega_i x p_if + dp_if/dt)``
+        (``dp_if/dt`` the backward difference between kinematic updates), is tested against zero with the
+        chi-square test at the ``gate`` level (3 dof): ``v_f^T S^-1 v_f > chi2.ppf(gate, 3)`` with
+        ``S = P_vv + R_wi (2 Sigma_enc / dt^2 + sigma_v0^2 I) R_wi^T``. A foot that fails has slipped or rolled
+        unreported: it is re-anchored at its kinematic pose and its rows drop out of this update, so it
+        neither drags the base nor keeps a stale anchor."""
+        H, Rn, r, P = self._H, self._Rn, self._r, self.Pc
+        prev = self._kin_prev
+        for f in self.feet:
+            m = frame.feet[f]
+            pf = prev.get(f)
+            prev[f] = (self.t, m.p_if)
+            if pf is None or weights[f] < 0.5:
+                self._slipping[f] = False
+            if pf is None or weights[f] < 0.5 or self.t <= pf[0] or self.t - pf[0] > 3 * max(self._kin_period_ns, 2_000_000):
+                continue
+            dt = (self.t - pf[0]) * 1e-9
+            v_f = self.v + self.R @ (so3.cross(self._omega, m.p_if) + (m.p_if - pf[1]) / dt)
+            J = m.J_q[:3]
+            S_i = (2.0 * self.noise.encoder_noise_rad ** 2 / dt ** 2) * (J @ J.T)
+            S_i[np.diag_indices(3)] += self.slip_speed_floor ** 2
+            S = P[V, V] + self.R @ S_i @ self.R.T
+            d2 = float(v_f @ np.linalg.solve(S, v_f))
+            slipping = d2 > (self._release_d2 if self._slipping.get(f) else self._gate_d2[f])
+            self._slipping[f] = slipping
+            if slipping:
+                self._anchor(f, m, 1.0)
+                sl = self._rows[f]
+                self.measurement_jacobian(f, out=H[sl])
+                r[sl] = 0.0
+                Rn[sl, sl] = np.eye(sl.stop - sl.start) * 1e6
+                self.counters["gated"] += 1
 
     def _inject(self, dx: np.ndarray, Pn: np.ndarray) -> None:
         if not np.all(np.isfinite(dx)):

@@ -110,7 +110,7 @@ def synthetic_log(robot, scenario: str = "sway", duration_s: float = 3.0, rate_h
         raise ValueError(f"unknown synthetic scenario '{scenario}' (known: {', '.join(SCENARIOS)})")
     rng = np.random.default_rng(seed)
     sc = _Scenario(robot, scenario, duration_s, still_s)
-    n = int(round(duration_s * rate_hz)) + 1
+    n = round(duration_s * rate_hz) + 1
     ts = np.arange(n) / rate_hz
     t_ns = (1_000_000_000 + np.round(ts * 1e9)).astype(np.int64)
     nz = robot.config.noise or {}
@@ -168,7 +168,7 @@ def synthetic_log(robot, scenario: str = "sway", duration_s: float = 3.0, rate_h
         g_f = R_wf.T @ np.array([0.0, 0.0, 9.81])
         foot_imu[foot] = ImuStream(t_ns=t_ns, omega=rng.normal(0, 1e-3, (n, 3)), accel=g_f + rng.normal(0, 0.01, (n, 3)),
                                    frame_id=robot.config.feet[foot].sole_frame)
-    step = max(1, int(round(rate_hz / mocap_rate_hz)))
+    step = max(1, round(rate_hz / mocap_rate_hz))
     mi = np.arange(0, n, step)
     mp = p_b[mi] + (rng.normal(0, nz.get("mocap_position_noise_m", 1e-3), (len(mi), 3)) if noise else 0.0)
     mq = q_b[mi].copy()

@@ -67,10 +67,11 @@ def test_contact_source_and_weighting_change_the_result(bag, tmp_path, capsys):
     res = {}
     for contact, weighting in (("truth", "prob"), ("threshold", "prob"), ("threshold", "binary")):
         out = tmp_path / f"{contact}-{weighting}"
-        assert main(["run", str(bag), "--contact", contact, "--weighting", weighting, "--out", str(out)]) == 0
+        assert main(["run", str(bag), "--contact", contact, "--weighting", weighting, "--slip-gate", "off",
+                     "--out", str(out)]) == 0
         res[contact, weighting] = json.loads((out / "metrics.json").read_text())["ate_m"]["initial"]
     capsys.readouterr()
-    # a force threshold cannot see the slip (the foot stays loaded): truth is better
+    # a force threshold cannot see the slip (the foot stays loaded): without the slip gate truth is better
     assert res["truth", "prob"] < res["threshold", "prob"]
 
 
@@ -78,3 +79,20 @@ def test_bad_input_is_one_line_error(tmp_path, capsys):
     rc = main(["run", str(tmp_path / "missing.bag"), "--contact", "truth"])
     err = capsys.readouterr().err
     assert rc == 2 and err.startswith("error: ") and "missing.bag" in err and len(err.strip().splitlines()) == 1
+
+
+def test_slip_gate_flag(bag, tmp_path, capsys):
+    """``--slip-gate off`` is the filter without the gate: on the synthetic slip, with a threshold source
+    that calls the loaded sliding foot stable, the gate (default) lowers the error; a bad level is a
+    one-line error."""
+    ate = {}
+    for flag in ("0.999", "off"):
+        out = tmp_path / flag
+        assert main(["run", str(bag), "--contact", "threshold", "--slip-gate", flag, "--out", str(out)]) == 0
+        ate[flag] = json.loads((out / "metrics.json").read_text())["ate_m"]["initial"]
+    capsys.readouterr()
+    assert ate["0.999"] < ate["off"]
+    for bad in (["--slip-gate", "1.5"], ["--slip-gate", "x"], ["--slip-gate", "off", "--estimator", "graph"]):
+        rc = main(["run", str(bag), "--contact", "truth", *bad])
+        err = capsys.readouterr().err
+        assert rc == 2 and err.startswith("error: ") and "--slip-gate" in err and len(err.strip().splitlines()) == 1

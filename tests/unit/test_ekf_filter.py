@@ -83,15 +83,31 @@ def test_covariance_spd_at_every_step(robot, logs):
 
 def test_accurate_with_true_contacts_and_contacts_matter(robot, logs):
     """With the true contact state the base error stays at the millimetre level; taking every foot as stable
-    (p = 1) lets the stepping or sliding foot drag the base by centimetres."""
+    (p = 1) with the slip gate off lets the stepping or sliding foot drag the base by centimetres."""
     for sc, log in logs.items():
         good = ContactEKF(robot).run(prepare_inputs(log, robot, _truth(robot, log)))
-        blind = ContactEKF(robot).run(prepare_inputs(log, robot, None))
+        blind = ContactEKF(robot, gate=None).run(prepare_inputs(log, robot, None))
         e_good, e_blind = _ate(good, log), _ate(blind, log)
         assert e_good < 0.003, (sc, e_good)
         assert e_blind > 5 * e_good, (sc, e_good, e_blind)
         m = evaluate(good, log.ground_truth)
         assert max(m.orientation_rmse_deg["roll"], m.orientation_rmse_deg["pitch"]) < 0.3
+
+
+def test_slip_gate_catches_a_foot_the_source_calls_stable(robot, logs):
+    """Every p = 1 (the source misses the swing or the slip): the slip gate sees the foot move in the world,
+    re-anchors it, and keeps the base within a fraction of the ungated error; with true contacts it stays
+    quiet (no re-anchor of a foot that does not move)."""
+    for sc, log in logs.items():
+        blind = prepare_inputs(log, robot, None)
+        off = ContactEKF(robot, gate=None)
+        on = ContactEKF(robot)
+        e_off, e_on = _ate(off.run(blind), log), _ate(on.run(blind), log)
+        assert on.counters["gated"] > 5 and off.counters["gated"] == 0, sc
+        assert e_on < 0.5 * e_off, (sc, e_on, e_off)
+        quiet = ContactEKF(robot)
+        quiet.run(prepare_inputs(log, robot, _truth(robot, log)))
+        assert quiet.counters["gated"] <= 2, (sc, quiet.counters)
 
 
 def test_biases_are_estimated(robot, logs):
@@ -183,7 +199,7 @@ def test_second_robot_icub():
     icub = Robot("icub")
     log = synthetic_log(icub, "step", duration_s=2.0, seed=3)
     traj = ContactEKF(icub).run(prepare_inputs(log, icub, _truth(icub, log)))
-    blind = ContactEKF(icub).run(prepare_inputs(log, icub, None))
+    blind = ContactEKF(icub, gate=None).run(prepare_inputs(log, icub, None))
     assert _ate(traj, log) < 0.003 and _ate(blind, log) > 3 * _ate(traj, log)
     assert traj.info["reanchors"] == 1
 
