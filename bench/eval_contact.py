@@ -10,6 +10,14 @@ talos_mixed_s11.bag``, the same with seed 12, and ``--duration 40 --seed 13``)
 Models: the shipped lcd-atlas / lcd-atlas-reduced / lcd-talos (if present) and, for the matrix's NAO row, a
 model trained here on NAO_05ground with the same recipe (seed 0, cached in --work). Protocol: models train
 only on their training walks; every other file is test only; every row is evaluated. Values in %.
+
+Seed spread of the lcd-atlas recipe (trains one model per seed with ``train_lcd``, cached in --work; with
+``torch.set_num_threads(1)`` about 40-50 s per seed on a free core; run it alone on a shared machine):
+
+    python bench/eval_contact.py --data-dir PATH/TO/lcd-datasets --seeds 0,1,2,3,4
+
+prints, per test file and scaling, SC/UC/slip recall at p = 0.5, ROC-AUC and UC/slip at SC >= 95 % as
+mean +- std (population std over the seeds) and min-max.
 """
 from __future__ import annotations
 
@@ -73,6 +81,154 @@ def pooled(res, stems, method) -> dict:
     return out
 
 
+SPREAD_KEYS = (("SC", "sc_recall"), ("UC", "uc_recall"), ("slip", "slip_recall"), ("AUC", "roc_auc"),
+               ("UC@SC95", ("at_sc95", "uc_recall")), ("slip@SC95", ("at_sc95", "slip_recall")))
+ATLAS_TRAIN = ROOT / "data" / "lcd" / "ATLAS_21k_02ground.csv"
+
+
+def _recipe_key() -> str:
+    """A fingerprint of the training recipe (the source of the functions that turn the training file into
+    weights) and of the training data: cached per-seed models are reused only while it holds."""
+    import hashlib
+    import inspect
+
+    from serow_lcd.contact import features, model, train
+    from serow_lcd.contact.model import sha256_file
+
+    h = hashlib.sha256()
+    for fn in (train.fit_lcd, train.build_torch_mlp, train.load_training_files, features.inlier_mask,
+               features.fit_scale, features.scale_features, features.lagged, features.to_robot_units):
+        h.update(inspect.getsource(fn).encode())
+    h.update(repr((model.HIDDEN, train.DROPOUT)).encode())
+    h.update(sha256_file(ATLAS_TRAIN).encode())
+    return h.hexdigest()[:10]
+
+
+def seed_model(seed: int, work: Path) -> Path:
+    """The lcd-atlas recipe (``serow-lcd train --data data/lcd/ATLAS_21k_02ground.csv --seed SEED``) trained
+    with ``seed``, cached in ``work``; returns the model's metadata path."""
+    from serow_lcd.contact.train import train_lcd
+
+    out = work / f"lcd-atlas-s{seed}-{_recipe_key()}"
+    if not out.with_suffix(".json").is_file():
+        work.mkdir(parents=True, exist_ok=True)
+        res = train_lcd([ATLAS_TRAIN], out, seed=seed, name=f"lcd-atlas-s{seed}")
+        print(f"  trained seed {seed}: {res.train_time_s:.1f} s", flush=True)
+    return out.with_suffix(".json")
+
+
+def _get(r: dict, key):
+    return r[key[0]][key[1]] if isinstance(key, tuple) else r[key]
+
+
+def spread_stats(values) -> dict:
+    """mean, population std, min and max of a list of metric values (fractions)."""
+    v = np.asarray(values, dtype=np.float64)
+    return {"mean": float(v.mean()), "std": float(v.std()), "min": float(v.min()), "max": float(v.max()), "n": len(v)}
+
+
+def _paper_sc(stem: str) -> float | None:
+    from serow_lcd.contact.evaluate import paper_figures
+
+    f = paper_figures(stem).get("lcd")
+    return f["sc_recall"] / 100.0 if f else None
+
+
+def _extra_metrics(model_path, files, scaling: str) -> dict:
+    """Per file: UC recall at the paper's SC recall for that row (the oracle operating point with SC >= the
+    paper's SC) and, under per-dataset scaling, SC/UC at p = 0.5 on the test rows the reference code keeps
+    (its ContactDataSet drops 3-sigma outliers of the raw channels, then of the scaled |x|, from the test
+    file too). Both are diagnostics; our protocol evaluates every row."""
+    from serow_lcd.contact.datasets import load_streams
+    from serow_lcd.contact.features import (
+        fit_scale,
+        inlier_mask,
+        per_dataset_scale,
+        scale_features,
+    )
+    from serow_lcd.contact.metrics import contact_metrics, operating_point
+    from serow_lcd.contact.model import load_model
+
+    m = load_model(model_path)
+    out = {}
+    for f in files:
+        st = load_streams(f)[0]
+        X, y = st.X_units[:, m.feature_idx], st.y
+        scale = per_dataset_scale(X) if scaling == "per-dataset" else m.scale
+        p = m.predict_scaled(scale_features(X, scale))
+        r = {}
+        psc = _paper_sc(st.name)
+        if psc is not None:
+            r["uc_at_paper_sc"] = operating_point(p, y, psc)["uc_recall"]
+        if scaling == "per-dataset":
+            k1 = inlier_mask(X)
+            Z1 = scale_features(X[k1], fit_scale(X[k1]))
+            k2 = inlier_mask(Z1)
+            mr = contact_metrics(m.predict_scaled(Z1[k2]), y[k1][k2])
+            r.update(ref_rows_sc=mr["sc_recall"], ref_rows_uc=mr["uc_recall"], ref_rows_slip=mr["slip_recall"],
+                     ref_rows_share=float(k2.sum()) / len(y))
+        out[st.name] = r
+    return out
+
+
+def _cell(values) -> str:
+    st = spread_stats(values)
+    return f"{100 * st['mean']:.1f}+-{100 * st['std']:.1f} [{100 * st['min']:.1f},{100 * st['max']:.1f}]"
+
+
+def seed_spread(seeds, data_dir: Path, work: Path, scalings=("per-dataset", "model")) -> str:
+    """The lcd-atlas recipe trained with every seed in ``seeds``; per test file (ATLAS 0.4/0.5, NAO 0.5 and
+    mixed) and scaling: each metric of ``lcd`` as mean +- std [min, max] over the seeds, in %."""
+    import json
+
+    from serow_lcd.contact.evaluate import contact_eval
+
+    files = [str(data_dir / f) for f in ATLAS_TEST + NAO_TEST + ["NAO_05ground.csv"]]
+    paths = [seed_model(s, work) for s in seeds]
+    shipped = json.loads((ROOT / "models" / "lcd-atlas.json").read_text()).get("weights_sha256")
+    same = [s for s, p in zip(seeds, paths) if json.loads(p.read_text()).get("weights_sha256") == shipped]
+    lines = [f"== seed spread of the lcd-atlas recipe (trained on ATLAS_21k_02ground only), seeds {seeds}",
+             ("   values in %: mean +- std [min, max] over the seeds (population std); SC/UC/slip at p = 0.5; "
+              "@SC95 = oracle point with SC >= 95 %;"),
+             "   UC@paperSC = the same with SC >= the paper's SC for that row (97 ATLAS, 96 NAO mixed)",
+             (f"   the shipped lcd-atlas is seed {same[0] if same else 'none of these'} "
+              f"(weights sha256 {'match' if same else 'differ'})")]
+    w = 26
+    for scaling in scalings:
+        per_seed = [contact_eval(files, model=str(p), scaling=scaling, reduced_model=None) for p in paths]
+        extra = [_extra_metrics(p, files, scaling) for p in paths]
+        cols = [(k, key) for k, key in SPREAD_KEYS] + [("UC@paperSC", "uc_at_paper_sc")]
+        lines += ["", f"-- scaling {scaling}", f"{'dataset':<24}" + "".join(f"{k:>{w}}" for k, _ in cols),
+                  "-" * (24 + w * len(cols))]
+        for stem in per_seed[0].datasets:
+            row = f"{stem[:23]:<24}"
+            for k, key in cols:
+                if k == "UC@paperSC":
+                    vals = [e[stem].get(key) for e in extra]
+                    row += (_cell(vals) if None not in vals else "-").rjust(w)
+                else:
+                    row += _cell([_get(r.datasets[stem]["lcd"], key) for r in per_seed]).rjust(w)
+            lines.append(row)
+        base = per_seed[0]
+        lines.append("   baselines (tuned, seed-independent) UC@SC95 / slip@SC95: " + "; ".join(
+            f"{stem}: T {100 * base.datasets[stem]['threshold']['at_sc95']['uc_recall']:.1f}/"
+            f"{100 * base.datasets[stem]['threshold']['at_sc95']['slip_recall']:.1f}, ST "
+            f"{100 * base.datasets[stem]['schmitt']['at_sc95']['uc_recall']:.1f}/"
+            f"{100 * base.datasets[stem]['schmitt']['at_sc95']['slip_recall']:.1f}"
+            for stem in base.datasets))
+        if scaling == "per-dataset":
+            lines += ["", ("-- diagnostic: per-dataset, on the test rows the reference code keeps (3-sigma outliers "
+                           "dropped from the test file, as github.com/mrsp/lcd ContactDataSet does; not our protocol)"),
+                      f"{'dataset':<24}{'rows kept':>12}" + "".join(f"{k:>{w}}" for k in ("SC", "UC", "slip")),
+                      "-" * (36 + 3 * w)]
+            for stem in per_seed[0].datasets:
+                row = f"{stem[:23]:<24}{100 * extra[0][stem]['ref_rows_share']:>11.1f}%"
+                for key in ("ref_rows_sc", "ref_rows_uc", "ref_rows_slip"):
+                    row += _cell([e[stem][key] for e in extra]).rjust(w)
+                lines.append(row)
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data-dir", default=os.environ.get("SEROW_LCD_DATA", "data/lcd"),
@@ -80,7 +236,17 @@ def main() -> None:
     ap.add_argument("--talos-test", nargs="*", default=[], help="held-out simulated TALOS logs (labelled)")
     ap.add_argument("--work", default="/tmp/serow_lcd_eval", help="cache for models trained here (NAO row)")
     ap.add_argument("--no-matrix", action="store_true", help="skip the cross-robot matrix")
+    ap.add_argument("--seeds", default=None,
+                    help="comma list of training seeds: only print the seed spread of the lcd-atlas recipe "
+                         "(one model trained per seed, cached in --work)")
+    ap.add_argument("--scalings", default="per-dataset,model",
+                    help="scalings of the --seeds table (default per-dataset,model)")
     args = ap.parse_args()
+    if args.seeds is not None:
+        seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
+        scalings = [s.strip() for s in args.scalings.split(",") if s.strip()]
+        print(seed_spread(seeds, Path(args.data_dir), Path(args.work), scalings))
+        return
 
     from serow_lcd.contact.evaluate import contact_eval
     from serow_lcd.contact.model import load_model, shipped_models

@@ -153,10 +153,17 @@ class TrainResult(Result):
 def load_training_files(files, robot=None) -> tuple[np.ndarray, np.ndarray, list, list]:
     """Concatenate labelled files (LCD CSVs or logs; :mod:`serow_lcd.contact.datasets`) in robot units.
     Returns ``(X_units, y, file infos (name, sha256, rows, robot, units), stream lengths)``."""
-    from .datasets import file_info, load_streams
+    from .datasets import file_info, is_log, load_streams
+    from .profiles import FIXED_UNITS, robot_of_file
 
     if not files:
         raise SerowError("no training files given")
+    if isinstance(robot, str):
+        for f in files:
+            named = robot_of_file(f)
+            if not is_log(f) and named in FIXED_UNITS and named != robot.lower():
+                raise SerowError(f"{f}: the file name says robot '{named}' but robot '{robot}' was given for "
+                                 f"every file; leave --robot out (logs default to talos, CSVs use their name prefix)")
     Xs, ys, info, seg = [], [], [], []
     for f in files:
         streams = load_streams(f, robot)

@@ -65,3 +65,17 @@ def test_model_metadata_records_no_machine_paths(tmp_path):
     for meta in (PROJECT_ROOT / "models").glob("*.json"):
         for f in json.loads(meta.read_text())["training"]["files"]:
             assert f["path"] is None or not Path(f["path"]).is_absolute(), (meta.name, f["path"])
+
+
+def test_robot_override_must_not_relabel_a_named_csv(tmp_path):
+    """``--robot talos`` with an ATLAS CSV would put the ATLAS rows in TALOS units: refused, one line."""
+    from serow_lcd.contact.train import load_training_files
+    from serow_lcd.io.lcd_csv import write_lcd_csv
+
+    X, y = _data(50)
+    f = tmp_path / "ATLAS_tiny.csv"
+    write_lcd_csv(f, X * 1000.0, y)
+    with pytest.raises(SerowError, match="file name says robot 'atlas' but robot 'talos'"):
+        load_training_files([f], robot="talos")
+    Xa, _, info, _ = load_training_files([f], robot="atlas")     # the same robot is fine
+    assert info[0]["robot"] == "atlas" and Xa.shape == (50, 12)
