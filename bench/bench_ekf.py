@@ -111,9 +111,13 @@ def main(argv=None) -> int:
           f"joints {log.joints.rate_hz():.0f} Hz; contact source {args.contact}")
     print(f"load average at start: {os.getloadavg()[0]:.2f} (2 cores, shared)")
     rows = []
-    for hz in args.kin_rates:
+    cases = [(hz, True) for hz in args.kin_rates] + [(args.kin_rates[0], False)]  # last: the slip gate off
+    for hz, gate in cases:
         opts = {"kin_update_hz": None} if hz == 0 else {"kin_update_hz": hz}
         rate = "every joint sample" if hz == 0 else f"kinematics at {hz:g} Hz"
+        if not gate:
+            opts["gate"] = None
+            rate += ", slip gate off"
         wall, cpu, n, _ = streaming(log, robot, args.contact, args.model, **opts)
         rows.append((f"streaming, {rate} (contact step, ekf.step, estimate)", wall / n * 1e6, cpu / n * 1e6,
                      dur / wall, dur / cpu))
