@@ -156,7 +156,7 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
 
     world = World(rb, PHYSICS_DT_S)
     walker = Walker(rb, gait, PHYSICS_DT_S * CONTROL_DECIMATION)
-    pd = JointPD(rb)
+    pd = JointPD(rb, kp_ankle_low=gait.ankle_kp_low)
     p0, quat0, qj0 = walker.initial_state()
     world.set_state(p0, quat0, qj0)
     m, d = world.model, world.data
@@ -192,6 +192,7 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
     q_tgt, v_tgt = q_prev.copy(), np.zeros(nj)
     q_interp = q_prev.copy()
     was_both = True
+    tau_ff = None
     fell_at = None
     i_s = i_m = 0
     fp = sc.footstep_patches
@@ -218,11 +219,14 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
                 wz = cmd.wz + float(np.clip(HEADING_GAIN * _wrap(yaw_des - _yaw_of(R_wb)), -HEADING_MAX_RAD_S, HEADING_MAX_RAD_S))
                 walker.set_command(Command(cmd.vx, cmd.vy, wz))
                 mujoco.mj_subtreeVel(m, d)
-                meas = {"com": d.subtree_com[world.base_body].copy(), "com_vel": d.subtree_linvel[world.base_body].copy(),
+                meas = {"R_base": R_wb.copy(), "com": d.subtree_com[world.base_body].copy(), "com_vel": d.subtree_linvel[world.base_body].copy(),
                         "p_sole": {k: d.xpos[fg.sole_body].copy() for k, fg in world.feet.items()},
-                        "R_sole": {k: d.xmat[fg.sole_body].reshape(3, 3).copy() for k, fg in world.feet.items()}}
+                        "R_sole": {k: d.xmat[fg.sole_body].reshape(3, 3).copy() for k, fg in world.feet.items()},
+                        "fz_sole": {k: float(rec[f"{k}_sole_f"][i_s - 1][2]) if i_s > 0 else 0.0 for k in world.feet}}
                 q_prev = q_tgt
                 q_tgt, v_tgt = walker.step(meas)
+                tau_ff = _load_feedforward(walker, rb, world, rec, i_s)
+                _ankle_compliance(walker, pd, rec, i_s, world.mass_kg * 9.81)
                 q_interp = 0.5 * (q_prev + q_tgt)
                 tr = walker.traj
                 both = tr.support_is_both(walker.t)
@@ -236,7 +240,7 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
             qpos_pre = d.qpos.copy()
             qvel_pre = d.qvel.copy()
             qj, vj = qpos_pre[world.qadr], qvel_pre[world.vadr]
-            tau = pd.torques(qj, vj, q_cmd, v_tgt, d.qfrc_bias[world.vadr])
+            tau = pd.torques(qj, vj, q_cmd, v_tgt, d.qfrc_bias[world.vadr], tau_ff)
             d.qfrc_applied[world.vadr] = tau
             mujoco.mj_step(m, d)
             # after mj_step: kinematics, contacts and sensors describe the state at time t (qpos is t + dt)
@@ -360,7 +364,10 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
         "physics": {"engine": "mujoco", "dt_s": PHYSICS_DT_S, "solref": list(map(float, m.geom_solref[0])),
                     "cone": "pyramidal", "condim": int(m.geom_condim[0]), "feet": "box soles",
                     "friction": "per-sole coefficient of the patch under the sole centre"},
-        "control": {"walk": "placo WalkPatternGenerator + KinematicsSolver, DCM feedback from the support foot",
+        "control": {"walk": "placo WalkPatternGenerator + KinematicsSolver, DCM feedback from the support foot, "
+                            "swing placement feedback, flat swing sole, re-anchoring at the measured touchdown",
+                    "torques": "joint PD + qfrc_bias + planned contact-wrench feedforward (-J^T w), load-dependent ankle stiffness",
+                    "kp_ankle_low": float(pd.kp_ankle_low),
                     "rate_hz": 1.0 / (PHYSICS_DT_S * CONTROL_DECIMATION), "kp_legs": float(pd.kp[0]), "kd_legs": float(pd.kd[0]),
                     "gait": {k: getattr(gait, k) for k in gait.__dataclass_fields__}},
         "commands": [{"t_s": round(ts, 3), "vx": round(c.vx, 4), "vy": round(c.vy, 4), "wz": round(c.wz, 4)} for ts, c in schedule],
@@ -396,6 +403,55 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
                           realtime_factor=sim_dur / wall if wall > 0 else 0.0, step_duration_s=step_T,
                           label_shares=label_shares, shares_by_floor=shares_by_floor, slip_samples_by_floor=slip_by_floor,
                           n_patches=len(fmap.patches), _log=log, _truth=truth)
+
+
+def _ankle_compliance(walker: Walker, pd: JointPD, rec: dict, i_s: int, weight_n: float) -> None:
+    """Soft ankles on a foot that does not carry the robot alone, stiff ones in single support.
+
+    With the legs' stiff PD the centre of pressure of a foot that carries part of the weight follows the
+    smallest ankle tracking error (0.1 degree at 5000 N m/rad is 9 N m: 9 cm of CoP shift under 100 N), and in
+    double support the two stiff legs form a closed chain whose small kinematic mismatches roll a foot onto an
+    edge. The ankle stiffness (pitch and roll) is ``ankle_kp_low`` up to ``ankle_load_soft`` of the weight on
+    the foot (the measured normal force of the last recorded sample) and rises linearly to the full leg
+    stiffness at ``ankle_load_full``; a foot in the air (< 20 N) has stiff ankles to follow its swing
+    trajectory."""
+    g = walker.gait
+    for foot in ("left", "right"):
+        fz = float(rec[f"{foot}_sole_f"][i_s - 1][2]) if i_s > 0 else weight_n / 2
+        if fz < 20.0:
+            s = 1.0
+        else:
+            s = (fz / weight_n - g.ankle_load_soft) / max(g.ankle_load_full - g.ankle_load_soft, 1e-3)
+        pd.set_ankle_stiffness(foot, s)
+
+
+def _load_feedforward(walker: Walker, rb: Robot, world: World, rec: dict, i_s: int) -> np.ndarray | None:
+    """Joint torques ``-J^T w`` that carry the planned contact wrench ``w`` of each stance foot (the body's
+    weight and the planned CoM acceleration at the planned ZMP, :meth:`Walker.planned_loads`), so the stiff PD
+    does not have to build the support torques from tracking errors (a few degrees in the stance leg, which
+    leaned the trunk back and put the swing foot down heel first). ``J`` is MuJoCo's Jacobian of the sole
+    site (joint columns). Each foot's share is capped by its measured normal force (the last recorded
+    sample), so an unloaded or not yet landed foot gets no support torque."""
+    gain = walker.gait.load_feedforward
+    if gain <= 0.0:
+        return None
+    fc = rb.config.feet["left"]
+    loads = walker.planned_loads(world.mass_kg, fc.length_m / 2, fc.width_m / 2)
+    if not loads:
+        return None
+    m, d = world.model, world.data
+    tau = np.zeros(rb.nj)
+    jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    for foot, (f_s, m_s) in loads.items():
+        fz_meas = float(rec[f"{foot}_sole_f"][i_s - 1][2]) if i_s > 0 else 0.0
+        scale = gain * min(max(fz_meas / max(float(f_s[2]), 1.0), 0.0), 1.0)
+        if scale <= 0.0:
+            continue
+        fg = world.feet[foot]
+        R_ws = d.site_xmat[fg.sole_site].reshape(3, 3)
+        mujoco.mj_jacSite(m, d, jacp, jacr, fg.sole_site)
+        tau -= scale * (jacp[:, world.vadr].T @ (R_ws @ f_s) + jacr[:, world.vadr].T @ (R_ws @ m_s))
+    return tau
 
 
 def _maybe_footstep_patch(walker: Walker, world: World, fmap: FrictionMap, fp, rng, meas) -> None:

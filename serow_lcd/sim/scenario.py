@@ -10,8 +10,8 @@ A scenario file has two sections (see ``docs/simulation.md`` for every field)::
       patches: [{x: [2.0, 3.0], y: [-1.0, 1.0], mu: 0.1}]          # explicit rectangles (world frame, m)
       footstep_patches: {probability: 0.3, mu: [0.03, 0.1], size_m: [0.40, 0.30], start_after_s: 3.0}
     gait:
-      step_duration_s: [0.7, 0.9]     # a value, or [min, max] drawn from the seed (0.6 to 1.0 s)
-      double_support_ratio: 0.25
+      step_duration_s: [0.85, 1.0]    # a value, or [min, max] drawn from the seed (0.6 to 1.0 s)
+      double_support_ratio: 0.4       # share of each step with both feet down (0.1 to 0.5)
       commands: [{duration_s: 3, vx: 0.0}, {duration_s: 10, vx: 0.3, wz: 0.1}]   # or `random:` below
       random: {segment_s: [4, 9], modes: {forward: 4, turn: 2, sideways: 1, backward: 1, stop: 1}}
 
@@ -174,8 +174,8 @@ def parse_scenario(raw: dict, src: str = "<scenario>") -> Scenario:
                                mu=_range(src, "floor.footstep_patches.mu", f.get("mu", [0.05, 0.1]), 0.001, MU_MAX),
                                size_m=(_num(src, "size_m", size[0], 0.05, 10), _num(src, "size_m", size[1], 0.05, 10)),
                                start_after_s=_num(src, "floor.footstep_patches.start_after_s", f.get("start_after_s", 3.0), 0.0))
-    step = _range(src, "gait.step_duration_s", gait.get("step_duration_s", 0.8), 0.6, 1.0)
-    dsr = _num(src, "gait.double_support_ratio", gait.get("double_support_ratio", 0.25), 0.1, 0.5)
+    step = _range(src, "gait.step_duration_s", gait.get("step_duration_s", [0.85, 1.0]), 0.6, 1.0)
+    dsr = _num(src, "gait.double_support_ratio", gait.get("double_support_ratio", 0.4), 0.1, 0.5)
     commands = None
     if gait.get("commands") is not None:
         commands = []

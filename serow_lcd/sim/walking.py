@@ -58,8 +58,19 @@ class GaitParams:
     dcm_filter_s: float = 0.03            # first-order low-pass time constant of the correction
     reanchor: bool = True                 # match the IK's foot placement to the measured one at touchdown
     reanchor_max_m: float = 0.15
+    reanchor_blend_s: float = 0.04        # a new anchor offset is blended in over this time (no torque step)
     startend_double_support_ratio: float = 2.0
     planned_steps: int = 4
+    swing_feedback_gain: float = 1.0      # swing-foot target shift per metre of measured relative-placement error
+    swing_feedback_start: float = 0.4     # ... from this share of the swing on (0 to 1), ramped in
+    swing_feedback_max_m: float = 0.05
+    flat_landing: bool = True             # swing sole kept flat in the world despite the measured trunk tilt
+    flat_landing_blend_s: float = 0.1     # ramp of that correction after lift-off
+    flat_landing_gain: float = 15.0       # 1/s: integral feedback of the measured swing-sole tilt on top of it
+    ankle_kp_low: float = 1500.0          # ankle stiffness (N m/rad) of a foot that does not carry the robot alone
+    ankle_load_soft: float = 0.55         # share of the weight on a foot below which its ankle is soft ...
+    ankle_load_full: float = 0.85         # ... and from which it is fully stiff (single support)
+    load_feedforward: float = 1.0         # share of the planned contact wrench fed forward into the stance-leg torques
     replan_interval_s: float = 0.4       # at most one replan per interval (the jerk-planner QP is the costly part)
 
 
@@ -149,8 +160,19 @@ class Walker:
         # foot re-anchoring: planar offsets (dx, dy, dyaw) of each foot's IK target from the plan
         self._offset = {"left": np.zeros(3), "right": np.zeros(3)}
         self._fade = {"left": None, "right": None}   # (t_liftoff, duration) while an offset fades out in swing
+        self._blend = {"left": None, "right": None}  # time a new offset started blending in
+        self._reanchor_pending = None                # (landed, stance, t) between planned and measured touchdown
         self._phase = "both"
         self._stance_offset = np.zeros(2)
+        self._tilt_phase = "both"
+        self._swing_shift_foot = None                # swing foot steered by _swing_feedback, and its shift (m)
+        self._swing_shift = np.zeros(2)
+        self._swing_shift_fade = {"left": None, "right": None}
+        self._t_lift = {"left": None, "right": None}   # lift-off time of the foot in swing
+        self._t_land = {"left": None, "right": None}   # touchdown time while the landed foot's correction fades
+        self._tilt_rv = {"left": np.zeros(3), "right": np.zeros(3)}   # swing-foot tilt correction (rotation vector)
+        self._pending_land = None   # foot whose planned landing has come but that carries no weight yet
+        self._tilt_int = {"left": np.zeros(3), "right": np.zeros(3)}  # integral of the measured swing-sole tilt
 
     # ----- initial posture
     def initial_state(self):
@@ -190,6 +212,10 @@ class Walker:
         self.tasks.update_tasks_from_trajectory(tr, t)
         if measured is not None and self.gait.reanchor:
             self._reanchor(tr, t, measured)
+        if measured is not None and self.gait.swing_feedback_gain > 0:
+            self._swing_feedback(tr, t, measured)
+        if measured is not None and self.gait.flat_landing and "R_base" in measured:
+            self._flat_landing(tr, t, measured["R_base"], measured.get("R_sole"), measured.get("fz_sole"))
         if measured is not None and self.gait.dcm_gain > 0:
             raw = self._dcm_correction(tr, t, measured)
             a = min(1.0, self.dt / self.gait.dcm_filter_s) if self.gait.dcm_filter_s > 0 else 1.0
@@ -205,6 +231,169 @@ class Walker:
         self.t = t
         return self.pr.state.q[self.q_idx].copy(), self.pr.state.qd[self.v_idx].copy()
 
+    def _swing_feedback(self, tr, t, measured) -> None:
+        """Steer the swing foot by its measured placement relative to the stance foot.
+
+        The IK places the swing foot relative to its own (kinematic) trunk; the simulated trunk moves a little
+        differently (stance-leg compliance, DCM corrections), so the real swing foot drifted relative to the
+        stance foot and touched down still moving at about 0.1 m/s, a skid. In the second part of the swing the
+        swing foot's IK target is shifted by ``swing_feedback_gain`` times the error between the planned and
+        the measured swing-sole position relative to the stance sole (in the stance sole's heading frame),
+        ramped in from ``swing_feedback_start`` of the swing; the shift is held at touchdown and fades out
+        while the re-anchoring offset blends in."""
+        both = tr.support_is_both(t)
+        for foot in ("left", "right"):
+            if self._swing_shift_fade[foot] is not None:
+                t0, sh = self._swing_shift_fade[foot]
+                a = 1.0 - (t - t0) / max(self.gait.reanchor_blend_s, 1e-6)
+                if a <= 0.0:
+                    self._swing_shift_fade[foot] = None
+                else:
+                    task = self.tasks.left_foot_task if foot == "left" else self.tasks.right_foot_task
+                    M = np.array(task.T_world_frame)
+                    M[:2, 3] += a * sh
+                    task.T_world_frame = M
+        if both:
+            sw = self._swing_shift_foot
+            if sw is not None:
+                # touchdown planned: keep the shift until the foot carries weight, then fade it out
+                fz = measured.get("fz_sole", {}).get(sw, 1e9)
+                task = self.tasks.left_foot_task if sw == "left" else self.tasks.right_foot_task
+                if fz > 20.0 or self._reanchor_pending is None:
+                    self._swing_shift_fade[sw] = (t, self._swing_shift.copy())
+                    self._swing_shift_foot = None
+                    M = np.array(task.T_world_frame)
+                    M[:2, 3] += self._swing_shift
+                    task.T_world_frame = M
+                else:
+                    M = np.array(task.T_world_frame)
+                    M[:2, 3] += self._swing_shift
+                    task.T_world_frame = M
+            return
+        stance = "left" if str(tr.support_side(t)) == "left" else "right"
+        swing = "right" if stance == "left" else "left"
+        t0, t1 = tr.get_part_t_start(t), tr.get_part_t_end(t)
+        u = (t - t0) / max(t1 - t0, 1e-6)
+        g = self.gait
+        w = float(np.clip((u - g.swing_feedback_start) / 0.1, 0.0, 1.0))
+        task_sw = self.tasks.left_foot_task if swing == "left" else self.tasks.right_foot_task
+        task_st = self.tasks.left_foot_task if stance == "left" else self.tasks.right_foot_task
+        if self._swing_shift_foot != swing:
+            self._swing_shift_foot = swing
+            self._swing_shift = np.zeros(2)
+        if w <= 0.0:
+            return
+        M_sw, M_st = np.array(task_sw.T_world_frame), np.array(task_st.T_world_frame)
+        y_p = _yaw(M_st[:3, :3])
+        r_p = _rz(-y_p)[:2, :2] @ (M_sw[:2, 3] - M_st[:2, 3])
+        Rm = measured["R_sole"][stance]
+        y_m = _yaw(Rm)
+        r_m = _rz(-y_m)[:2, :2] @ (measured["p_sole"][swing][:2] - measured["p_sole"][stance][:2])
+        sh = _rz(y_p)[:2, :2] @ (w * g.swing_feedback_gain * (r_p - r_m))
+        n = float(np.linalg.norm(sh))
+        if n > g.swing_feedback_max_m:
+            sh *= g.swing_feedback_max_m / n
+        self._swing_shift = sh
+        M_sw[:2, 3] += sh
+        task_sw.T_world_frame = M_sw
+
+    def _flat_landing(self, tr, t, R_wb_meas, R_sole_meas=None, fz_meas=None) -> None:
+        """Keep the swing sole flat in the simulator's world.
+
+        The IK computes the swing leg for its own trunk orientation; the simulated trunk leans by a degree or
+        two from it (stance-leg compliance), which tilts the swing foot by as much and made it land on the heel
+        edge. The swing foot's IK target is rotated by the trunk tilt error (IK tilt times measured tilt
+        inverse, yaw removed), ramped in after lift-off; after touchdown the correction fades out over the
+        double support (the foot is then held by the floor; a foot that lands late keeps its swing correction
+        until it carries more than 20 N). The remaining tilt of the swing sole (measured in
+        the simulator) is integrated into the correction (``flat_landing_gain``, clipped at 3 degrees)."""
+        both = tr.support_is_both(t)
+        phase = "both" if both else str(tr.support_side(t))
+        if phase != self._tilt_phase:
+            if not both:
+                swing = "right" if phase == "left" else "left"
+                self._t_lift[swing], self._t_land[swing] = t, None
+                self._tilt_int[swing] = np.zeros(3)
+            elif self._tilt_phase in ("left", "right"):
+                self._pending_land = "right" if self._tilt_phase == "left" else "left"
+            self._tilt_phase = phase
+        landed = self._pending_land
+        if landed is not None and (not both or t - self._t_lift[landed] > self.gait.step_duration_s
+                                   or float(fz_meas.get(landed, 1e9) if fz_meas else 1e9) > 20.0):
+            # the planned landing is over when the foot actually carries weight (it may touch down late)
+            self._t_lift[landed], self._t_land[landed] = None, t
+            self._pending_land = None
+        R_ik = np.asarray(self.pr.get_T_world_fbase())[:3, :3]
+        y1 = _yaw(R_ik)
+        T1 = _rz(-y1) @ R_ik
+        T2 = _rz(-_yaw(R_wb_meas)) @ R_wb_meas
+        C = _rz(y1) @ T1 @ T2.T @ _rz(-y1)
+        rv = _rotvec(C)
+        ds = max(float(self.params.double_support_duration()), 1e-3)
+        for foot, task in (("left", self.tasks.left_foot_task), ("right", self.tasks.right_foot_task)):
+            if self._t_lift[foot] is not None:          # swing: follow the current tilt error
+                w = min(1.0, (t - self._t_lift[foot]) / max(self.gait.flat_landing_blend_s, 1e-3))
+                if R_sole_meas is not None and self.gait.flat_landing_gain > 0:
+                    Rm = R_sole_meas[foot]
+                    ym = _yaw(Rm)
+                    e = _rotvec(_rz(ym) @ (_rz(-ym) @ Rm).T @ _rz(-ym))     # rotation that flattens the sole
+                    e = _rz(y1 - _yaw(R_wb_meas)) @ e                       # simulator axes -> IK axes
+                    e[2] = 0.0
+                    ti = self._tilt_int[foot] + w * self.gait.flat_landing_gain * self.dt * e
+                    n = float(np.linalg.norm(ti))
+                    self._tilt_int[foot] = ti if n <= 0.05 else ti * (0.05 / n)
+                self._tilt_rv[foot] = w * rv + self._tilt_int[foot]
+                C_f = _rotm(self._tilt_rv[foot])
+            elif self._t_land[foot] is not None:        # landed: fade the correction held at touchdown
+                w = max(0.0, 1.0 - (t - self._t_land[foot]) / ds)
+                if w == 0.0:
+                    self._t_land[foot] = None
+                    self._tilt_rv[foot] = np.zeros(3)
+                    continue
+                C_f = _rotm(w * self._tilt_rv[foot])
+            else:
+                continue
+            M = np.array(task.T_world_frame)
+            M[:3, :3] = C_f @ M[:3, :3]
+            task.T_world_frame = M
+
+    def planned_loads(self, mass_kg: float, half_length_m: float, half_width_m: float) -> dict:
+        """The contact wrench the plan expects on each foot now, in that sole's frame (flat foot).
+
+        The total force is ``m (g + c_ddot)`` of the planned CoM acceleration, applied at the planned ZMP: in
+        single support on the stance foot (centre of pressure = the ZMP in the sole frame, clipped 1 cm inside
+        the sole), in double support split between the soles by the position of the ZMP along the segment
+        joining them. Returns ``{foot: (f_sole (3,) N, tau_sole (3,) N m about the sole origin)}`` for the
+        loaded feet."""
+        tr, t = self.traj, self.t
+        a = np.asarray(tr.get_a_world_CoM(t), dtype=float)
+        f_w = mass_kg * np.array([a[0], a[1], 9.81 + a[2]])
+        zmp = np.asarray(tr.get_p_world_ZMP(t, self.omega), dtype=float)
+        T = {"left": tr.get_T_world_left(t), "right": tr.get_T_world_right(t)}
+        if tr.support_is_both(t):
+            pl, pr = T["left"][:2, 3], T["right"][:2, 3]
+            seg = pr - pl
+            s = float(np.clip(np.dot(zmp - pl, seg) / max(float(np.dot(seg, seg)), 1e-9), 0.0, 1.0))
+            shares = {"left": (1.0 - s, None), "right": (s, None)}
+        else:
+            side = "left" if str(tr.support_side(t)) == "left" else "right"
+            shares = {side: (1.0, zmp)}
+        out = {}
+        for foot, (alpha, z) in shares.items():
+            if alpha <= 0.0:
+                continue
+            R = T[foot][:3, :3]
+            f_s = R.T @ (alpha * f_w)
+            if z is None:
+                out[foot] = (f_s, np.zeros(3))
+                continue
+            rx, ry = R.T[:2, :2] @ (z - T[foot][:2, 3])
+            lx, ly = half_length_m - 0.01, half_width_m - 0.01
+            rx, ry = min(max(float(rx), -lx), lx), min(max(float(ry), -ly), ly)
+            # moment of the force at the CoP (rx, ry, 0) about the sole origin: r x f
+            out[foot] = (f_s, np.array([ry * f_s[2], -rx * f_s[2], rx * f_s[1] - ry * f_s[0]]))
+        return out
+
     def _reanchor(self, tr, t, measured) -> None:
         """Keep the IK's relative foot placement equal to the measured one while both feet are down.
 
@@ -217,15 +406,30 @@ class Walker:
         prev = self._phase
         if phase != prev:
             if both and prev in ("left", "right"):
-                landed = "right" if prev == "left" else "left"
-                self._set_offset(tr, t, landed, prev, measured)
-                self._fade[landed] = None
+                self._reanchor_pending = ("right" if prev == "left" else "left", prev, t)
             elif not both:
                 swing = "right" if phase == "left" else "left"
                 self._fade[swing] = (t, max(self.params.single_support_duration, 1e-3))
+                self._reanchor_pending = None
             self._phase = phase
+        pend = self._reanchor_pending
+        if pend is not None:
+            landed, stance, t_plan = pend
+            fz = measured.get("fz_sole", {}).get(landed, 1e9)
+            if fz > 20.0 or t - t_plan > 0.5 * float(self.params.double_support_duration()):
+                # the foot carries weight: anchor its target where it is, blended in over reanchor_blend_s
+                self._set_offset(tr, t, landed, stance, measured)
+                self._fade[landed] = None
+                self._blend[landed] = t
+                self._reanchor_pending = None
         for foot, task in (("left", self.tasks.left_foot_task), ("right", self.tasks.right_foot_task)):
             off = self._offset[foot]
+            if self._blend[foot] is not None:
+                b = (t - self._blend[foot]) / max(self.gait.reanchor_blend_s, 1e-6)
+                if b >= 1.0:
+                    self._blend[foot] = None
+                else:
+                    off = off * b
             if self._fade[foot] is not None:
                 t0, T = self._fade[foot]
                 a = max(0.0, 1.0 - (t - t0) / T)
@@ -303,24 +507,71 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
 
+def _rotvec(R) -> np.ndarray:
+    """Rotation vector (axis * angle, rad) of a rotation matrix (angles below pi)."""
+    c = float(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))
+    a = math.acos(c)
+    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if a < 1e-9:
+        return 0.5 * v
+    return v * (a / (2.0 * math.sin(a)))
+
+
+def _rotm(rv) -> np.ndarray:
+    """Rotation matrix of a rotation vector (Rodrigues)."""
+    a = float(np.linalg.norm(rv))
+    if a < 1e-12:
+        return np.eye(3)
+    k = np.asarray(rv) / a
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(a) * K + (1.0 - math.cos(a)) * (K @ K)
+
+
 def _rz(a: float) -> np.ndarray:
     c, s = math.cos(a), math.sin(a)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 class JointPD:
-    """Stiff joint PD plus MuJoCo's bias forces (gravity, Coriolis: ``qfrc_bias``), clipped to the URDF
-    effort limits. Gains in N m/rad and N m s/rad."""
+    """Stiff joint PD plus MuJoCo's bias forces (gravity, Coriolis: ``qfrc_bias``) plus an optional torque
+    feedforward, clipped to the URDF effort limits. Gains in N m/rad and N m s/rad.
+
+    The ankle joints (pitch and roll, ``leg_*_5/6``) of each foot have a variable stiffness
+    (:meth:`set_ankle_stiffness`): between ``kp_ankle_low`` and ``kp_legs``, damping scaled with the square
+    root of the stiffness."""
 
     def __init__(self, robot: Robot, kp_legs: float = 5000.0, kd_legs: float = 100.0,
-                 kp_upper: float = 2000.0, kd_upper: float = 20.0):
+                 kp_upper: float = 2000.0, kd_upper: float = 20.0, kp_ankle_low: float | None = None):
         names = robot.joint_names
         legs = np.array([n.startswith(LEG_PREFIX) for n in names])
         self.kp = np.where(legs, kp_legs, kp_upper)
         self.kd = np.where(legs, kd_legs, kd_upper)
+        self.kp_legs, self.kd_legs = kp_legs, kd_legs
+        self.kp_ankle_low = kp_legs if kp_ankle_low is None else float(kp_ankle_low)
+        self.ankles = {}
+        self._ankle_s = {}
+        for foot in ("left", "right"):
+            idx = [i for i, n in enumerate(names) if n in (f"leg_{foot}_5_joint", f"leg_{foot}_6_joint")]
+            if idx:
+                self.ankles[foot] = np.array(idx)
         lim = np.asarray(robot.model.effortLimit[6:], dtype=float)
         self.tau_max = np.where(lim > 0, lim, np.inf)
 
-    def torques(self, q, v, q_des, v_des, bias) -> np.ndarray:
+    def set_ankle_stiffness(self, foot: str, s: float) -> None:
+        """Ankle stiffness of ``foot``: ``s`` = 0 gives ``kp_ankle_low``, 1 the full leg stiffness."""
+        idx = self.ankles.get(foot)
+        if idx is None:
+            return
+        s = min(max(float(s), 0.0), 1.0)
+        if self._ankle_s.get(foot) == s:
+            return
+        self._ankle_s[foot] = s
+        kp = self.kp_ankle_low + s * (self.kp_legs - self.kp_ankle_low)
+        self.kp[idx] = kp
+        self.kd[idx] = self.kd_legs * math.sqrt(kp / self.kp_legs)
+
+    def torques(self, q, v, q_des, v_des, bias, tau_ff=None) -> np.ndarray:
         tau = self.kp * (q_des - q) + self.kd * (v_des - v) + bias
+        if tau_ff is not None:
+            tau = tau + tau_ff
         return np.clip(tau, -self.tau_max, self.tau_max)

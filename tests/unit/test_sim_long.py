@@ -26,6 +26,12 @@ def test_mixed_friction_60_s_covers_6_m_and_slips_mostly_on_low_friction(seed):
     high = r.shares_by_floor.get("mu>=0.8")
     if low and high:
         assert low["slip"] > 2 * high["slip"]
+    # label shares near the paper's 60/30/10 and slips "almost never" on high friction (issue 3); before the
+    # support feedforward / ankle compliance / swing feedback: stable 29-43 %, slips 1.6-2.7 % on mu >= 0.8
+    s = r.label_shares["all"]
+    assert s["stable"] >= 0.5
+    assert 0.25 <= s["no_contact"] <= 0.45
+    assert high["slip"] < 0.01
 
 
 @pytest.mark.slow

@@ -139,3 +139,65 @@ def test_foot_imu_reads_gravity_in_the_sole_frame_in_stance(sim, robot):
     # a stable, flat foot: specific force +g along the sole's z axis (sole frame z up)
     assert np.median(a[:, 2]) == pytest.approx(GRAVITY, abs=0.1)
     assert np.abs(np.median(a[:, :2], axis=0)).max() < 0.3
+
+
+def test_loaded_feet_on_a_high_friction_floor_are_stable_and_do_not_slip(sim, robot):
+    # the load feedforward, load-dependent ankle stiffness and flat swing sole (issue 3): a foot carrying at
+    # least half the weight on mu = 1 is in stable contact (flat, CoP inside the sole, not moving), and slips
+    # are rare; without the feedforward the stance foot rolled on its heel (about 30 % of such samples unstable)
+    t = sim.log.labels["left"].t_s
+    after = t >= 2.0
+    for k in ("left", "right"):
+        lab = sim.log.labels[k]
+        heavy = after & (lab.f_normal > 0.5 * robot.weight_n)
+        assert heavy.sum() > 500
+        assert np.mean(lab.label[heavy] == 0) > 0.9
+        assert np.mean(lab.label[after] == 2) < 0.01
+
+
+def test_planned_loads_carry_the_weight_at_the_planned_zmp(robot):
+    from serow_lcd.sim.walking import Command, GaitParams, Walker
+
+    w = Walker(robot, GaitParams(step_duration_s=0.9, double_support_ratio=0.4), 0.002)
+    w.set_command(Command(0.2, 0.0, 0.0))
+    fc = robot.config.feet["left"]
+    m = 90.0
+    seen = set()
+    for i in range(900):
+        w.step(None)
+        if i % 15:
+            continue
+        tr, t = w.traj, w.t
+        loads = w.planned_loads(m, fc.length_m / 2, fc.width_m / 2)
+        a = np.asarray(tr.get_a_world_CoM(t))
+        f_tot = np.zeros(3)
+        zmp_num = np.zeros(2)
+        for foot, (f_s, tau_s) in loads.items():
+            T = tr.get_T_world_left(t) if foot == "left" else tr.get_T_world_right(t)
+            f_w = T[:3, :3] @ f_s
+            f_tot += f_w
+            cop_s = np.array([-tau_s[1] / f_s[2], tau_s[0] / f_s[2]])     # CoP in the sole frame
+            zmp_num += f_w[2] * (T[:2, 3] + T[:2, :2] @ cop_s)
+        assert f_tot == pytest.approx(m * np.array([a[0], a[1], 9.81 + a[2]]), abs=1e-6)
+        both = tr.support_is_both(t)
+        seen.add(both)
+        if not both:      # single support: the stance foot's CoP is the planned ZMP, clipped 1 cm inside the sole
+            (foot, (f_s, tau_s)), = loads.items()
+            T = tr.get_T_world_left(t) if foot == "left" else tr.get_T_world_right(t)
+            z_s = T[:2, :2].T @ (np.asarray(tr.get_p_world_ZMP(t, w.omega)) - T[:2, 3])
+            lim = np.array([fc.length_m / 2 - 0.01, fc.width_m / 2 - 0.01])
+            assert np.array([-tau_s[1], tau_s[0]]) / f_s[2] == pytest.approx(np.clip(z_s, -lim, lim), abs=1e-9)
+    assert seen == {True, False}
+
+
+def test_ankle_stiffness_schedule(robot):
+    from serow_lcd.sim.walking import JointPD
+
+    pd = JointPD(robot, kp_ankle_low=1500.0)
+    i = [robot.joint_names.index(n) for n in ("leg_left_5_joint", "leg_left_6_joint")]
+    knee = robot.joint_names.index("leg_left_4_joint")
+    pd.set_ankle_stiffness("left", 0.0)
+    assert pd.kp[i] == pytest.approx(1500.0) and pd.kd[i] == pytest.approx(100.0 * np.sqrt(1500.0 / 5000.0))
+    assert pd.kp[knee] == 5000.0 and pd.kp[robot.joint_names.index("leg_right_5_joint")] == 5000.0
+    pd.set_ankle_stiffness("left", 2.0)
+    assert pd.kp[i] == pytest.approx(5000.0) and pd.kd[i] == pytest.approx(100.0)

@@ -10,8 +10,8 @@ floor:
     size_m: [0.40, 0.30]
     start_after_s: 3.0
 gait:
-  step_duration_s: [0.8, 1.0]
-  double_support_ratio: 0.25
+  step_duration_s: [0.85, 1.0]
+  double_support_ratio: 0.40
   random:
     segment_s: [4, 9]
     modes: {forward: 5, turn: 1, sideways: 1, backward: 1, turn_in_place: 0, stop: 0.5}

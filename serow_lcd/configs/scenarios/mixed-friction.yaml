@@ -10,7 +10,7 @@ floor:
     weights:   [0.25, 0.35, 0.5, 1.0, 1.0, 1.0, 1.0, 1.0]
     clear_radius_m: 0.6
 gait:
-  step_duration_s: [0.7, 0.9]
-  double_support_ratio: 0.25
+  step_duration_s: [0.85, 1.0]
+  double_support_ratio: 0.40
   random:
     segment_s: [4, 9]
