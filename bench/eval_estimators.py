@@ -4,8 +4,8 @@
                                     [--duration 60] [--estimator ekf] [--jobs 1]
 
 Logs are ``DIR/{scenario}_{duration}s_seed{seed}.bag``, simulated first (``serow-lcd simulate``) when
-missing. For every log: ``--contact`` lcd, schmitt, threshold, truth with ``--weighting prob``, plus lcd with
-``binary`` (the 0/1 sources give identical results under both weightings, checked on one log), plus the
+missing. For every log: ``--contact`` lcd, schmitt, threshold, truth with ``--weighting prob``, plus lcd and
+fcm (soft memberships) with ``binary`` (the 0/1 sources give identical results under both weightings, checked on one log), plus the
 SEROW experiment: every probability scaled by 0.03 (``p_scale``), which a probability-aware estimator must
 feel, plus lcd, schmitt and threshold with the EKF's slip gate off (``gate=None``: the filter before the gate,
 side by side with it). Prints one Markdown table per log and the mean over logs per setting.
@@ -30,7 +30,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 SETTINGS = [  # (contact, weighting, p_scale[, EKF options]); the last rows are the comparisons (old vs new)
     ("lcd", "prob", 1.0), ("lcd", "binary", 1.0), ("schmitt", "prob", 1.0), ("threshold", "prob", 1.0),
-    ("truth", "prob", 1.0), ("truth", "prob", 0.03), ("lcd", "prob", 0.03),
+    ("truth", "prob", 1.0), ("truth", "prob", 0.03), ("lcd", "prob", 0.03), ("fcm", "prob", 1.0),
+    ("fcm", "binary", 1.0),
     ("lcd", "prob", 1.0, {"gate": None}), ("schmitt", "prob", 1.0, {"gate": None}),
     ("threshold", "prob", 1.0, {"gate": None}),
 ]

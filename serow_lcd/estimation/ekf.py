@@ -87,7 +87,8 @@ class ContactEKF(Estimator):
     def __init__(self, robot, weighting: str = "prob", noise: NoiseParams | None = None, use_mocap_init: bool = True,
                  sigma_bg0_rad_s: float = 0.005, sigma_ba0_m_s2: float = 0.05, max_substep_s: float = 0.005,
                  check_spd: bool = True, kin_update_hz: float | None = 100.0, gate: float | None = 0.999,
-                 slip_speed_floor_m_s: float = 0.02, gate_release: float = 0.9, **options):
+                 slip_speed_floor_m_s: float = 0.02, gate_release: float = 0.9,
+                 max_all_gated_s: float = 0.1, **options):
         if kin_update_hz is not None and not kin_update_hz > 0:
             raise ConfigError(f"ekf: kin_update_hz must be positive, got {kin_update_hz}")
         if gate is not None and not 0.0 < gate < 1.0:
@@ -102,6 +103,7 @@ class ContactEKF(Estimator):
         self.kin_update_hz = kin_update_hz
         self.gate = gate
         self.slip_speed_floor = float(slip_speed_floor_m_s)
+        self.max_all_gated_s = float(max_all_gated_s)
         self._kin_period_ns = int(1e9 / kin_update_hz) if kin_update_hz else 0
         self.feet = list(robot.feet)
         self.flat = dict(self.kin.flat)
@@ -156,6 +158,7 @@ class ContactEKF(Estimator):
         self._last_kin_ns = None
         self._kin_prev = {}
         self._slipping = {}
+        self._all_gated_since = None
         self._initialized = True
 
     # ----- streaming
@@ -377,16 +380,21 @@ class ContactEKF(Estimator):
         chi-square test at the ``gate`` level (3 dof): ``v_f^T S^-1 v_f > chi2.ppf(gate, 3)`` with
         ``S = P_vv + R_wi (2 Sigma_enc / dt^2 + sigma_v0^2 I) R_wi^T``. A foot that fails has slipped or rolled
         unreported: it is re-anchored at its kinematic pose and its rows drop out of this update, so it
-        neither drags the base nor keeps a stale anchor."""
+        neither drags the base nor keeps a stale anchor. At least one trusted foot always stays in: when
+        every foot the source trusts fails, the one with the smallest test ratio is kept (a gate that may
+        reject every measurement loses lock once the velocity is off, and dead-reckons from then on)."""
         H, Rn, r, P = self._H, self._Rn, self._r, self.Pc
         prev = self._kin_prev
+        trusted, tests = 0, {}
         for f in self.feet:
             m = frame.feet[f]
             pf = prev.get(f)
             prev[f] = (self.t, m.p_if)
-            if pf is None or weights[f] < 0.5:
+            if weights[f] < 0.5:
                 self._slipping[f] = False
-            if pf is None or weights[f] < 0.5 or self.t <= pf[0] or self.t - pf[0] > 3 * max(self._kin_period_ns, 2_000_000):
+                continue
+            trusted += 1
+            if pf is None or self.t <= pf[0] or self.t - pf[0] > 3 * max(self._kin_period_ns, 2_000_000):
                 continue
             dt = (self.t - pf[0]) * 1e-9
             v_f = self.v + self.R @ (so3.cross(self._omega, m.p_if) + (m.p_if - pf[1]) / dt)
@@ -395,15 +403,28 @@ class ContactEKF(Estimator):
             S_i[np.diag_indices(3)] += self.slip_speed_floor ** 2
             S = P[V, V] + self.R @ S_i @ self.R.T
             d2 = float(v_f @ np.linalg.solve(S, v_f))
-            slipping = d2 > (self._release_d2 if self._slipping.get(f) else self._gate_d2[f])
-            self._slipping[f] = slipping
-            if slipping:
-                self._anchor(f, m, 1.0)
-                sl = self._rows[f]
-                self.measurement_jacobian(f, out=H[sl])
-                r[sl] = 0.0
-                Rn[sl, sl] = np.eye(sl.stop - sl.start) * 1e6
-                self.counters["gated"] += 1
+            limit = self._release_d2 if self._slipping.get(f) else self._gate_d2[f]
+            tests[f] = d2 / limit
+        slipping = [f for f, ratio in tests.items() if ratio > 1.0]
+        if slipping and len(slipping) == trusted:
+            # every foot the source trusts fails. A real slip of the only support foot lasts tens of ms;
+            # past max_all_gated_s the base velocity is the more likely culprit, and the most consistent
+            # foot stays in (no loss of lock)
+            if self._all_gated_since is None:
+                self._all_gated_since = self.t
+            if (self.t - self._all_gated_since) * 1e-9 >= self.max_all_gated_s:
+                slipping.remove(min(slipping, key=tests.get))
+        else:
+            self._all_gated_since = None
+        for f in tests:
+            self._slipping[f] = f in slipping
+        for f in slipping:
+            self._anchor(f, frame.feet[f], 1.0)
+            sl = self._rows[f]
+            self.measurement_jacobian(f, out=H[sl])
+            r[sl] = 0.0
+            Rn[sl, sl] = np.eye(sl.stop - sl.start) * 1e6
+            self.counters["gated"] += 1
 
     def _inject(self, dx: np.ndarray, Pn: np.ndarray) -> None:
         if not np.all(np.isfinite(dx)):
