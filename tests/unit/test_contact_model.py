@@ -108,7 +108,9 @@ def test_shipped_talos_model_provenance():
     m = load_model("lcd-talos", expect_features=FEATURES)
     files = m.meta["training"]["files"]
     seeds = {(f["log_meta"]["scenario"], f["log_meta"]["seed"]) for f in files}
-    assert seeds == {("mixed-friction", 1), ("mixed-friction", 3), ("single-friction", 2)}
+    assert seeds == {("mixed-friction", 21), ("mixed-friction", 23), ("single-friction", 22), ("ice", 24)}
+    # disjoint from the held-out walks: contact tests (seeds 11-13) and estimator figures (seeds 1-3)
+    assert not {seed for _, seed in seeds} & {1, 2, 3, 11, 12, 13}
     assert all(f["robot"] == "talos" and len(f["sha256"]) == 64 for f in files)
     assert m.meta["metrics"]["train"]["uc_recall"] > 0.9
 
@@ -116,5 +118,5 @@ def test_shipped_talos_model_provenance():
 def test_shipped_two_robot_model_provenance():
     m = load_model("lcd-talos-atlas", expect_features=FEATURES)
     robots = sorted(f["robot"] for f in m.meta["training"]["files"])
-    assert robots == ["atlas", "talos", "talos", "talos"]
+    assert robots == ["atlas", "talos", "talos", "talos", "talos"]
     assert not any("NAO" in f["name"] for f in m.meta["training"]["files"])
