@@ -13,7 +13,7 @@ are computed once, then every configuration runs on the same inputs and is score
 
 Configurations (``--configs``, default all):
 
-* ``ekf`` / ``ekf-binary``: the contact-aware EKF, ``--weighting prob`` / ``binary``;
+* ``ekf`` / ``ekf-binary`` / ``ekf-nogate``: the contact-aware EKF, ``--weighting prob`` / ``binary`` / its slip gate off;
 * ``graph`` (batch, Huber kernel), ``graph-binary``, ``graph-nokernel`` (no robust kernel), ``graph-cauchy``,
   ``graph-100hz`` (keyframes at 100 Hz), ``graph-p0.03`` (every probability times 0.03: the SEROW experiment);
 * ``graph-fixed-lag`` (lag 2 s, online estimates);
@@ -44,6 +44,7 @@ import numpy as np
 CONFIGS = {
     "ekf": ("ekf", "prob", {}),
     "ekf-binary": ("ekf", "binary", {}),
+    "ekf-nogate": ("ekf", "prob", {"gate": None}),  # the EKF without its slip gate
     "graph": ("graph", "prob", {}),
     "graph-binary": ("graph", "binary", {}),
     "graph-nokernel": ("graph", "prob", {"robust": "none"}),
@@ -101,6 +102,35 @@ def summarize(rows) -> str:
             rtf = f"{np.mean(rtfs):.1f}x" if rtfs else ""
             out.append(f"| {c} | " + " | ".join(cells) + f" | {mean} | {rtf} |")
     out.append("\n(* mean over the logs where it ran)")
+    out.append(_per_scenario(rows))
+    return "\n".join(out)
+
+
+def _scenario(log: str) -> str:
+    stem = Path(log).stem
+    return stem.split("_")[0] if "_" in stem else stem
+
+
+def _per_scenario(rows) -> str:
+    """Markdown: per contact source and scenario (the log name's prefix), each configuration's mean position
+    RMSE (mm and % of the distance walked), drift and the worst roll / pitch RMSE over the logs."""
+    out = []
+    ok = [r for r in rows if "error" not in r]
+    for contact in sorted({r["contact"] for r in ok}):
+        out.append(f"\ncontact `{contact}`, per scenario: mean position RMSE, drift; roll / pitch RMSE max over logs\n")
+        out.append("| scenario | config | logs | RMSE [mm] | RMSE [% of distance] | drift [%] | roll / pitch [deg] |")
+        out.append("|---|---|---|---|---|---|---|")
+        for sc in sorted({_scenario(r["log"]) for r in ok}):
+            for c in CONFIGS:
+                rs = [r for r in ok if r["contact"] == contact and r["config"] == c and _scenario(r["log"]) == sc]
+                if not rs:
+                    continue
+                mm = np.mean([r["position_rmse_norm_m"] * 1e3 for r in rs])
+                pct = np.mean([100 * r["position_rmse_norm_m"] / r["metrics"]["distance_m"] for r in rs])
+                drift = np.mean([r["metrics"]["drift_pct"] for r in rs])
+                roll = max(r["metrics"]["orientation_rmse_deg"]["roll"] for r in rs)
+                pitch = max(r["metrics"]["orientation_rmse_deg"]["pitch"] for r in rs)
+                out.append(f"| {sc} | {c} | {len(rs)} | {mm:.1f} | {pct:.2f} | {drift:.2f} | {roll:.3f} / {pitch:.3f} |")
     return "\n".join(out)
 
 
