@@ -153,7 +153,7 @@ def _extra_metrics(model_path, files, scaling: str) -> dict:
     out = {}
     for f in files:
         st = load_streams(f)[0]
-        X, y = st.X_units[:, m.feature_idx], st.y
+        X, y = m.feature_values(st.X_units), st.y
         scale = per_dataset_scale(X) if scaling == "per-dataset" else m.scale
         p = m.predict_scaled(scale_features(X, scale))
         r = {}

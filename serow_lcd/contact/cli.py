@@ -7,7 +7,8 @@ def register(sub) -> None:
     p.add_argument("--data", nargs="+", required=True, metavar="FILE", help="labelled LCD CSV files (13 columns)")
     p.add_argument("--out", required=True, metavar="PATH", help="model path: writes PATH.json and PATH.npz")
     p.add_argument("--features", default="full",
-                   help="'full' (12 inputs), 'reduced' (fz + foot IMU, 7 inputs) or a comma list, e.g. fz,ax,ay")
+                   help="'full' (12 inputs), 'reduced' (fz + foot IMU, 7 inputs), 'ratio' (scale-free: load share, "
+                        "friction utilisation, CoP offsets, torsion + foot IMU, 11 inputs) or a comma list, e.g. fz,ax,ay")
     p.add_argument("--seed", type=int, default=0, help="seed of the weights and shuffles (default 0)")
     p.add_argument("--epochs", type=int, default=30, help="epochs (default 30, the paper's)")
     p.add_argument("--robot", default=None,
@@ -17,6 +18,9 @@ def register(sub) -> None:
     p.add_argument("--description", default="", help="free text stored in the metadata (e.g. how the data was made)")
     p.add_argument("--window", type=int, default=1,
                    help="temporal variant: input = the current and the previous WINDOW-1 samples (default 1)")
+    p.add_argument("--outliers-on", choices=("features", "channels"), default=None,
+                   help="3-sigma outlier rows found on the model's features or on the 12 raw channels (default: "
+                        "features for raw channels, the paper's recipe; channels for derived ratios)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_train)
 
@@ -43,23 +47,25 @@ def register(sub) -> None:
 
 
 def _features(spec: str):
-    from .features import FEATURES, REDUCED_FEATURES
+    from .features import FEATURES, RATIO_FEATURES, REDUCED_FEATURES
 
     if spec == "full":
         return FEATURES
     if spec == "reduced":
         return REDUCED_FEATURES
+    if spec == "ratio":
+        return RATIO_FEATURES
     return tuple(s.strip() for s in spec.split(",") if s.strip())
 
 
 def _train(args) -> int:
-    from .features import feature_index
+    from .features import check_features
     from .train import train_lcd
 
-    feats = _features(args.features)
-    feature_index(feats)  # a clear error for unknown names
+    feats = check_features(_features(args.features))  # a clear error for unknown names
     res = train_lcd(args.data, args.out, features=feats, seed=args.seed, epochs=args.epochs, robot=args.robot,
-                    name=args.name, description=args.description, window=args.window)
+                    name=args.name, description=args.description, window=args.window,
+                    outliers_on=args.outliers_on)
     print(res.to_json() if args.json else res.summary())
     return 0
 

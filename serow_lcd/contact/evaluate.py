@@ -152,7 +152,7 @@ def evaluate_methods(streams, scaling: str, models: dict, tuned: dict | None, mi
     if scaling == "calibration" and X_cal is None:
         raise SerowError("scaling 'calibration' needs calibration data of the same robot")
     for name, model in models.items():
-        scale = None if ref is None else per_dataset_scale(ref[:, model.feature_idx])
+        scale = None if ref is None else per_dataset_scale(model.feature_values(ref))
         p = np.concatenate([model.predict_units(X, scale=scale) for X, _ in streams])
         res[name] = {**contact_metrics(p, y), "at_sc95": operating_point(p, y, min_sc)}
         settings[name] = {"model": model.name, "scale": (model.scale if scale is None else scale).tolist()}

@@ -10,6 +10,13 @@ fitted on its training data in these units (the max of |x| after 3-sigma outlier
 never looks at test data. The paper's protocol instead divides each data set by its own per-feature max
 (:func:`per_dataset_scale`); it is kept as an option to reproduce the published table.
 
+Scale-free ratio features (:data:`RATIO_FEATURES`, ``serow-lcd train --features ratio``): the load share
+``fz`` = Fz / (m g), the friction utilisation ``mu_util`` = |F_t| / Fz, the CoP offsets ``cop_x`` = tau_y /
+(Fz L) and ``cop_y`` = tau_x / (Fz L) (in foot lengths, from the wrench at the F/T sensor), the torsion
+``torsion`` = |tau_z| / (Fz L), and the six foot IMU channels. The ratios are 0 below a minimum load and
+clipped (:func:`ratio_values`); they are the same numbers for any robot mass, so no per-robot scaling is
+involved (the model's fixed training scale only normalises the network inputs).
+
 Foot IMU of a :class:`serow_lcd.log.Log` (gravity and bias included): :class:`StanceDebias` subtracts,
 per foot and causally, the running mean of the accelerometer and gyro over the stance samples seen so far
 (stance: vertical force at least ``stance_weight_fraction`` of the weight). In stance the sole is flat and
@@ -27,12 +34,65 @@ FEATURES = ("fx", "fy", "fz", "tx", "ty", "tz", "ax", "ay", "az", "wx", "wy", "w
 REDUCED_FEATURES = ("fz", "ax", "ay", "az", "wx", "wy", "wz")
 GRAVITY_M_S2 = 9.81
 
+# Scale-free contact ratios (:func:`ratio_values`), computed from the channels in robot units. With
+# fz_u = Fz / W, f_u = F / W, tau_u = tau / (W L):
+#   mu_util  = |F_t| / Fz                 = hypot(fx_u, fy_u) / fz_u   (friction utilisation)
+#   cop_x    = tau_y / (Fz L)             = ty_u / fz_u                (CoP offset along the sole, in foot lengths)
+#   cop_y    = tau_x / (Fz L)             = tx_u / fz_u                (CoP offset across the sole)
+#   torsion  = |tau_z| / (Fz L)           = tz_u / fz_u
+# Each is 0 while Fz < RATIO_MIN_LOAD * W (the ratio is undefined without load) and clipped to [-clip, clip].
+# ``fz`` itself (= Fz / W, the load share) is already scale-free.
+RATIO_MIN_LOAD = 0.02
+RATIO_CLIP = {"mu_util": 1.0, "cop_x": 1.0, "cop_y": 1.0, "torsion": 1.0}
+DERIVED_FEATURES = tuple(RATIO_CLIP)
+RATIO_FEATURES = ("fz", "mu_util", "cop_x", "cop_y", "torsion", "ax", "ay", "az", "wx", "wy", "wz")
+KNOWN_FEATURES = FEATURES + DERIVED_FEATURES
+
 
 def feature_index(names) -> np.ndarray:
+    """Column indices of raw channel names in :data:`FEATURES` (derived features have none)."""
     bad = [n for n in names if n not in FEATURES]
     if bad:
         raise SerowError(f"unknown LCD feature(s) {bad} (known: {' '.join(FEATURES)})")
     return np.array([FEATURES.index(n) for n in names], dtype=int)
+
+
+def check_features(names) -> tuple:
+    """``names`` as a tuple if every one is a raw channel or a derived ratio; else a one-line SerowError."""
+    names = tuple(names)
+    bad = [n for n in names if n not in KNOWN_FEATURES]
+    if bad or not names:
+        raise SerowError(f"unknown LCD feature(s) {bad or names} (known: {' '.join(KNOWN_FEATURES)})")
+    return names
+
+
+def is_raw(names) -> bool:
+    """True if every feature is a raw channel (the input is a column selection of the 12 channels)."""
+    return all(n in FEATURES for n in names)
+
+
+def ratio_values(X_units: np.ndarray, name: str) -> np.ndarray:
+    """(N,12) channels in robot units -> (N,) derived ratio ``name`` (see :data:`RATIO_CLIP`); finite for
+    every finite input (0 below the minimum load)."""
+    X = np.asarray(X_units, dtype=np.float64)
+    fz = X[:, 2]
+    num = {"mu_util": np.hypot(X[:, 0], X[:, 1]), "cop_x": X[:, 4], "cop_y": X[:, 3],
+           "torsion": np.abs(X[:, 5])}[name]
+    loaded = fz >= RATIO_MIN_LOAD
+    r = np.zeros(len(X))
+    np.divide(num, fz, out=r, where=loaded)
+    c = RATIO_CLIP[name]
+    return np.clip(r, -c, c)
+
+
+def feature_matrix(X_units: np.ndarray, names) -> np.ndarray:
+    """(N,12) channels in robot units -> (N, len(names)) feature values (before |x| / scale): raw channels
+    by column, derived ratios by :func:`ratio_values`."""
+    X = np.asarray(X_units)
+    if is_raw(names):
+        return X[:, feature_index(names)]
+    check_features(names)
+    return np.column_stack([X[:, FEATURES.index(n)] if n in FEATURES else ratio_values(X, n) for n in names])
 
 
 @dataclass(frozen=True)

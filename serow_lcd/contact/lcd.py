@@ -54,8 +54,9 @@ class LcdSource(ContactSource):
         self._units: dict = {}
         self._div: dict = {}
         self._debias: dict = {}
-        self._idx = self.model.feature_idx
-        self._full = bool(np.array_equal(self._idx, np.arange(12)))
+        self._raw = self.model.raw_features
+        self._idx = self.model.feature_idx if self._raw else None
+        self._full = bool(self._raw and np.array_equal(self._idx, np.arange(12)))
         self._x = np.empty(12)
         self._window = self.model.window
         self._win: dict = {}
@@ -78,8 +79,10 @@ class LcdSource(ContactSource):
                                       f"(feet: {', '.join(feet)})")
                 u = RobotUnits(float(self.robot.weight_n), float(feet[foot].length_m))
             self._units[foot] = u
-            # one multiplier from raw SI channels straight to network inputs
-            self._div[foot] = 1.0 / (u.divisors()[self._idx] * self.scale)
+            # one multiplier from raw SI channels straight to network inputs (derived ratios: robot units
+            # first, then the features, then 1 / scale)
+            self._div[foot] = (1.0 / (u.divisors()[self._idx] * self.scale) if self._raw
+                               else (1.0 / u.divisors(), 1.0 / self.scale))
         return self._units[foot]
 
     def reset(self) -> None:
@@ -108,8 +111,13 @@ class LcdSource(ContactSource):
         else:
             x[6:9] = accel_foot
             x[9:12] = omega_foot
-        z = np.abs(x) if self._full else np.abs(x[self._idx])
-        z *= self._div[foot]
+        if self._raw:
+            z = np.abs(x) if self._full else np.abs(x[self._idx])
+            z *= self._div[foot]
+        else:
+            to_units, inv_scale = self._div[foot]
+            z = np.abs(self.model.feature_values((x * to_units)[None, :])[0])
+            z *= inv_scale
         if self._window > 1:                 # temporal model: [z_t, z_t-1, ...], the first sample repeated
             buf = self._win.get(foot)
             d = z.size
@@ -158,7 +166,7 @@ class LcdSource(ContactSource):
             raise SerowError("lcd calibration: no calibration data")
         self._div = {}
         self._units = {}
-        return per_dataset_scale(np.vstack(chans)[:, self._idx])
+        return per_dataset_scale(self.model.feature_values(np.vstack(chans)))
 
     def batch(self, log: Log) -> ContactProbabilities:
         self.reset()

@@ -26,9 +26,11 @@ from scipy.special import expit as _expit
 from ..errors import ConfigError
 from ..results import atomic_write_bytes, atomic_write_text
 from .features import (
-    FEATURES,
+    KNOWN_FEATURES,
     RobotUnits,
     feature_index,
+    feature_matrix,
+    is_raw,
     lagged,
     scale_features,
     to_robot_units,
@@ -97,7 +99,17 @@ class LcdModel:
 
     @property
     def feature_idx(self) -> np.ndarray:
+        """Column indices of the features in the 12 channels (raw-channel models only)."""
         return feature_index(self.features)
+
+    @property
+    def raw_features(self) -> bool:
+        """True if the inputs are a column selection of the 12 channels (no derived ratios)."""
+        return is_raw(self.features)
+
+    def feature_values(self, X_units: np.ndarray) -> np.ndarray:
+        """(N, 12) channels in robot units -> (N, d) this model's feature values (before |x| / scale)."""
+        return feature_matrix(X_units, self.features)
 
     @property
     def window(self) -> int:
@@ -128,9 +140,9 @@ class LcdModel:
         feats = self.meta["features"]
         if not isinstance(feats, list) or not feats:
             raise ConfigError(f"model {where}: metadata 'features' must be a non-empty list")
-        bad = [f for f in feats if f not in FEATURES]
+        bad = [f for f in feats if f not in KNOWN_FEATURES]
         if bad:
-            raise ConfigError(f"model {where}: unknown feature(s) {bad} in metadata (known: {' '.join(FEATURES)})")
+            raise ConfigError(f"model {where}: unknown feature(s) {bad} in metadata (known: {' '.join(KNOWN_FEATURES)})")
         scale = self.meta["scaling"].get("scale") if isinstance(self.meta["scaling"], dict) else None
         if not isinstance(scale, list) or len(scale) != len(feats) or not all(
                 isinstance(s, (int, float)) and np.isfinite(s) and s > 0 for s in scale):
@@ -192,7 +204,7 @@ class LcdModel:
     def inputs(self, X_units: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:
         """(N, 12) channels in robot units of one continuous stream -> (N, window * d) network inputs (this
         model's features, |x| / scale, stacked over the window)."""
-        Z = scale_features(np.asarray(X_units)[:, self.feature_idx], self.scale if scale is None else scale)
+        Z = scale_features(self.feature_values(X_units), self.scale if scale is None else scale)
         return lagged(Z, self.window)
 
     def predict_units(self, X_units: np.ndarray, scale: np.ndarray | None = None) -> np.ndarray:

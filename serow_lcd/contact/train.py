@@ -19,9 +19,11 @@ from ..errors import SerowError
 from ..results import Result
 from .features import (
     FEATURES,
-    feature_index,
+    check_features,
+    feature_matrix,
     fit_scale,
     inlier_mask,
+    is_raw,
     lagged,
     scale_features,
 )
@@ -59,11 +61,14 @@ def torch_from_model(model: LcdModel):
 
 def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=FEATURES, seed: int = 0, epochs: int = 30,
             batch_size: int = 16, lr: float = 1e-3, outlier_sigma: float | None = 3.0, window: int = 1,
-            segments=None) -> tuple[LcdModel, dict]:
+            segments=None, outliers_on: str | None = None) -> tuple[LcdModel, dict]:
     """Train on (N,12) channels in robot units and labels (N,). Returns the model (metadata: features,
     scaling, recipe) and a dict of training facts (rows used, time). ``window`` > 1 trains a temporal
     variant whose input stacks the current and the previous window-1 samples; ``segments`` (row counts of
-    the concatenated files) keeps windows inside each file."""
+    the concatenated files) keeps windows inside each file. ``outliers_on``: ``"features"`` (3-sigma test
+    on the model's feature columns; the default for raw-channel features, the paper's recipe) or
+    ``"channels"`` (on the 12 raw channels; the default for derived ratios, which are bounded by
+    construction, so a 3-sigma test on them would only drop the rare unstable rows, not sensor outliers)."""
     import torch
 
     torch.set_num_threads(1)
@@ -71,9 +76,13 @@ def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=FEATURES, seed: int = 0
     y = np.asarray(y)
     if X_units.ndim != 2 or X_units.shape[1] != 12 or y.shape != (X_units.shape[0],):
         raise SerowError(f"training data must be (N,12) channels and (N,) labels, got {X_units.shape}, {y.shape}")
-    idx = feature_index(features)
-    Xall = X_units[:, idx]
-    keep = inlier_mask(Xall, outlier_sigma) if outlier_sigma else np.ones(len(Xall), bool)
+    features = check_features(features)
+    Xall = feature_matrix(X_units, features)
+    outliers_on = outliers_on or ("features" if is_raw(features) else "channels")
+    if outliers_on not in ("features", "channels"):
+        raise SerowError(f"outliers_on must be 'features' or 'channels', got {outliers_on!r}")
+    keep = (inlier_mask(Xall if outliers_on == "features" else X_units, outlier_sigma) if outlier_sigma
+            else np.ones(len(Xall), bool))
     Xf, yk = Xall[keep], y[keep]
     if len(Xf) < batch_size or len(np.unique(yk == 0)) < 2:
         raise SerowError(f"training data has {len(Xf)} usable rows and needs both stable and unstable labels")
@@ -87,7 +96,7 @@ def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=FEATURES, seed: int = 0
     T = np.column_stack([(yk == 0), (yk != 0)]).astype(np.float32)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
-    net = build_torch_mlp(len(idx) * window, sigmoid=False)
+    net = build_torch_mlp(len(features) * window, sigmoid=False)
     opt = torch.optim.Adam(net.parameters(), lr=lr, fused=True)
     loss_fn = torch.nn.BCEWithLogitsLoss()
     Zt, Tt = torch.from_numpy(Z), torch.from_numpy(T)
@@ -117,10 +126,11 @@ def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=FEATURES, seed: int = 0
                                    "(weight_n * foot_length_m), foot IMU in SI with gravity and bias removed); "
                                    "scale = per-feature max |x| over the training rows after 3-sigma outlier removal"},
         "window": int(window),
-        "architecture": {"layers": [len(idx) * window, *HIDDEN, 2], "activation": "relu", "output": "sigmoid",
+        "architecture": {"layers": [len(features) * window, *HIDDEN, 2], "activation": "relu", "output": "sigmoid",
                          "dropout": {"after_hidden_layer": 2, "p": DROPOUT}, "p_stable": "sigmoid(output 0)"},
         "recipe": {"loss": "binary cross-entropy on the sigmoid outputs", "optimizer": "adam (fused)", "lr": lr, "epochs": epochs,
-                   "batch_size": batch_size, "outlier_sigma": outlier_sigma, "seed": seed,
+                   "batch_size": batch_size, "outlier_sigma": outlier_sigma,
+                   **({} if is_raw(features) and outliers_on == "features" else {"outliers_on": outliers_on}), "seed": seed,
                    "torch": torch.__version__, "torch_threads": 1},
         "seed": seed,
     }
@@ -177,12 +187,12 @@ def load_training_files(files, robot=None) -> tuple[np.ndarray, np.ndarray, list
 
 def train_lcd(files, out, features=FEATURES, seed: int = 0, epochs: int = 30, batch_size: int = 16,
               lr: float = 1e-3, robot=None, name: str | None = None, description: str = "",
-              window: int = 1) -> TrainResult:
+              window: int = 1, outliers_on: str | None = None) -> TrainResult:
     """Train on LCD CSV files and write ``out`` (``.json`` + ``.npz``). ``robot`` overrides the robot of
     every file (a name with fixed constants or a :class:`Robot`); by default it comes from the file name."""
     X, y, info, segments = load_training_files(files, robot)
     model, facts = fit_lcd(X, y, features, seed=seed, epochs=epochs, batch_size=batch_size, lr=lr,
-                           window=window, segments=segments)
+                           window=window, segments=segments, outliers_on=outliers_on)
     bounds = np.cumsum([0] + segments)
     p = np.concatenate([model.predict_units(X[a:b]) for a, b in pairwise(bounds)])
     metrics = {"train": contact_metrics(p, y)}
