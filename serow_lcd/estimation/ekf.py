@@ -80,6 +80,10 @@ class ContactEKF(Estimator):
     sample). On the 60 s simulated walks 100 Hz is both faster and slightly more accurate than every 500 Hz
     joint sample: the kinematic errors are correlated in time, and treating 500 independent measurements a
     second as such makes the filter over-confident (bench/eval_estimators.py, docs/estimation.md).
+    Slip gate (:meth:`_gate`): ``gate`` its chi-square level (default 0.999; None: off), ``gate_release`` the
+    level a gated foot must fall below to rejoin (default 0.9), ``slip_speed_floor_m_s`` the velocity-model
+    floor (default 0.02 m/s), ``max_all_gated_s`` the longest time every trusted foot may be gated at once
+    (default 0.1 s).
     """
 
     name = "ekf"
@@ -380,9 +384,10 @@ class ContactEKF(Estimator):
         chi-square test at the ``gate`` level (3 dof): ``v_f^T S^-1 v_f > chi2.ppf(gate, 3)`` with
         ``S = P_vv + R_wi (2 Sigma_enc / dt^2 + sigma_v0^2 I) R_wi^T``. A foot that fails has slipped or rolled
         unreported: it is re-anchored at its kinematic pose and its rows drop out of this update, so it
-        neither drags the base nor keeps a stale anchor. At least one trusted foot always stays in: when
-        every foot the source trusts fails, the one with the smallest test ratio is kept (a gate that may
-        reject every measurement loses lock once the velocity is off, and dead-reckons from then on)."""
+        neither drags the base nor keeps a stale anchor. Every trusted foot may be gated at once for at most
+        ``max_all_gated_s`` (0.1 s, longer than a real slip of the support foot); past that the foot with
+        the smallest test ratio is kept, because a gate that may reject every measurement loses lock once
+        the velocity is off and dead-reckons from then on."""
         H, Rn, r, P = self._H, self._Rn, self._r, self.Pc
         prev = self._kin_prev
         trusted, tests = 0, {}
