@@ -18,7 +18,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from serow_lcd.sim.api import simulate
-from serow_lcd.sim.labels import LabelThresholds
+from serow_lcd.sim.labels import LabelThresholds, contact_conditions
 from serow_lcd.robot import Robot
 
 sc = sys.argv[1] if len(sys.argv) > 1 else "flat"
@@ -52,14 +52,8 @@ for foot in ("left", "right"):
     fc = rb.config.feet[foot]
     hl, hw = fc.length_m / 2, fc.width_m / 2
     fz = f[:, 2]
-    loaded = fz > th.f_min_n
-    fzs = np.where(loaded, fz, 1)
-    cone = np.hypot(f[:, 0], f[:, 1]) <= th.cone_margin * mu * fzs
-    copx = -tau[:, 1] / fzs
-    copy = tau[:, 0] / fzs
-    poly = (np.abs(copx) <= hl - th.cop_margin_m) & (np.abs(copy) <= hw - th.cop_margin_m)
-    vok = np.linalg.norm(v, axis=1) < th.v_max_m_s
-    wok = np.linalg.norm(w, axis=1) < th.omega_max_rad_s
+    c = contact_conditions(f, tau, v, w, mu, hl, hw, th)
+    loaded, cone, poly, vok, wok, copx = (c[k] for k in ("loaded", "in_cone", "in_poly", "v_ok", "w_ok", "cop_x"))
     # phases from the contact: loaded runs
     n = len(fz)
     phase = np.array(["swing"] * n, dtype=object)

@@ -35,9 +35,11 @@ class LabelThresholds:
         return asdict(self)
 
 
-def contact_labels(f_sole, tau_sole, v_sole, omega_sole, mu, half_length_m, half_width_m,
-                   th: LabelThresholds | None = None) -> np.ndarray:
-    """Vectorised labels (N,) int8 for arrays f_sole, tau_sole, v_sole, omega_sole (N, 3) and mu (N,)."""
+def contact_conditions(f_sole, tau_sole, v_sole, omega_sole, mu, half_length_m, half_width_m,
+                       th: LabelThresholds | None = None) -> dict:
+    """Each stable-contact condition of the module docstring, vectorised over N samples: a dict of (N,) arrays
+    ``loaded``, ``in_cone``, ``in_poly``, ``v_ok``, ``w_ok``, ``stable``, ``sliding`` (bool) and the centre of
+    pressure ``cop_x``, ``cop_y`` m in the sole frame (meaningful where loaded)."""
     th = th or LabelThresholds()
     f = np.asarray(f_sole, dtype=float).reshape(-1, 3)
     tau = np.asarray(tau_sole, dtype=float).reshape(-1, 3)
@@ -55,7 +57,15 @@ def contact_labels(f_sole, tau_sole, v_sole, omega_sole, mu, half_length_m, half
     w_ok = np.linalg.norm(w, axis=1) < th.omega_max_rad_s
     stable = loaded & in_cone & in_poly & v_ok & w_ok
     sliding = loaded & ((np.hypot(v[:, 0], v[:, 1]) >= th.v_slip_m_s) | (np.abs(w[:, 2]) >= th.omega_z_slip_rad_s) | ~in_cone)
-    out = np.full(len(f), LABEL_NO_CONTACT, dtype=np.int8)
-    out[sliding & ~stable] = LABEL_SLIP
-    out[stable] = LABEL_STABLE
+    return dict(loaded=loaded, in_cone=in_cone, in_poly=in_poly, v_ok=v_ok, w_ok=w_ok, stable=stable,
+                sliding=sliding, cop_x=cop_x, cop_y=cop_y)
+
+
+def contact_labels(f_sole, tau_sole, v_sole, omega_sole, mu, half_length_m, half_width_m,
+                   th: LabelThresholds | None = None) -> np.ndarray:
+    """Vectorised labels (N,) int8 for arrays f_sole, tau_sole, v_sole, omega_sole (N, 3) and mu (N,)."""
+    c = contact_conditions(f_sole, tau_sole, v_sole, omega_sole, mu, half_length_m, half_width_m, th)
+    out = np.full(len(c["stable"]), LABEL_NO_CONTACT, dtype=np.int8)
+    out[c["sliding"] & ~c["stable"]] = LABEL_SLIP
+    out[c["stable"]] = LABEL_STABLE
     return out
