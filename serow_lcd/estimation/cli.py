@@ -41,6 +41,19 @@ _BACKEND_FLAGS = {"keyframe_rate": ("rate_hz", _GRAPHS), "lag": ("lag_s", ("grap
                   "robust": ("robust", _GRAPHS), "robust_k": ("robust_k", _GRAPHS)}
 
 
+def _slip_gate_level(text: str) -> float | None:
+    """``--slip-gate``: 'off' -> None, else a chi-square level in (0, 1)."""
+    if text == "off":
+        return None
+    try:
+        level = float(text)
+    except ValueError:
+        level = float("nan")
+    if not 0.0 < level < 1.0:
+        raise ConfigError(f"--slip-gate must be a level in (0, 1) or 'off', got '{text}'")
+    return level
+
+
 def _run(args) -> int:
     from .api import run
 
@@ -54,16 +67,7 @@ def _run(args) -> int:
     if args.slip_gate is not None:
         if args.estimator != "ekf":
             raise ConfigError(f"--slip-gate applies to --estimator ekf, not {args.estimator}")
-        if args.slip_gate == "off":
-            gate = None
-        else:
-            try:
-                gate = float(args.slip_gate)
-            except ValueError:
-                gate = -1.0
-            if not 0.0 < gate < 1.0:
-                raise ConfigError(f"--slip-gate must be a level in (0, 1) or 'off', got '{args.slip_gate}'")
-        opts = dict(opts or {}, gate=gate)
+        opts = dict(opts or {}, gate=_slip_gate_level(args.slip_gate))
     for flag, (option, backends) in _BACKEND_FLAGS.items():
         value = getattr(args, flag)
         if value is None:

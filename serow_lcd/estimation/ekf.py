@@ -117,13 +117,10 @@ class ContactEKF(Estimator):
             self.off[f] = n
             n += 6 if self.flat[f] else 3
         self.n = n
-        self._gate_d2 = {}
         if gate is not None:
             from scipy.stats import chi2
 
-            for f in self.feet:
-                self._gate_d2[f] = float(chi2.ppf(gate, 3))
-            self._release_d2 = float(chi2.ppf(gate_release, 3))
+            self._gate_d2, self._release_d2 = float(chi2.ppf(gate, 3)), float(chi2.ppf(gate_release, 3))
         self._I3 = np.eye(3)
         self._diag = np.arange(n)
         self._q_key, self._qd = None, None
@@ -363,21 +360,20 @@ class ContactEKF(Estimator):
                 i += k
             self._H, self._Rn, self._r = np.zeros((i, self.n)), np.zeros((i, i)), np.zeros(i)
         H, Rn, r = self._H, self._Rn, self._r
+        gated = self._gate(frame, weights) if self.gate is not None else ()
         for f in self.feet:
             m, sl = frame.feet[f], self._rows[f]
             h_R, h_p, _ = self.measurement_jacobian(f, out=H[sl])
             r[sl.start:sl.start + 3] = m.p_if - h_p
             if self.flat[f]:
                 r[sl.start + 3:sl.stop] = so3.log(h_R.T @ m.R_if)
-                Rn[sl, sl] = m.Sigma / weights[f]
-            else:
-                Rn[sl, sl] = m.Sigma[:3, :3] / weights[f]
-        if self._gate_d2:
-            self._gate(frame, weights)
+            Rn[sl, sl] = m.Sigma if self.flat[f] else m.Sigma[:3, :3]
+            # a gated foot was just re-anchored at this very measurement: it carries no information now
+            Rn[sl, sl] *= 1e6 if f in gated else 1.0 / weights[f]
         dx, Pn = kf_update(self._zero_x, self.Pc, r, Rn, H)  # Joseph form, additive: error state only
         self._inject(dx, Pn)
 
-    def _gate(self, frame, weights) -> None:
+    def _gate(self, frame, weights) -> list:
         """Slip gate: a foot the contact source calls stable (w(p) >= 0.5) must not move in the world. Its
         world velocity from the state and the kinematics, ``v_f = v_wi + R_wi (omega_i x p_if + dp_if/dt)``
         (``dp_if/dt`` the backward difference between kinematic updates), is tested against zero with the
@@ -387,8 +383,8 @@ class ContactEKF(Estimator):
         neither drags the base nor keeps a stale anchor. Every trusted foot may be gated at once for at most
         ``max_all_gated_s`` (0.1 s, longer than a real slip of the support foot); past that the foot with
         the smallest test ratio is kept, because a gate that may reject every measurement loses lock once
-        the velocity is off and dead-reckons from then on."""
-        H, Rn, r, P = self._H, self._Rn, self._r, self.Pc
+        the velocity is off and dead-reckons from then on. Returns the gated feet."""
+        P = self.Pc
         prev = self._kin_prev
         trusted, tests = 0, {}
         for f in self.feet:
@@ -408,7 +404,7 @@ class ContactEKF(Estimator):
             S_i[np.diag_indices(3)] += self.slip_speed_floor ** 2
             S = P[V, V] + self.R @ S_i @ self.R.T
             d2 = float(v_f @ np.linalg.solve(S, v_f))
-            limit = self._release_d2 if self._slipping.get(f) else self._gate_d2[f]
+            limit = self._release_d2 if self._slipping.get(f) else self._gate_d2
             tests[f] = d2 / limit
         slipping = [f for f, ratio in tests.items() if ratio > 1.0]
         if slipping and len(slipping) == trusted:
@@ -425,11 +421,8 @@ class ContactEKF(Estimator):
             self._slipping[f] = f in slipping
         for f in slipping:
             self._anchor(f, frame.feet[f], 1.0)
-            sl = self._rows[f]
-            self.measurement_jacobian(f, out=H[sl])
-            r[sl] = 0.0
-            Rn[sl, sl] = np.eye(sl.stop - sl.start) * 1e6
-            self.counters["gated"] += 1
+        self.counters["gated"] += len(slipping)
+        return slipping
 
     def _inject(self, dx: np.ndarray, Pn: np.ndarray) -> None:
         if not np.all(np.isfinite(dx)):
