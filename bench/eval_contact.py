@@ -289,6 +289,8 @@ def main() -> None:
         models["TALOS sim (lcd-talos)"] = "lcd-talos"
     if "lcd-talos-atlas" in shipped_models():
         models["TALOS sim + ATLAS"] = "lcd-talos-atlas"
+    if "lcd-atlas-nao05" in shipped_models():
+        models["ATLAS, NAO-calibrated"] = "lcd-atlas-nao05"
     tests = {"ATLAS": [str(d / f) for f in ATLAS_TEST], "NAO mixed": [str(d / f) for f in NAO_TEST]}
     if args.talos_test:
         tests["TALOS sim mixed"] = list(args.talos_test)

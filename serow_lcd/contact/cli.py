@@ -4,19 +4,25 @@ from __future__ import annotations
 
 def register(sub) -> None:
     p = sub.add_parser("train", help="train an LCD contact model on labelled LCD CSVs and write it with its metadata")
-    p.add_argument("--data", nargs="+", required=True, metavar="FILE", help="labelled LCD CSV files (13 columns)")
+    p.add_argument("--data", nargs="+", required=True, metavar="FILE",
+                   help="labelled LCD CSV files (13 columns) and/or labelled logs")
     p.add_argument("--out", required=True, metavar="PATH", help="model path: writes PATH.json and PATH.npz")
-    p.add_argument("--features", default="full",
-                   help="'full' (12 inputs), 'reduced' (fz + foot IMU, 7 inputs), 'ratio' (scale-free: load share, "
+    p.add_argument("--features", default=None,
+                   help="'full' (12 inputs, the default), 'reduced' (fz + foot IMU, 7 inputs), 'ratio' (scale-free: load share, "
                         "friction utilisation, CoP offsets, torsion + foot IMU, 11 inputs) or a comma list, e.g. fz,ax,ay")
     p.add_argument("--seed", type=int, default=0, help="seed of the weights and shuffles (default 0)")
-    p.add_argument("--epochs", type=int, default=30, help="epochs (default 30, the paper's)")
+    p.add_argument("--epochs", type=int, default=None,
+                   help="epochs (default 30, the paper's; 5 with --init)")
+    p.add_argument("--lr", type=float, default=None, help="Adam learning rate (default 1e-3; 1e-4 with --init)")
+    p.add_argument("--init", default=None, metavar="MODEL",
+                   help="fine-tune this model (name or path) on --data instead of training from scratch: "
+                        "per-robot calibration from a short labelled walk; keeps the model's features and scaling")
     p.add_argument("--robot", default=None,
                    help="robot of every file (atlas, nao, or a robot config such as talos); default: the file "
                         "name prefix")
     p.add_argument("--name", default=None, help="model name in the metadata (default: the file stem)")
     p.add_argument("--description", default="", help="free text stored in the metadata (e.g. how the data was made)")
-    p.add_argument("--window", type=int, default=1,
+    p.add_argument("--window", type=int, default=None,
                    help="temporal variant: input = the current and the previous WINDOW-1 samples (default 1)")
     p.add_argument("--outliers-on", choices=("features", "channels"), default=None,
                    help="3-sigma outlier rows found on the model's features or on the 12 raw channels (default: "
@@ -62,10 +68,10 @@ def _train(args) -> int:
     from .features import check_features
     from .train import train_lcd
 
-    feats = check_features(_features(args.features))  # a clear error for unknown names
-    res = train_lcd(args.data, args.out, features=feats, seed=args.seed, epochs=args.epochs, robot=args.robot,
-                    name=args.name, description=args.description, window=args.window,
-                    outliers_on=args.outliers_on)
+    feats = None if args.features is None else check_features(_features(args.features))  # unknown names: a clear error
+    res = train_lcd(args.data, args.out, features=feats, seed=args.seed, epochs=args.epochs, lr=args.lr,
+                    robot=args.robot, name=args.name, description=args.description, window=args.window,
+                    outliers_on=args.outliers_on, init=args.init)
     print(res.to_json() if args.json else res.summary())
     return 0
 

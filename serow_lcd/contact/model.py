@@ -217,15 +217,22 @@ class LcdModel:
         return self.predict_units(to_robot_units(X, units))
 
     # ----- persistence
+    def weights_bytes(self) -> bytes:
+        """The ``.npz`` file content of the weights (what ``weights_sha256`` is the hash of)."""
+        buf = io.BytesIO()
+        np.savez(buf, **{f"W{i}": w for i, w in enumerate(self.W)}, **{f"b{i}": v for i, v in enumerate(self.b)})
+        return buf.getvalue()
+
+    def weights_sha256(self) -> str:
+        return hashlib.sha256(self.weights_bytes()).hexdigest()
+
     def save(self, path: str | os.PathLike) -> Path:
         """Write ``<stem>.npz`` and ``<stem>.json`` atomically; returns the metadata path."""
         p = Path(path)
         if p.suffix in (".json", ".npz"):
             p = p.with_suffix("")
         jpath, wpath = p.with_name(p.name + ".json"), p.with_name(p.name + ".npz")
-        buf = io.BytesIO()
-        np.savez(buf, **{f"W{i}": w for i, w in enumerate(self.W)}, **{f"b{i}": v for i, v in enumerate(self.b)})
-        data = buf.getvalue()
+        data = self.weights_bytes()
         atomic_write_bytes(wpath, data)
         meta = dict(self.meta)
         meta.update(format=MODEL_FORMAT, format_version=MODEL_FORMAT_VERSION, weights_file=wpath.name,

@@ -5,6 +5,11 @@ robot-independent units (:mod:`serow_lcd.contact.features`); 3-sigma outlier row
 training data only; per-feature scale = max |x| over the remaining rows; inputs |x| / scale; network
 d-128-128-dropout(0.3)-64-128-2 with ReLU and sigmoid outputs; binary cross-entropy; Adam (lr 1e-3);
 30 epochs; batch 16; ``torch.set_num_threads(1)``; a fixed seed for the initial weights and the shuffles.
+
+Fine-tuning (per-robot calibration, ``init=``): start from a trained model's weights and keep its features,
+window and scale (so the model still reads robot-independent units and the leak-free ``model`` scaling),
+then train a few epochs at a small learning rate (defaults 5 and 1e-4) on one short labelled walk of the
+target robot. The metadata records the model it started from (name, weights sha256, training files).
 """
 from __future__ import annotations
 
@@ -59,16 +64,23 @@ def torch_from_model(model: LcdModel):
     return net.eval()
 
 
-def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=FEATURES, seed: int = 0, epochs: int = 30,
-            batch_size: int = 16, lr: float = 1e-3, outlier_sigma: float | None = 3.0, window: int = 1,
-            segments=None, outliers_on: str | None = None) -> tuple[LcdModel, dict]:
+FINE_TUNE_EPOCHS = 5
+FINE_TUNE_LR = 1e-4
+
+
+def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=None, seed: int = 0, epochs: int | None = None,
+            batch_size: int = 16, lr: float | None = None, outlier_sigma: float | None = 3.0, window: int | None = None,
+            segments=None, outliers_on: str | None = None, init: LcdModel | None = None) -> tuple[LcdModel, dict]:
     """Train on (N,12) channels in robot units and labels (N,). Returns the model (metadata: features,
     scaling, recipe) and a dict of training facts (rows used, time). ``window`` > 1 trains a temporal
     variant whose input stacks the current and the previous window-1 samples; ``segments`` (row counts of
     the concatenated files) keeps windows inside each file. ``outliers_on``: ``"features"`` (3-sigma test
     on the model's feature columns; the default for raw-channel features, the paper's recipe) or
     ``"channels"`` (on the 12 raw channels; the default for derived ratios, which are bounded by
-    construction, so a 3-sigma test on them would only drop the rare unstable rows, not sensor outliers)."""
+    construction, so a 3-sigma test on them would only drop the rare unstable rows, not sensor outliers).
+    ``features`` defaults to the 12 channels and ``window`` to 1. ``init``: fine-tune this model (its
+    features, window, scale and outlier rule are kept; ``features``, ``window`` and ``outliers_on`` must
+    match it or be left out); ``epochs`` / ``lr`` default to 5 / 1e-4 then, otherwise to the paper's 30 / 1e-3."""
     import torch
 
     torch.set_num_threads(1)
@@ -76,7 +88,14 @@ def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=FEATURES, seed: int = 0
     y = np.asarray(y)
     if X_units.ndim != 2 or X_units.shape[1] != 12 or y.shape != (X_units.shape[0],):
         raise SerowError(f"training data must be (N,12) channels and (N,) labels, got {X_units.shape}, {y.shape}")
-    features = check_features(features)
+    if init is not None:
+        features, window, outliers_on = _init_settings(init, features, window, outliers_on)
+    features = check_features(FEATURES if features is None else features)
+    window = 1 if window is None else int(window)
+    epochs = (FINE_TUNE_EPOCHS if init is not None else 30) if epochs is None else int(epochs)
+    lr = (FINE_TUNE_LR if init is not None else 1e-3) if lr is None else float(lr)
+    if epochs < 1 or not (np.isfinite(lr) and lr > 0):
+        raise SerowError(f"training needs epochs >= 1 and a positive learning rate, got {epochs} and {lr}")
     Xall = feature_matrix(X_units, features)
     outliers_on = outliers_on or ("features" if is_raw(features) else "channels")
     if outliers_on not in ("features", "channels"):
@@ -86,7 +105,7 @@ def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=FEATURES, seed: int = 0
     Xf, yk = Xall[keep], y[keep]
     if len(Xf) < batch_size or len(np.unique(yk == 0)) < 2:
         raise SerowError(f"training data has {len(Xf)} usable rows and needs both stable and unstable labels")
-    scale = fit_scale(Xf)
+    scale = fit_scale(Xf) if init is None else init.scale
     segments = [len(Xall)] if segments is None else list(segments)
     if sum(segments) != len(Xall):
         raise SerowError(f"training segments cover {sum(segments)} rows, the data has {len(Xall)}")
@@ -97,6 +116,8 @@ def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=FEATURES, seed: int = 0
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     net = build_torch_mlp(len(features) * window, sigmoid=False)
+    if init is not None:
+        _load_weights(net, init)
     opt = torch.optim.Adam(net.parameters(), lr=lr, fused=True)
     loss_fn = torch.nn.BCEWithLogitsLoss()
     Zt, Tt = torch.from_numpy(Z), torch.from_numpy(T)
@@ -121,10 +142,11 @@ def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=FEATURES, seed: int = 0
     b = [m.bias.detach().numpy().astype(np.float64) for m in lin]
     meta = {
         "features": list(features),
-        "scaling": {"units": "robot", "scale": [float(s) for s in scale],
+        "scaling": ({**init.meta["scaling"], "kept_from": init.name} if init is not None else
+                    {"units": "robot", "scale": [float(s) for s in scale],
                     "description": "inputs = |x| / scale with x in robot units (forces / weight_n, torques / "
                                    "(weight_n * foot_length_m), foot IMU in SI with gravity and bias removed); "
-                                   "scale = per-feature max |x| over the training rows after 3-sigma outlier removal"},
+                                   "scale = per-feature max |x| over the training rows after 3-sigma outlier removal"}),
         "window": int(window),
         "architecture": {"layers": [len(features) * window, *HIDDEN, 2], "activation": "relu", "output": "sigmoid",
                          "dropout": {"after_hidden_layer": 2, "p": DROPOUT}, "p_stable": "sigmoid(output 0)"},
@@ -134,9 +156,41 @@ def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=FEATURES, seed: int = 0
                    "torch": torch.__version__, "torch_threads": 1},
         "seed": seed,
     }
+    if init is not None:
+        meta["recipe"]["fine_tuned_from"] = {
+            "name": init.name, "weights_sha256": init.meta.get("weights_sha256"),
+            "training_files": [f.get("name") for f in init.meta.get("training", {}).get("files", [])]}
     facts = {"rows_total": len(X_units), "rows_used": len(Xf), "train_time_s": round(train_s, 2),
              "loss_per_epoch": [round(v, 5) for v in losses]}
     return LcdModel(W, b, meta), facts
+
+
+def _init_settings(init: LcdModel, features, window: int, outliers_on):
+    """Features, window and outlier rule of a fine-tuning run: the initial model's. A caller's explicit
+    other value is an error (the weights only fit the model's own inputs)."""
+    if features is not None and tuple(features) != init.features:
+        raise SerowError(f"fine-tuning model {init.name}: its features are {','.join(init.features)}; "
+                         f"--features {','.join(features)} does not match (leave --features out)")
+    if window is not None and window != init.window:
+        raise SerowError(f"fine-tuning model {init.name}: its window is {init.window}, not {window} (leave --window out)")
+    rec = init.meta.get("recipe", {})
+    if rec.get("outlier_sigma", 3.0) != 3.0:
+        raise SerowError(f"fine-tuning model {init.name}: it was trained with outlier_sigma "
+                         f"{rec.get('outlier_sigma')}, fine-tuning supports 3.0 only")
+    own = rec.get("outliers_on") or ("features" if is_raw(init.features) else "channels")
+    if outliers_on not in (None, own):
+        raise SerowError(f"fine-tuning model {init.name}: it finds outliers on {own}, not {outliers_on}")
+    return init.features, init.window, own
+
+
+def _load_weights(net, model: LcdModel) -> None:
+    import torch
+
+    lin = [m for m in net if isinstance(m, torch.nn.Linear)]
+    with torch.no_grad():
+        for m, W, b in zip(lin, model.W, model.b):
+            m.weight.copy_(torch.from_numpy(W.T.astype(np.float32)))
+            m.bias.copy_(torch.from_numpy(b.astype(np.float32)))
 
 
 @dataclass
@@ -149,10 +203,12 @@ class TrainResult(Result):
     train_time_s: float
     seed: int
     metrics: dict = field(default_factory=dict)
+    fine_tuned_from: str | None = None
 
     def summary(self) -> str:
         m = self.metrics.get("train", {})
-        return (f"model written: {self.model_path}\n"
+        ft = f"  fine-tuned from: {self.fine_tuned_from}\n" if self.fine_tuned_from else ""
+        return (f"model written: {self.model_path}\n{ft}"
                 f"  features: {' '.join(self.features)}\n"
                 f"  training rows: {self.rows_used} of {self.rows_total} (after 3-sigma outlier removal), "
                 f"seed {self.seed}, {self.train_time_s:.1f} s\n"
@@ -185,19 +241,25 @@ def load_training_files(files, robot=None) -> tuple[np.ndarray, np.ndarray, list
     return np.vstack(Xs), np.concatenate(ys), info, seg
 
 
-def train_lcd(files, out, features=FEATURES, seed: int = 0, epochs: int = 30, batch_size: int = 16,
-              lr: float = 1e-3, robot=None, name: str | None = None, description: str = "",
-              window: int = 1, outliers_on: str | None = None) -> TrainResult:
-    """Train on LCD CSV files and write ``out`` (``.json`` + ``.npz``). ``robot`` overrides the robot of
-    every file (a name with fixed constants or a :class:`Robot`); by default it comes from the file name."""
+def train_lcd(files, out, features=None, seed: int = 0, epochs: int | None = None, batch_size: int = 16,
+              lr: float | None = None, robot=None, name: str | None = None, description: str = "",
+              window: int | None = None, outliers_on: str | None = None, init=None) -> TrainResult:
+    """Train on labelled files (LCD CSVs, logs) and write ``out`` (``.json`` + ``.npz``). ``robot`` overrides
+    the robot of every file (a name with fixed constants or a :class:`Robot`); by default it comes from the
+    file name. ``init`` (a model name, path or :class:`LcdModel`) fine-tunes that model instead of training
+    from scratch (per-robot calibration from a short labelled walk)."""
+    from .model import load_model
+
+    init_model = init if isinstance(init, LcdModel) or init is None else load_model(init)
     X, y, info, segments = load_training_files(files, robot)
     model, facts = fit_lcd(X, y, features, seed=seed, epochs=epochs, batch_size=batch_size, lr=lr,
-                           window=window, segments=segments, outliers_on=outliers_on)
+                           window=window, segments=segments, outliers_on=outliers_on, init=init_model)
     bounds = np.cumsum([0] + segments)
     p = np.concatenate([model.predict_units(X[a:b]) for a, b in pairwise(bounds)])
     metrics = {"train": contact_metrics(p, y)}
     model.meta.update(name=name or Path(out).with_suffix("").name, description=description,
                       training={"files": info, **facts}, metrics=metrics)
     path = model.save(out)
-    return TrainResult(model_path=str(path), features=list(features), files=info, rows_total=facts["rows_total"],
-                       rows_used=facts["rows_used"], train_time_s=facts["train_time_s"], seed=seed, metrics=metrics)
+    return TrainResult(model_path=str(path), features=list(model.features), files=info, rows_total=facts["rows_total"],
+                       rows_used=facts["rows_used"], train_time_s=facts["train_time_s"], seed=seed, metrics=metrics,
+                       fine_tuned_from=init_model.name if init_model is not None else None)
