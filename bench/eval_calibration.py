@@ -5,6 +5,8 @@ robot (`serow-lcd train --init MODEL --data WALK`: the model's features and robo
 epochs at lr 1e-4) and tested, leak-free (`model` scaling, every row), on a *different* mixed-friction
 recording of that robot. Printed, mean +- std over the training seeds:
 
+* Why: per robot and label, how far the stable feet turn and how much friction they use.
+
 * NAO: calibration walk NAO_05ground (friction 0.5, 73 s), test NAO_13k_mixedFriction (0.03 to 1.2).
   Rows: each base model uncalibrated and after 2 / 5 / 10 / 20 epochs; the threshold and Schmitt
   baselines tuned on the same calibration walk; an in-distribution reference (the recipe trained on the
@@ -87,6 +89,25 @@ def baselines(cal_streams, y_cal, weight_n, test_streams, y_test) -> list[str]:
             row(f"schmitt {lo:.2f}/{hi:.2f} W (tuned on the walk)", [m_s])]
 
 
+def tolerances(files) -> list[str]:
+    """Why a model from other robots misplaces NAO's boundary: per file and label, the foot's angular speed
+    |omega| (rad/s) and friction use |F_t| / F_z (rows with F_z > 2 % of the weight), quantiles."""
+    lines = [f"{'file':<24}{'rows':<12}{'|omega| q50 / q90 / q99':>26}{'|F_t|/F_z q50 / q90':>22}", "-" * 84]
+    for f in files:
+        streams, X, y = load([f])
+        w = np.linalg.norm(X[:, 9:12], axis=1)
+        loaded = X[:, 2] > 0.02
+        util = np.hypot(X[:, 0], X[:, 1]) / np.where(loaded, X[:, 2], 1.0)
+        for name, k in (("stable", y == 0), ("slip", y == 2)):
+            k = k & loaded
+            if k.sum() < 10:
+                continue
+            qw, qu = np.quantile(w[k], [0.5, 0.9, 0.99]), np.quantile(util[k], [0.5, 0.9])
+            lines.append(f"{Path(f).stem[:23]:<24}{name + ' ' + str(int(k.sum())):<12}"
+                         f"{' / '.join(f'{v:.3f}' for v in qw):>26}{' / '.join(f'{v:.2f}' for v in qu):>22}")
+    return lines
+
+
 def calibrated_runs(base, X_cal, y_cal, seg_cal, test_streams, y_test, seeds, epochs=EPOCHS):
     init = load_model(base)
     runs = {e: [] for e in epochs}
@@ -119,6 +140,16 @@ def main() -> int:
     print(f"calibration walk: {cal.name} ({len(y_cal)} rows); test: {test.name} ({len(y_test)} rows, "
           f"{100 * np.mean(y_test == 2):.0f} % slip); leak-free model scaling, every test row; seeds {args.seeds}; "
           f"values in %, mean +- std over seeds")
+    print("\n== loaded rows (F_z > 2 % of the weight) by label: how far each robot's stable feet turn and how much "
+          "friction they use\n")
+    for line in tolerances([ROOT / "data" / "lcd" / "ATLAS_21k_02ground.csv", cal, test]):
+        print(line)
+    p_base = predict(load_model("lcd-atlas"), test_streams)
+    Xs = np.vstack([s_.X_units for s_ in test_streams])
+    low = (y_test == 0) & (p_base < np.quantile(p_base[y_test == 0], 0.10))
+    q = np.quantile(np.linalg.norm(Xs[low, 9:12], axis=1), [0.1, 0.5, 0.9])
+    print(f"the 10 % of {test.stem} stable rows that lcd-atlas rates lowest: |omega| q10 / q50 / q90 "
+          f"{q[0]:.2f} / {q[1]:.2f} / {q[2]:.2f} rad/s")
     print(header("NAO: shipped models, uncalibrated and fine-tuned on the calibration walk"))
     shipped_sha = None
     for base in BASES:
