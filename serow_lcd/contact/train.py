@@ -56,11 +56,7 @@ def torch_from_model(model: LcdModel):
     import torch
 
     net = build_torch_mlp(model.W[0].shape[0])
-    lin = [m for m in net if isinstance(m, torch.nn.Linear)]
-    with torch.no_grad():
-        for m, W, b in zip(lin, model.W, model.b):
-            m.weight.copy_(torch.from_numpy(W.T.copy()))
-            m.bias.copy_(torch.from_numpy(b.copy()))
+    _load_weights(net, model)
     return net.eval()
 
 
@@ -173,24 +169,21 @@ def _init_settings(init: LcdModel, features, window: int, outliers_on):
                          f"--features {','.join(features)} does not match (leave --features out)")
     if window is not None and window != init.window:
         raise SerowError(f"fine-tuning model {init.name}: its window is {init.window}, not {window} (leave --window out)")
-    rec = init.meta.get("recipe", {})
-    if rec.get("outlier_sigma", 3.0) != 3.0:
-        raise SerowError(f"fine-tuning model {init.name}: it was trained with outlier_sigma "
-                         f"{rec.get('outlier_sigma')}, fine-tuning supports 3.0 only")
-    own = rec.get("outliers_on") or ("features" if is_raw(init.features) else "channels")
+    own = init.meta.get("recipe", {}).get("outliers_on") or ("features" if is_raw(init.features) else "channels")
     if outliers_on not in (None, own):
         raise SerowError(f"fine-tuning model {init.name}: it finds outliers on {own}, not {outliers_on}")
     return init.features, init.window, own
 
 
 def _load_weights(net, model: LcdModel) -> None:
+    """Copy a model's weights into the Linear layers of a torch module of the same shape."""
     import torch
 
     lin = [m for m in net if isinstance(m, torch.nn.Linear)]
     with torch.no_grad():
         for m, W, b in zip(lin, model.W, model.b):
-            m.weight.copy_(torch.from_numpy(W.T.astype(np.float32)))
-            m.bias.copy_(torch.from_numpy(b.astype(np.float32)))
+            m.weight.copy_(torch.from_numpy(W.T.copy()))
+            m.bias.copy_(torch.from_numpy(b.copy()))
 
 
 @dataclass
