@@ -31,11 +31,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from serow_lcd.contact.datasets import load_streams  # noqa: E402
-from serow_lcd.contact.metrics import contact_metrics, operating_point  # noqa: E402
-from serow_lcd.contact.model import load_model, shipped_models  # noqa: E402
-from serow_lcd.contact.thresholds import schmitt_segments, tune_schmitt, tune_threshold  # noqa: E402
-from serow_lcd.contact.train import fit_lcd  # noqa: E402
+from serow_lcd.contact.datasets import load_streams
+from serow_lcd.contact.evaluate import evaluate_methods, tune_baselines
+from serow_lcd.contact.metrics import contact_metrics, operating_point
+from serow_lcd.contact.model import load_model, shipped_models
+from serow_lcd.contact.train import fit_lcd
 
 EPOCHS = (2, 5, 10, 20)
 BASES = ("lcd-atlas", "lcd-talos", "lcd-talos-atlas")
@@ -70,23 +70,21 @@ def header(title) -> str:
     return f"\n== {title}\n\n{h}\n" + "-" * len(h)
 
 
-def baselines(cal_streams, y_cal, weight_n, test_streams, y_test) -> list[str]:
-    """T / ST tuned on the calibration walk (best balanced accuracy) and applied to the test walk; their
-    UC@SC95 columns are the oracle equal-SC points on the test walk (as in contact-eval)."""
-    fz_cal = np.concatenate([s.X_units[:, 2] for s in cal_streams])   # fz / W
-    fz = np.concatenate([s.X_units[:, 2] for s in test_streams])
-    seg_cal, seg = [len(s.y) for s in cal_streams], [len(s.y) for s in test_streams]
-    thr = tune_threshold(fz_cal, y_cal, 1.0)
-    lo, hi = tune_schmitt(fz_cal, y_cal, 1.0, segments=seg_cal)
-    m_t = scores((fz >= thr).astype(float), y_test)
-    op = operating_point(fz, y_test, 0.95)
-    m_t["uc95"], m_t["slip95"] = op["uc_recall"], op["slip_recall"]
-    m_s = scores(schmitt_segments(fz, lo, hi, seg).astype(float), y_test)
-    lo95, hi95 = tune_schmitt(fz, y_test, 1.0, min_sc_recall=0.95, segments=seg)
-    pred = schmitt_segments(fz, lo95, hi95, seg).astype(bool)
-    m_s["uc95"], m_s["slip95"] = float(np.mean(~pred[y_test != 0])), float(np.mean(~pred[y_test == 2]))
-    return [row(f"threshold {thr:.2f} W (tuned on the walk)", [m_t]),
-            row(f"schmitt {lo:.2f}/{hi:.2f} W (tuned on the walk)", [m_s])]
+def baselines(cal_file, test_streams) -> list[str]:
+    """T / ST tuned on the calibration walk (best balanced accuracy) and applied to the test walk, with
+    their oracle equal-SC points on the test walk: contact-eval's own code (``tune_baselines``,
+    ``evaluate_methods``)."""
+    tuned = tune_baselines([cal_file])
+    res, _ = evaluate_methods([(s.X_units, s.y) for s in test_streams], "model", {}, tuned)
+    out = []
+    for name, label in (("threshold", f"threshold {tuned['threshold_weight_fraction']:.2f} W"),
+                        ("schmitt", "schmitt {:.2f}/{:.2f} W".format(tuned["schmitt_low_weight_fraction"],
+                                                                     tuned["schmitt_high_weight_fraction"]))):
+        m, a = res[name], res[name]["at_sc95"]
+        out.append(row(f"{label} (tuned on the walk)",
+                       [{"sc": m["sc_recall"], "uc": m["uc_recall"], "slip": m["slip_recall"], "auc": m["roc_auc"],
+                         "uc95": a["uc_recall"], "slip95": a["slip_recall"]}]))
+    return out
 
 
 def tolerances(files) -> list[str]:
@@ -94,7 +92,7 @@ def tolerances(files) -> list[str]:
     |omega| (rad/s) and friction use |F_t| / F_z (rows with F_z > 2 % of the weight), quantiles."""
     lines = [f"{'file':<24}{'rows':<12}{'|omega| q50 / q90 / q99':>26}{'|F_t|/F_z q50 / q90':>22}", "-" * 84]
     for f in files:
-        streams, X, y = load([f])
+        _, X, y = load([f])
         w = np.linalg.norm(X[:, 9:12], axis=1)
         loaded = X[:, 2] > 0.02
         util = np.hypot(X[:, 0], X[:, 1]) / np.where(loaded, X[:, 2], 1.0)
@@ -134,7 +132,7 @@ def main() -> int:
     for f in (cal, test):
         if not f.is_file():
             sys.exit(f"eval_calibration: {f} not found (--data-dir: the folder holding the LCD paper's CSVs)")
-    cal_streams, X_cal, y_cal = load([cal])
+    _, X_cal, y_cal = load([cal])
     test_streams, _, y_test = load([test])
 
     print(f"calibration walk: {cal.name} ({len(y_cal)} rows); test: {test.name} ({len(y_test)} rows, "
@@ -161,7 +159,7 @@ def main() -> int:
             print(row(f"  + calibrated, {e} epochs", runs[e]))
         if base == "lcd-atlas" and (0, 5) in shas:
             shipped_sha = shas[(0, 5)]
-    for line in baselines(cal_streams, y_cal, None, test_streams, y_test):
+    for line in baselines(cal, test_streams):
         print(line)
     if "lcd-atlas-nao05" in shipped_models() and shipped_sha is not None:
         m = load_model("lcd-atlas-nao05")
@@ -205,7 +203,7 @@ def main() -> int:
         print(row("  + calibrated, 5 epochs", runs[5]))
         if "lcd-talos" in shipped_models():
             print(row("lcd-talos (from scratch, 4 walks)", [scores(predict(load_model("lcd-talos"), tt_streams), ytt)]))
-        for line in baselines(tc_streams, ytc, None, tt_streams, ytt):
+        for line in baselines(args.talos_cal, tt_streams):
             print(line)
     return 0
 

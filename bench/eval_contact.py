@@ -140,12 +140,8 @@ def _extra_metrics(model_path, files, scaling: str) -> dict:
     (its ContactDataSet drops 3-sigma outliers of the raw channels, then of the scaled |x|, from the test
     file too). Both are diagnostics; our protocol evaluates every row."""
     from serow_lcd.contact.datasets import load_streams
-    from serow_lcd.contact.features import (
-        fit_scale,
-        inlier_mask,
-        per_dataset_scale,
-        scale_features,
-    )
+    from serow_lcd.contact.evaluate import reference_code_rows
+    from serow_lcd.contact.features import per_dataset_scale, scale_features
     from serow_lcd.contact.metrics import contact_metrics, operating_point
     from serow_lcd.contact.model import load_model
 
@@ -161,12 +157,10 @@ def _extra_metrics(model_path, files, scaling: str) -> dict:
         if psc is not None:
             r["uc_at_paper_sc"] = operating_point(p, y, psc)["uc_recall"]
         if scaling == "per-dataset":
-            k1 = inlier_mask(X)
-            Z1 = scale_features(X[k1], fit_scale(X[k1]))
-            k2 = inlier_mask(Z1)
-            mr = contact_metrics(m.predict_scaled(Z1[k2]), y[k1][k2])
+            keep, Zr = reference_code_rows(X)
+            mr = contact_metrics(m.predict_scaled(Zr), y[keep])
             r.update(ref_rows_sc=mr["sc_recall"], ref_rows_uc=mr["uc_recall"], ref_rows_slip=mr["slip_recall"],
-                     ref_rows_share=float(k2.sum()) / len(y))
+                     ref_rows_share=float(keep.mean()))
         out[st.name] = r
     return out
 

@@ -25,26 +25,21 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from serow_lcd.contact.datasets import load_streams  # noqa: E402
-from serow_lcd.contact.evaluate import paper_figures  # noqa: E402
-from serow_lcd.contact.features import fit_scale, inlier_mask, per_dataset_scale, scale_features  # noqa: E402
-from serow_lcd.contact.metrics import contact_metrics, operating_point  # noqa: E402
-from serow_lcd.contact.model import LcdModel, load_model  # noqa: E402
-from serow_lcd.contact.thresholds import schmitt_filter, tune_schmitt  # noqa: E402
-from serow_lcd.contact.train import fit_lcd  # noqa: E402
+from serow_lcd.contact.datasets import load_streams
+from serow_lcd.contact.evaluate import paper_figures, reference_code_rows
+from serow_lcd.contact.features import (
+    FEATURES,
+    fit_scale,
+    inlier_mask,
+    per_dataset_scale,
+    scale_features,
+)
+from serow_lcd.contact.metrics import contact_metrics, operating_point
+from serow_lcd.contact.model import LcdModel, load_model
+from serow_lcd.contact.thresholds import schmitt_filter, tune_schmitt
+from serow_lcd.contact.train import fit_lcd, torch_weights
 
 TESTS = ("ATLAS_7k_04ground", "ATLAS_10k_05ground", "NAO_13k_mixedFriction")
-
-
-def reference_rows(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The reference code's test preprocessing: drop 3-sigma outliers of the raw channels, max-scale the
-    rest, take |x|, drop 3-sigma outliers of that. Returns (kept row mask into X, scaled inputs of them)."""
-    k1 = inlier_mask(X, 3.0)
-    Z1 = scale_features(X[k1], fit_scale(X[k1]))
-    k2 = inlier_mask(Z1, 3.0)
-    keep = np.zeros(len(X), bool)
-    keep[np.flatnonzero(k1)[k2]] = True
-    return keep, Z1[k2]
 
 
 def train_reference(X: np.ndarray, y: np.ndarray, seed: int) -> LcdModel:
@@ -53,7 +48,7 @@ def train_reference(X: np.ndarray, y: np.ndarray, seed: int) -> LcdModel:
     from torch import nn
 
     torch.set_num_threads(1)
-    keep, Z = reference_rows(X)
+    keep, Z = reference_code_rows(X)
     yk = y[keep]
     T = np.column_stack([(yk == 0), (yk != 0)]).astype(np.float32)
     torch.manual_seed(seed)
@@ -72,18 +67,16 @@ def train_reference(X: np.ndarray, y: np.ndarray, seed: int) -> LcdModel:
             loss_fn(net(Zt[bi]), Tt[bi]).backward()
             opt.step()
     net.eval()
-    lin = [m for m in net if isinstance(m, nn.Linear)]
-    W = [m.weight.detach().numpy().T.astype(np.float64) for m in lin]
-    b = [m.bias.detach().numpy().astype(np.float64) for m in lin]
+    W, b = torch_weights(net)
     # the scale of the training rows (the metadata needs one; the paper's protocol rescales every test set)
-    return LcdModel(W, b, {"features": ["fx", "fy", "fz", "tx", "ty", "tz", "ax", "ay", "az", "wx", "wy", "wz"],
-                           "scaling": {"scale": [float(s) for s in fit_scale(X[inlier_mask(X, 3.0)])]}, "window": 1})
+    return LcdModel(W, b, {"features": list(FEATURES), "scaling": {"scale": fit_scale(X[inlier_mask(X)]).tolist()},
+                           "window": 1})
 
 
 def scores(model: LcdModel, X: np.ndarray, y: np.ndarray) -> dict:
     """SC / UC / slip recall at p = 0.5, per-dataset scaling: every row, and the reference code's rows."""
     p_all = model.predict_scaled(scale_features(X, per_dataset_scale(X)))
-    keep, Zr = reference_rows(X)
+    keep, Zr = reference_code_rows(X)
     m_all, m_ref = contact_metrics(p_all, y), contact_metrics(model.predict_scaled(Zr), y[keep])
     return {"all": m_all, "ref": m_ref, "ref_share": float(keep.mean())}
 

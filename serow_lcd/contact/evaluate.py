@@ -33,7 +33,13 @@ from ..errors import ConfigError, SerowError
 from ..results import Result
 from .datasets import PROJECT_ROOT
 from .fcm import NATURAL_SCALE, FcmSource
-from .features import RobotUnits, per_dataset_scale
+from .features import (
+    RobotUnits,
+    fit_scale,
+    inlier_mask,
+    per_dataset_scale,
+    scale_features,
+)
 from .metrics import contact_metrics, operating_point
 from .model import DEFAULT_MODEL, LcdModel, load_model, sha256_file
 from .thresholds import schmitt_segments, tune_schmitt, tune_threshold
@@ -122,6 +128,18 @@ def _streams(path, robot=None):
     from .datasets import load_streams
 
     return load_streams(path, robot)
+
+
+def reference_code_rows(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The public LCD code's test preprocessing (github.com/mrsp/lcd ContactDataSet; a diagnostic, not our
+    protocol): drop 3-sigma outliers of the features ``X`` (N, d), max-scale the rest and take |x|, drop
+    3-sigma outliers of that. Returns (mask of the kept rows of X, their scaled inputs)."""
+    k1 = inlier_mask(X)
+    Z1 = scale_features(X[k1], fit_scale(X[k1]))
+    k2 = inlier_mask(Z1)
+    keep = np.zeros(len(X), bool)
+    keep[np.flatnonzero(k1)[k2]] = True
+    return keep, Z1[k2]
 
 
 def tune_baselines(files, robot=None) -> dict:

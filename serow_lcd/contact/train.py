@@ -53,7 +53,6 @@ def build_torch_mlp(n_in: int, sigmoid: bool = True):
 
 def torch_from_model(model: LcdModel):
     """A torch module holding a model's weights (to check the numpy forward pass against torch)."""
-    import torch
 
     net = build_torch_mlp(model.W[0].shape[0])
     _load_weights(net, model)
@@ -133,9 +132,7 @@ def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=None, seed: int = 0, ep
         losses.append(float(total) / len(Z))
     train_s = time.perf_counter() - t0
     net.eval()
-    lin = [m for m in net if isinstance(m, torch.nn.Linear)]
-    W = [m.weight.detach().numpy().T.astype(np.float64) for m in lin]
-    b = [m.bias.detach().numpy().astype(np.float64) for m in lin]
+    W, b = torch_weights(net)
     meta = {
         "features": list(features),
         "scaling": ({**init.meta["scaling"], "kept_from": init.name} if init is not None else
@@ -161,7 +158,7 @@ def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=None, seed: int = 0, ep
     return LcdModel(W, b, meta), facts
 
 
-def _init_settings(init: LcdModel, features, window: int, outliers_on):
+def _init_settings(init: LcdModel, features, window: int | None, outliers_on):
     """Features, window and outlier rule of a fine-tuning run: the initial model's. A caller's explicit
     other value is an error (the weights only fit the model's own inputs)."""
     if features is not None and tuple(features) != init.features:
@@ -173,6 +170,15 @@ def _init_settings(init: LcdModel, features, window: int, outliers_on):
     if outliers_on not in (None, own):
         raise SerowError(f"fine-tuning model {init.name}: it finds outliers on {own}, not {outliers_on}")
     return init.features, init.window, own
+
+
+def torch_weights(net) -> tuple[list, list]:
+    """The Linear layers of a torch module as the model format's float64 ``W`` (in, out) and ``b`` lists."""
+    import torch
+
+    lin = [m for m in net if isinstance(m, torch.nn.Linear)]
+    return ([m.weight.detach().numpy().T.astype(np.float64) for m in lin],
+            [m.bias.detach().numpy().astype(np.float64) for m in lin])
 
 
 def _load_weights(net, model: LcdModel) -> None:
