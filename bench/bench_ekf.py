@@ -9,7 +9,7 @@ Two paths are timed:
 * streaming: what a robot runs online. For every joint sample, each foot's contact source ``step`` on that
   foot's F/T and foot IMU, then ``ekf.step`` with the kinematics; ``ekf.step`` for every IMU sample; the
   estimate read after every IMU sample.
-* batch: ``serow_lcd.estimation.api.run`` (vectorised contact batch, then the same EKF loop).
+* batch: ``serow_lcd.pipeline.run.run`` (vectorised contact batch, then the same EKF loop).
 
 Wall-clock and CPU (process) times are both printed with the load average: the machine is shared.
 """
@@ -102,9 +102,10 @@ def main(argv=None) -> int:
         torch.set_num_threads(1)
     except ImportError:
         pass
-    from serow_lcd.estimation.api import get_robot, run
+    from serow_lcd.pipeline.common import load_robot
+    from serow_lcd.pipeline.run import run
 
-    robot = get_robot("talos")
+    robot = load_robot("talos")
     log = _log(args, robot)
     dur = log.duration_s
     print(f"log: {args.log or 'synthetic step, seed 0'}; {dur:.1f} s; base IMU {log.base_imu.rate_hz():.0f} Hz, "

@@ -137,12 +137,12 @@ def _per_scenario(rows) -> str:
 def synthetic_slip() -> str:
     """The robust kernel against a slip no contact source reports: a 3 s synthetic ``slip`` log (seed 0), the
     last foot sliding 6 cm while loaded, every P(stable) = 1; batch graph position error per kernel."""
-    from serow_lcd.estimation.api import get_robot
+    from serow_lcd.pipeline.common import load_robot
     from serow_lcd.estimation.base import prepare_inputs
     from serow_lcd.estimation.graph import BatchGraph
     from serow_lcd.estimation.synthetic import synthetic_log
 
-    robot = get_robot("talos")
+    robot = load_robot("talos")
     log = synthetic_log(robot, "slip", duration_s=3.0, seed=0)
     inp = prepare_inputs(log, robot, None)
     gt = log.ground_truth
@@ -182,12 +182,12 @@ def main(argv=None) -> int:
         return 0
 
     from serow_lcd.contact import get_source
-    from serow_lcd.estimation.api import get_robot
+    from serow_lcd.pipeline.common import load_robot
     from serow_lcd.estimation.base import get_estimator, prepare_inputs
     from serow_lcd.evaluation.metrics import evaluate
     from serow_lcd.io import read_log
 
-    robot = get_robot("talos")
+    robot = load_robot("talos")
     rows = []
     hdr = (f"{'log':<28} {'contact':<8} {'config':<16} {'x':>6} {'y':>6} {'z':>6} {'|p|':>6} "
            f"{'roll':>6} {'pitch':>6} {'drift%':>6} {'wall s':>7} {'cpu s':>7} {'RTF':>6}")

@@ -50,7 +50,7 @@ def _eval_log(job):
     import torch
 
     torch.set_num_threads(1)
-    from serow_lcd.estimation.api import run
+    from serow_lcd.pipeline.run import run
     from serow_lcd.io import read_log
 
     log = read_log(path)

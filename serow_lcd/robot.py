@@ -17,9 +17,10 @@ import pinocchio as pin
 import yaml
 
 from .errors import ConfigError
+from .geometry.frames import GRAVITY_M_S2
+from .geometry.so3 import skew
 
 CONFIG_DIR = Path(__file__).parent / "configs" / "robots"
-GRAVITY = 9.81
 
 
 def model_dir() -> Path:
@@ -137,7 +138,7 @@ class Robot:
                 raise ConfigError(f"{cfg.source}: joint {j.shortname()} is not 1-dof; only 1-dof joints are supported")
         self.nj = len(self.joint_names)
         self.mass_kg = float(pin.computeTotalMass(self.model))
-        self.weight_n = self.mass_kg * GRAVITY
+        self.weight_n = self.mass_kg * GRAVITY_M_S2
         self._q_ref = pin.neutral(self.model)
         if cfg.srdf and cfg.reference_posture:
             srdf = cfg.resolve(cfg.srdf)
@@ -196,6 +197,11 @@ class Robot:
         if km is None:
             km = self._kin_model = _KinModel(self)
         return km
+
+    def kinematic_joint_indices(self) -> np.ndarray:
+        """Indices (into :attr:`joint_names`) of the joints that move the base, IMU and sole frames relative
+        to each other: the joints the estimator's kinematics read."""
+        return self._kin().cols.copy()
 
     def foot_kinematics(self, q_j: np.ndarray, jacobians: bool = True) -> dict:
         """Every foot's sole pose in the base frame (and its Jacobian wrt ``q_j``): ``{foot: FootKinematics}``."""
@@ -260,7 +266,7 @@ class _KinModel:
             if not self.base_fixed:
                 Mb = d.oMf[self.base_id]
                 Jb = pin.getFrameJacobian(self.model, d, self.base_id, pin.LOCAL_WORLD_ALIGNED)
-                Jlin = Jr[:3] - Jb[:3] + _skew(p - Mb.translation) @ Jb[3:]
+                Jlin = Jr[:3] - Jb[:3] + skew(p - Mb.translation) @ Jb[3:]
                 Jr = np.vstack([Jlin, Jr[3:] - Jb[3:]])
             J = np.zeros((6, self.nj))
             J[:, self.cols] = Jr
@@ -290,7 +296,3 @@ class _KinModel:
         out = {k: self._frame(fid, jacobians) for k, fid in self.sole_ids.items()} if feet else {}
         imu_k = self._frame(self.imu_id, jacobians, self.R_frame_imu) if imu else None
         return out, imu_k
-
-
-def _skew(v) -> np.ndarray:
-    return np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])

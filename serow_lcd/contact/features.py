@@ -29,10 +29,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import SerowError
+from ..geometry.frames import GRAVITY_M_S2
 
 FEATURES = ("fx", "fy", "fz", "tx", "ty", "tz", "ax", "ay", "az", "wx", "wy", "wz")
 REDUCED_FEATURES = ("fz", "ax", "ay", "az", "wx", "wy", "wz")
-GRAVITY_M_S2 = 9.81
 
 # Scale-free contact ratios (:func:`ratio_values`), computed from the channels in robot units. With
 # fz_u = Fz / W, f_u = F / W, tau_u = tau / (W L):

@@ -17,7 +17,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import ConfigError
-from ..robot import GRAVITY
+from ..geometry.frames import GRAVITY_M_S2 as GRAVITY
 from .features import RobotUnits
 
 FIXED_UNITS = {

@@ -22,11 +22,5 @@ from .models import LegKinematics, NoiseParams, contact_scale
 __all__ = ["COV_COLUMNS", "ESTIMATOR_MODULES", "EstimationError", "Estimator", "EstimatorInputs", "ImuSample",
            "InitialState", "KinematicsSample", "LegKinematics", "NoiseParams", "Trajectory", "available_estimators",
            "contact_scale", "get_estimator", "initial_state", "iter_samples", "prepare_inputs",
-           "register_estimator", "run"]
+           "register_estimator"]
 
-
-def run(*args, **kwargs):
-    """See :func:`serow_lcd.estimation.api.run`."""
-    from .api import run as _run
-
-    return _run(*args, **kwargs)

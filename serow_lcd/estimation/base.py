@@ -26,20 +26,9 @@ import numpy as np
 
 from ..errors import ConfigError, LogError, SerowError
 from ..log import ImuStream, Log, PoseStream
-from . import so3
-from .models import (  # noqa: F401
-    GRAVITY_W,
-    WEIGHTINGS,
-    FootMeasurement,
-    KinematicsFrame,
-    LegKinematics,
-    NoiseParams,
-    base_to_imu,
-    contact_scale,
-    foot_from_kinematics,
-    imu_to_base,
-    predict_foot_in_imu,
-)
+from ..geometry import so3
+from .models import WEIGHTINGS
+
 
 
 class EstimationError(SerowError):
@@ -91,7 +80,7 @@ class Trajectory:
 
     def R_wb(self) -> np.ndarray:
         """Base orientations (N,3,3)."""
-        return so3.quats_to_Rs(self.quat_wb)
+        return so3.quats_xyzw_to_Rs(self.quat_wb)
 
     def as_pose_stream(self) -> PoseStream:
         return PoseStream(t_ns=self.t_ns, p_wb=self.p_wb, quat_wb=self.quat_wb)
@@ -183,7 +172,7 @@ def prepare_inputs(log: Log, robot, contact=None) -> EstimatorInputs:
     q_j[:, idx] = js.q
     if missing:
         # joints the log does not have: the kinematics need those on the leg/torso chains
-        need = set(robot._kin().cols.tolist())
+        need = set(robot.kinematic_joint_indices().tolist())
         lacking = sorted(robot.joint_names[i] for i in missing & need)
         if lacking:
             raise LogError(f"joints stream lacks joint(s) the kinematics need: {', '.join(lacking)}")
@@ -259,7 +248,7 @@ def initial_state(inputs: EstimatorInputs, robot, use_mocap: bool = True, still_
     if use_mocap and mocap is not None and len(mocap) and mocap.t_ns[-1] >= t_first:
         j = int(np.searchsorted(mocap.t_ns, t_first))
         t0 = int(mocap.t_ns[j])
-        R_wb = so3.quat_to_R(mocap.quat_wb[j])
+        R_wb = so3.quat_xyzw_to_R(mocap.quat_wb[j])
         win = (mocap.t_ns >= t0) & (mocap.t_ns <= t0 + 100_000_000)
         v = np.zeros(3)
         if np.count_nonzero(win) >= 3:

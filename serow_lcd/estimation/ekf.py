@@ -35,7 +35,7 @@ import numpy as np
 from filterpy.kalman import update as kf_update
 
 from ..errors import ConfigError, LogError
-from . import so3
+from ..geometry import so3
 from .base import (
     EstimationError,
     Estimator,
@@ -48,10 +48,9 @@ from .base import (
     iter_samples,
     register_estimator,
 )
-from .models import GRAVITY_W, LegKinematics, NoiseParams, contact_scale
+from ..geometry.frames import GRAVITY_W
+from .models import BA, BG, NB, TH, P, V, LegKinematics, NoiseParams, base_outputs, contact_random_walk_var, contact_scale, initial_imu_state
 
-TH, P, V, BG, BA = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
-NB = 15  # base error-state size
 _I3, _I15 = np.eye(3), np.eye(NB)  # copied, never written
 
 
@@ -129,16 +128,17 @@ class ContactEKF(Estimator):
         self._initialized = False
 
     # ----- initialisation
-    def initialize(self, init: InitialState, b_a=None) -> None:
-        """Start the filter at ``init`` (base pose and velocity, joints for the IMU mount and the feet)."""
+    def initialize(self, init: InitialState, b_a=None, omega_i=None) -> None:
+        """Start the filter at ``init`` (base pose and velocity, joints for the IMU mount and the feet);
+        ``omega_i`` rad/s, the gyro reading at ``init.t_ns``, gives the IMU's lever-arm velocity
+        (:func:`serow_lcd.estimation.models.initial_imu_state`)."""
         frame = self.kin.measure(np.asarray(init.q_j, dtype=float))
         self._frame = frame
         R_bi, p_bi = frame.R_bi, frame.p_bi
         self.t = int(init.t_ns)
-        self.R = init.R_wb @ R_bi
-        self.p = init.p_wb + init.R_wb @ p_bi
-        self.v = np.asarray(init.v_wb, dtype=float).copy()
         self.bg = np.asarray(init.b_g, dtype=float).copy()
+        omega_i = np.zeros(3) if omega_i is None else np.asarray(omega_i, dtype=float) - self.bg
+        self.R, self.p, self.v = initial_imu_state(init.R_wb, init.p_wb, init.v_wb, R_bi, p_bi, omega_i)
         self.ba = np.zeros(3) if b_a is None else np.asarray(b_a, dtype=float).copy()
         self.Pc = np.zeros((self.n, self.n))
         self.Pc[TH, TH] = np.eye(3) * init.sigma_theta_rad ** 2
@@ -286,9 +286,10 @@ class ContactEKF(Estimator):
             qd[BA] = nz.accel_bias_rw_m_s3_sqrt_hz ** 2 * dt
             for f in self.feet:
                 o, wf = self.off[f], self.w[f]
-                qd[o:o + 3] = nz.contact_position_rw_m_sqrt_s ** 2 * dt / wf
+                var_p, var_r = contact_random_walk_var(nz, dt, wf)
+                qd[o:o + 3] = var_p
                 if self.flat[f]:
-                    qd[o + 3:o + 6] = nz.contact_orientation_rw_rad_sqrt_s ** 2 * dt / wf
+                    qd[o + 3:o + 6] = var_r
             self._q_key, self._qd = key, qd
         Pm[self._diag, self._diag] += self._qd
         Pm += Pm.T
@@ -516,8 +517,10 @@ class ContactEKF(Estimator):
         stamp (the estimate after every sample with that stamp; :meth:`estimate` gives the same row)."""
         if init is None:
             init = initial_state(inputs, self.robot, use_mocap=self.use_mocap_init)
-        self.initialize(init)
         t0 = int(init.t_ns)
+        omega0 = np.array([np.interp(float(t0), inputs.imu.t_ns.astype(np.float64), inputs.imu.omega[:, j])
+                           for j in range(3)])
+        self.initialize(init, omega_i=omega0)
         n_rows = int(np.count_nonzero(inputs.imu.t_ns >= t0))
         buf = _RowBuffer(n_rows)
         pending = None
@@ -531,48 +534,11 @@ class ContactEKF(Estimator):
         if pending is not None:
             buf.add(self)
         t, R_wb, p_wb, v_wb, cov, bg, ba = buf.finish()
-        traj = Trajectory(t_ns=t, p_wb=p_wb, quat_wb=so3.Rs_to_quats(R_wb), v_wb=v_wb, cov_diag=cov, b_g=bg, b_a=ba,
+        traj = Trajectory(t_ns=t, p_wb=p_wb, quat_wb=so3.Rs_to_quats_xyzw(R_wb), v_wb=v_wb, cov_diag=cov, b_g=bg, b_a=ba,
                           info=dict(self.counters, init=init.source, weighting=self.weighting,
                                     contact_source=inputs.contact_source))
         traj.check_finite()
         return traj
-
-
-def base_outputs(R_wi, p_wi, v_wi, omega_i, R_bi, p_bi, p_ib_dot, P15):
-    """Base pose, velocity and covariance diagonal from the IMU-frame state (vectorised over N rows).
-
-    ``R_wb = R_wi R_bi^T``, ``p_wb = p_wi + R_wi p_ib`` with ``p_ib = -R_bi^T p_bi``, and
-    ``v_wb = v_wi + R_wi (omega_i x p_ib + dp_ib/dt)``. The covariance diagonal is ``diag(T P15 T^T)`` with
-    T the Jacobian of the base-state error ``[theta_b, p_wb, v_wb, b_g, b_a]`` (theta_b a right perturbation
-    of R_wb) with respect to the IMU-state error: ``theta_b = R_bi theta_i``,
-    ``dp_wb = dp - R_wi [p_ib]x theta_i``, ``dv_wb = dv - R_wi [lever]x theta_i + R_wi [p_ib]x db_g``."""
-    R_ib = np.swapaxes(R_bi, 1, 2)
-    p_ib = -np.einsum("nij,nj->ni", R_ib, p_bi)
-    R_wb = R_wi @ R_ib
-    p_wb = p_wi + np.einsum("nij,nj->ni", R_wi, p_ib)
-    lever = _cross_rows(omega_i, p_ib) + p_ib_dot
-    v_wb = v_wi + np.einsum("nij,nj->ni", R_wi, lever)
-    T = base_error_jacobian(R_wi, R_bi, p_ib, lever)
-    cov = np.einsum("nij,njk,nik->ni", T, P15, T)
-    return R_wb, p_wb, v_wb, cov
-
-
-def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product of (N,3) arrays (np.cross has a large fixed cost for small N)."""
-    return a[:, [1, 2, 0]] * b[:, [2, 0, 1]] - a[:, [2, 0, 1]] * b[:, [1, 2, 0]]
-
-
-def base_error_jacobian(R_wi, R_bi, p_ib, lever) -> np.ndarray:
-    """T (N,15,15): the base-state error from the IMU-state error (see :func:`base_outputs`)."""
-    n = len(R_wi)
-    T = np.zeros((n, NB, NB))
-    T[:, np.arange(NB), np.arange(NB)] = 1.0
-    T[:, TH, TH] = R_bi
-    Sp = R_wi @ so3.skews(p_ib)
-    T[:, P, TH] = -Sp
-    T[:, V, TH] = -R_wi @ so3.skews(lever)
-    T[:, V, BG] = Sp
-    return T
 
 
 class _RowBuffer:

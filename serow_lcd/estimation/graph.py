@@ -47,13 +47,12 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
 
 import gtsam
 import numpy as np
 
 from ..errors import ConfigError
-from . import so3
+from ..geometry import so3
 from .base import (
     EstimationError,
     Estimator,
@@ -63,20 +62,13 @@ from .base import (
     initial_state,
     register_estimator,
 )
-from .ekf import NB, base_outputs
-from .models import LegKinematics, NoiseParams, contact_scale
+from .models import NB, LegKinematics, NoiseParams, base_outputs, contact_random_walk_var, initial_imu_state
+from .preintegration import ImuSegments, gtsam_error_text, preintegration_params, select_keyframes
 
 ROBUST_KERNELS = ("huber", "cauchy", "none")
 # default thresholds of the kernels, in whitened units (the usual 95 %-efficiency constants)
 DEFAULT_ROBUST_K = {"huber": 1.345, "cauchy": 2.3849, "none": 0.0}
 FOOT_KEY_CHARS = "fghjklmnopqrstuw"  # one symbol character per foot (x, v, b are the base keys)
-
-
-def gtsam_error_text(e: Exception) -> str:
-    """A gtsam exception's message on one line (its first sentence, with the variable it names)."""
-    words = " ".join(str(e).split())
-    cut = words.find(" Thrown when")
-    return words[:cut] if cut > 0 else words[:200]
 
 
 def X(k: int) -> int:
@@ -105,95 +97,6 @@ def kinematic_covariance_gtsam(Sigma_model: np.ndarray, R_if: np.ndarray) -> np.
     return 0.5 * (S + S.T)
 
 
-@dataclass
-class _Keyframes:
-    """Keyframe stamps (joint stamps), their joint indices, and the per-interval contact weights."""
-
-    t_ns: np.ndarray          # (K,)
-    kin_idx: np.ndarray       # (K,) index into inputs.t_kin_ns
-    weight: dict              # foot -> (K,) weight of the interval ending at keyframe k (k >= 1)
-
-
-INTERVAL_WEIGHTS = ("harmonic", "mean", "min")
-
-
-def select_keyframes(inputs: EstimatorInputs, t0_ns: int, rate_hz: float, weighting: str, p_min: float,
-                     interval_weight: str = "harmonic") -> _Keyframes:
-    """Keyframes at joint stamps at least ``1/rate_hz`` apart (within a quarter joint period), the first at
-    ``t0_ns`` (the joint sample at or before it supplies its kinematics). A keyframe interval's contact weight
-    is the harmonic mean of ``contact_scale(p)`` over the joint samples in it: the contact random walk of the
-    interval is then exactly the EKF's, ``Q dt_i / w_i`` summed over the samples."""
-    if not (rate_hz > 0 and math.isfinite(rate_hz)):
-        raise ConfigError(f"graph: keyframe rate must be a positive number of Hz, got {rate_hz}")
-    tk = inputs.t_kin_ns
-    if len(tk) < 2:
-        raise EstimationError("graph: fewer than 2 joint samples; no keyframes to build")
-    dt_kin = float(np.median(np.diff(tk)))
-    period = 1e9 / rate_hz
-    tol = 0.25 * dt_kin
-    i0 = int(np.clip(np.searchsorted(tk, t0_ns, side="right") - 1, 0, len(tk) - 1))
-    t_imu_end = int(inputs.imu.t_ns[-1])
-    stamps, idx = [int(t0_ns)], [i0]
-    last = float(t0_ns)
-    for i in range(i0 + 1, len(tk)):
-        t = int(tk[i])
-        if t > t_imu_end:
-            break
-        if t - last >= period - tol and t > stamps[-1]:
-            stamps.append(t)
-            idx.append(i)
-            last = t
-    if len(stamps) < 2:
-        raise EstimationError(f"graph: the log is too short for keyframes at {rate_hz:g} Hz")
-    stamps, idx = np.asarray(stamps, dtype=np.int64), np.asarray(idx)
-    weight = {}
-    for f, p in inputs.p_stable.items():
-        w_s = np.array([contact_scale(pv, weighting, p_min) for pv in p]) if len(p) else np.ones(0)
-        w = np.ones(len(stamps))
-        for k in range(1, len(stamps)):
-            a, b = idx[k - 1] + 1, idx[k] + 1  # joint samples in (t_{k-1}, t_k]
-            # the contact random walk accumulated over the interval with each joint sample's weight (the
-            # EKF's process noise summed over the interval): sum(Q dt_i / w_i) = Q dt / w_harmonic
-            if b <= a:
-                w[k] = float(w_s[idx[k]])
-            elif interval_weight == "harmonic":
-                w[k] = float(1.0 / np.mean(1.0 / w_s[a:b]))
-            elif interval_weight == "mean":
-                w[k] = float(np.mean(w_s[a:b]))
-            else:
-                w[k] = float(np.min(w_s[a:b]))
-        weight[f] = w
-    return _Keyframes(t_ns=stamps, kin_idx=idx, weight=weight)
-
-
-class _ImuSegments:
-    """The base-IMU readings cut at every IMU and keyframe stamp: for each piece its length and the reading
-    interpolated (linearly between samples, held beyond the ends) to its middle."""
-
-    def __init__(self, inputs: EstimatorInputs, kf_t_ns: np.ndarray):
-        ti = inputs.imu.t_ns
-        t0, t1 = int(kf_t_ns[0]), int(kf_t_ns[-1])
-        inner = ti[(ti > t0) & (ti < t1)]
-        cuts = np.union1d(inner, kf_t_ns)
-        mid = 0.5 * (cuts[:-1] + cuts[1:]).astype(np.float64)
-        tif = ti.astype(np.float64)
-        self.dt = np.diff(cuts).astype(np.float64) * 1e-9
-        self.omega = np.stack([np.interp(mid, tif, inputs.imu.omega[:, j]) for j in range(3)], axis=1)
-        self.accel = np.stack([np.interp(mid, tif, inputs.imu.accel[:, j]) for j in range(3)], axis=1)
-        # segment range of each keyframe interval k-1 -> k
-        self.start = np.searchsorted(cuts, kf_t_ns[:-1])
-        self.stop = np.searchsorted(cuts, kf_t_ns[1:])
-        self.omega_at_kf = np.stack([np.interp(kf_t_ns.astype(np.float64), tif, inputs.imu.omega[:, j])
-                                     for j in range(3)], axis=1)
-
-    def integrate(self, pim, k: int) -> None:
-        """Integrate the interval ending at keyframe k (k >= 1) into ``pim``."""
-        a, b = self.start[k - 1], self.stop[k - 1]
-        acc, om, dt = self.accel, self.omega, self.dt
-        for j in range(a, b):
-            pim.integrateMeasurement(acc[j], om[j], dt[j])
-
-
 class _GraphModel:
     """Builds the factors and initial values of the contact graph for one log (shared by both back ends)."""
 
@@ -220,14 +123,7 @@ class _GraphModel:
         # gets no contact factor: the foot's previous pose then no longer pulls on it (the EKF's re-anchoring)
         self.cut_below = 1.05 * noise.p_min
         self.interval_weight = "harmonic"
-        pp = gtsam.PreintegrationCombinedParams.MakeSharedU(9.81)
-        I3 = np.eye(3)
-        pp.setGyroscopeCovariance(I3 * noise.gyro_noise_rad_s_sqrt_hz ** 2)
-        pp.setAccelerometerCovariance(I3 * noise.accel_noise_m_s2_sqrt_hz ** 2)
-        pp.setIntegrationCovariance(I3 * integration_sigma ** 2)
-        pp.setBiasOmegaCovariance(I3 * noise.gyro_bias_rw_rad_s2_sqrt_hz ** 2)
-        pp.setBiasAccCovariance(I3 * noise.accel_bias_rw_m_s3_sqrt_hz ** 2)
-        self.pim_params = pp
+        self.pim_params = preintegration_params(noise, integration_sigma, combined=True)
 
     def F(self, foot: str, k: int) -> int:
         return gtsam.symbol(self.fchar[foot], k)
@@ -238,7 +134,7 @@ class _GraphModel:
         self.init = init
         self.kf = select_keyframes(inputs, int(init.t_ns), self.rate_hz, self.weighting, self.noise.p_min,
                                    self.interval_weight)
-        self.seg = _ImuSegments(inputs, self.kf.t_ns)
+        self.seg = ImuSegments(inputs, self.kf.t_ns)
         self.t_s = (self.kf.t_ns - self.kf.t_ns[0]).astype(np.float64) * 1e-9
         self.frames = [None] * len(self.kf.t_ns)
 
@@ -250,10 +146,10 @@ class _GraphModel:
         return fr
 
     def _contact_noise(self, dt: float, w: float, flat: bool):
-        n = self.noise
-        s_p = n.contact_position_rw_m_sqrt_s * math.sqrt(dt / w)
+        var_p, var_r = contact_random_walk_var(self.noise, dt, w)
+        s_p = math.sqrt(var_p)
         # point feet: the sole may rotate freely about its contact point
-        s_r = n.contact_orientation_rw_rad_sqrt_s * math.sqrt(dt / w) if flat else 1e2
+        s_r = math.sqrt(var_r) if flat else 1e2
         base = gtsam.noiseModel.Diagonal.Sigmas(np.array([s_r, s_r, s_r, s_p, s_p, s_p]))
         if self.robust == "none":
             return base
@@ -265,11 +161,8 @@ class _GraphModel:
     def initial_factors(self):
         """Priors on the first keyframe and its kinematic factors; with its initial values."""
         init, fr = self.init, self.frame(0)
-        R_wi = init.R_wb @ fr.R_bi
-        p_wi = init.p_wb + init.R_wb @ fr.p_bi
-        om = self.seg.omega_at_kf[0] - init.b_g
-        # IMU velocity from the base velocity: v_wi = v_wb + R_wi (omega_i x p_bi expressed in i) (torso still)
-        v_wi = np.asarray(init.v_wb, dtype=float) + R_wi @ np.cross(om, fr.R_bi.T @ fr.p_bi)
+        R_wi, p_wi, v_wi = initial_imu_state(init.R_wb, init.p_wb, init.v_wb, fr.R_bi, fr.p_bi,
+                                             self.seg.omega_at_kf[0] - init.b_g)
         bias = gtsam.imuBias.ConstantBias(np.zeros(3), np.asarray(init.b_g, dtype=float))
         g = gtsam.NonlinearFactorGraph()
         vals = gtsam.Values()
@@ -339,7 +232,7 @@ class _GraphModel:
             p_ib_dot[1:] = np.diff(p_ib, axis=0) / np.diff(self.t_s[:K])[:, None]
         P15 = np.array([c if c is not None else np.zeros((NB, NB)) for c in covs]).reshape(K, NB, NB)
         R_wb, p_wb, v_wb, cov = base_outputs(R_wi, p_wi, v_wi, omega_i, R_bi, p_bi, p_ib_dot, P15)
-        traj = Trajectory(t_ns=self.kf.t_ns[:K], p_wb=p_wb, quat_wb=so3.Rs_to_quats(R_wb), v_wb=v_wb,
+        traj = Trajectory(t_ns=self.kf.t_ns[:K], p_wb=p_wb, quat_wb=so3.Rs_to_quats_xyzw(R_wb), v_wb=v_wb,
                           cov_diag=cov, b_g=bg, b_a=ba, info=info)
         traj.check_finite()
         return traj

@@ -31,10 +31,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import so3
+from ..geometry import so3
+from ..geometry.frames import base_to_imu, imu_to_base  # noqa: F401  (re-exported: the mount maths)
 
-GRAVITY_W = np.array([0.0, 0.0, -9.81])  # m/s^2, world frame z up
 WEIGHTINGS = ("prob", "binary")
+TH, P, V, BG, BA = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
+NB = 15  # base error-state size: [theta, p, v, b_g, b_a]
 
 
 def contact_scale(p: float, weighting: str = "prob", p_min: float = 1e-3) -> float:
@@ -145,18 +147,6 @@ class LegKinematics:
         return {k: (imu.R_bf.T @ f.R_bf, imu.R_bf.T @ (f.p_bf - imu.p_bf)) for k, f in feet_k.items()}
 
 
-def imu_to_base(R_wi: np.ndarray, p_wi: np.ndarray, R_bi: np.ndarray, p_bi: np.ndarray):
-    """Base pose ``(R_wb, p_wb)`` from the IMU pose and the IMU mount: ``R_wb = R_wi R_bi^T``,
-    ``p_wb = p_wi - R_wb p_bi``."""
-    R_wb = R_wi @ R_bi.T
-    return R_wb, p_wi - R_wb @ p_bi
-
-
-def base_to_imu(R_wb: np.ndarray, p_wb: np.ndarray, R_bi: np.ndarray, p_bi: np.ndarray):
-    """IMU pose ``(R_wi, p_wi)`` from the base pose and the IMU mount."""
-    return R_wb @ R_bi, p_wb + R_wb @ p_bi
-
-
 def predict_foot_in_imu(R_wi, p_wi, R_wf, p_wf):
     """The measurement function h(x): the sole pose in the IMU frame from world poses,
     ``(R_wi^T R_wf, R_wi^T (p_wf - p_wi))``."""
@@ -166,3 +156,60 @@ def predict_foot_in_imu(R_wi, p_wi, R_wf, p_wf):
 def foot_from_kinematics(R_wi, p_wi, m: FootMeasurement):
     """A foot's world pose from the IMU pose and its kinematic measurement (used for (re-)anchoring)."""
     return R_wi @ m.R_if, p_wi + R_wi @ m.p_if
+
+
+def contact_random_walk_var(noise: "NoiseParams", dt: float, w: float) -> tuple[float, float]:
+    """Variances (m^2, rad^2) of a foot's contact-pose random walk over ``dt`` s at contact weight ``w``
+    (:func:`contact_scale`): ``rw_p^2 dt / w`` for the position, ``rw_theta^2 dt / w`` for the orientation of a
+    flat foot. The EKF adds them to its process noise; the graph uses them between keyframes."""
+    return (noise.contact_position_rw_m_sqrt_s ** 2 * dt / w, noise.contact_orientation_rw_rad_sqrt_s ** 2 * dt / w)
+
+
+def initial_imu_state(R_wb: np.ndarray, p_wb: np.ndarray, v_wb: np.ndarray, R_bi: np.ndarray, p_bi: np.ndarray,
+                      omega_i: np.ndarray):
+    """The IMU-frame state ``(R_wi, p_wi, v_wi)`` of a base state: the pose through the mount
+    (:func:`serow_lcd.geometry.frames.base_to_imu`) and ``v_wi = v_wb + R_wi (omega_i x R_bi^T p_bi)``, the
+    lever-arm velocity of the IMU at the bias-free angular rate ``omega_i`` rad/s (IMU frame); the mount's own
+    rate (torso joints moving) is neglected at the first sample. Every estimator starts from this."""
+    R_wi, p_wi = base_to_imu(R_wb, p_wb, R_bi, p_bi)
+    v_wi = np.asarray(v_wb, dtype=float) + R_wi @ np.cross(omega_i, R_bi.T @ p_bi)
+    return R_wi, p_wi, v_wi
+
+
+def base_outputs(R_wi, p_wi, v_wi, omega_i, R_bi, p_bi, p_ib_dot, P15):
+    """Base pose, velocity and covariance diagonal from the IMU-frame state (vectorised over N rows).
+
+    ``R_wb = R_wi R_bi^T``, ``p_wb = p_wi + R_wi p_ib`` with ``p_ib = -R_bi^T p_bi``, and
+    ``v_wb = v_wi + R_wi (omega_i x p_ib + dp_ib/dt)``. The covariance diagonal is ``diag(T P15 T^T)`` with
+    T the Jacobian of the base-state error ``[theta_b, p_wb, v_wb, b_g, b_a]`` (theta_b a right perturbation
+    of R_wb) with respect to the IMU-state error: ``theta_b = R_bi theta_i``,
+    ``dp_wb = dp - R_wi [p_ib]x theta_i``, ``dv_wb = dv - R_wi [lever]x theta_i + R_wi [p_ib]x db_g``."""
+    R_ib = np.swapaxes(R_bi, 1, 2)
+    p_ib = -np.einsum("nij,nj->ni", R_ib, p_bi)
+    R_wb = R_wi @ R_ib
+    p_wb = p_wi + np.einsum("nij,nj->ni", R_wi, p_ib)
+    lever = _cross_rows(omega_i, p_ib) + p_ib_dot
+    v_wb = v_wi + np.einsum("nij,nj->ni", R_wi, lever)
+    T = base_error_jacobian(R_wi, R_bi, p_ib, lever)
+    cov = np.einsum("nij,njk,nik->ni", T, P15, T)
+    return R_wb, p_wb, v_wb, cov
+
+
+def _cross_rows(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (N,3) arrays (np.cross has a large fixed cost for small N)."""
+    return a[:, [1, 2, 0]] * b[:, [2, 0, 1]] - a[:, [2, 0, 1]] * b[:, [1, 2, 0]]
+
+
+def base_error_jacobian(R_wi, R_bi, p_ib, lever) -> np.ndarray:
+    """T (N,15,15): the base-state error from the IMU-state error (see :func:`base_outputs`)."""
+    n = len(R_wi)
+    T = np.zeros((n, NB, NB))
+    T[:, np.arange(NB), np.arange(NB)] = 1.0
+    T[:, TH, TH] = R_bi
+    Sp = R_wi @ so3.skews(p_ib)
+    T[:, P, TH] = -Sp
+    T[:, V, TH] = -R_wi @ so3.skews(lever)
+    T[:, V, BG] = Sp
+    return T
+
+

@@ -33,7 +33,7 @@ import gtsam
 import numpy as np
 
 from ..errors import ConfigError
-from . import so3
+from ..geometry import so3
 from .base import (
     EstimationError,
     Estimator,
@@ -43,9 +43,8 @@ from .base import (
     initial_state,
     register_estimator,
 )
-from .ekf import NB, base_outputs
-from .graph import _ImuSegments, gtsam_error_text, select_keyframes
-from .models import LegKinematics, NoiseParams
+from .models import NB, LegKinematics, NoiseParams, base_outputs, initial_imu_state
+from .preintegration import ImuSegments, gtsam_error_text, preintegration_params, select_keyframes
 
 P_ACTIVE = 0.5  # binary contact threshold on P(stable)
 
@@ -73,12 +72,7 @@ class _GtsamLeggedPeer(Estimator):
     def _params(self, b_g: np.ndarray, contact_cov: np.ndarray) -> gtsam.LeggedEstimatorParams:
         n = self.noise
         prm = gtsam.LeggedEstimatorParams()
-        pp = gtsam.PreintegrationParams.MakeSharedU(9.81)
-        I3 = np.eye(3)
-        pp.setGyroscopeCovariance(I3 * n.gyro_noise_rad_s_sqrt_hz ** 2)
-        pp.setAccelerometerCovariance(I3 * n.accel_noise_m_s2_sqrt_hz ** 2)
-        pp.setIntegrationCovariance(I3 * self.integration_sigma ** 2)
-        prm.preintegrationParams = pp
+        prm.preintegrationParams = preintegration_params(n, self.integration_sigma, combined=False)
         prm.body_P_imu = gtsam.Pose3()
         prm.footholdProcessSigma = n.contact_position_rw_m_sqrt_s
         prm.footholdInitSigma = self.foothold_init_sigma
@@ -107,13 +101,11 @@ class _GtsamLeggedPeer(Estimator):
             dt_kin = float(np.median(np.diff(inputs.t_kin_ns))) if len(inputs.t_kin_ns) > 1 else 0.002e9
             rate = 1e9 / dt_kin * 1.001
         kf = select_keyframes(inputs, int(init.t_ns), rate, "binary", self.noise.p_min)
-        seg = _ImuSegments(inputs, kf.t_ns)
+        seg = ImuSegments(inputs, kf.t_ns)
         K = len(kf.t_ns)
         frame0 = self.kin.measure(inputs.q_j[kf.kin_idx[0]])
-        R_wi = init.R_wb @ frame0.R_bi
-        p_wi = init.p_wb + init.R_wb @ frame0.p_bi
-        om0 = seg.omega_at_kf[0] - init.b_g
-        v_wi = np.asarray(init.v_wb, dtype=float) + R_wi @ np.cross(om0, frame0.R_bi.T @ frame0.p_bi)
+        R_wi, p_wi, v_wi = initial_imu_state(init.R_wb, init.p_wb, init.v_wb, frame0.R_bi, frame0.p_bi,
+                                             seg.omega_at_kf[0] - init.b_g)
         nav0 = gtsam.NavState(gtsam.Rot3(R_wi), p_wi, v_wi)
         footholds0 = np.stack([p_wi + R_wi @ frame0.feet[f].p_if for f in self.feet], axis=1)
         cov_c = np.mean([frame0.feet[f].Sigma[:3, :3] for f in self.feet], axis=0)
@@ -176,7 +168,7 @@ class _GtsamLeggedPeer(Estimator):
         cov = cov[:, :9] if has_cov else np.zeros((K, 0))
         if not (np.all(np.isfinite(p_wb)) and np.all(np.isfinite(R_wb))):
             raise EstimationError(f"{self.name}: the gtsam estimator diverged (non-finite state)")
-        traj = Trajectory(t_ns=kf.t_ns, p_wb=p_wb, quat_wb=so3.Rs_to_quats(R_wb), v_wb=v_wb, cov_diag=cov,
+        traj = Trajectory(t_ns=kf.t_ns, p_wb=p_wb, quat_wb=so3.Rs_to_quats_xyzw(R_wb), v_wb=v_wb, cov_diag=cov,
                           b_g=np.tile(bg, (K, 1)), b_a=np.tile(ba, (K, 1)),
                           info=dict(counters, init=init.source, contact_source=inputs.contact_source,
                                     contact="binary p >= 0.5 (weighting does not apply)",

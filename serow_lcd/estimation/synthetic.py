@@ -26,7 +26,8 @@ from ..log import (
     PoseStream,
     WrenchStream,
 )
-from . import so3
+from ..geometry import so3
+from ..geometry.frames import GRAVITY_W
 
 SCENARIOS = ("sway", "step", "slip")
 
@@ -139,9 +140,9 @@ def synthetic_log(robot, scenario: str = "sway", duration_s: float = 3.0, rate_h
         (Rm, pm), (R0, p0), (Rp, pp) = imu_pose(t - h), imu_pose(t), imu_pose(t + h)
         omega[k] = so3.log(Rm.T @ Rp) / (2 * h)
         a_w = (pp - 2 * p0 + pm) / (h * h)
-        accel[k] = R0.T @ (a_w - np.array([0.0, 0.0, -9.81]))
+        accel[k] = R0.T @ (a_w - GRAVITY_W)
         (Rbm, pbm), (Rbp, pbp) = sc.base(t - h), sc.base(t + h)
-        p_b[k], q_b[k] = p_wb, so3.R_to_quat(R_wb)
+        p_b[k], q_b[k] = p_wb, so3.R_to_quat_xyzw(R_wb)
         v_b[k] = (pbp - pbm) / (2 * h)
         w_b[k] = so3.log(Rbm.T @ Rbp) / (2 * h)
     if noise:
@@ -165,7 +166,7 @@ def synthetic_log(robot, scenario: str = "sway", duration_s: float = 3.0, rate_h
         torque = rng.normal(0, 0.1, (n, 3))
         ft[foot] = WrenchStream(t_ns=t_ns, force=force, torque=torque, frame_id=robot.config.feet[foot].ft_frame)
         labels[foot] = LabelStream(t_ns=t_ns, label=lab, mu=np.where(lab == LABEL_SLIP, 0.1, 0.8), f_normal=fz)
-        g_f = R_wf.T @ np.array([0.0, 0.0, 9.81])
+        g_f = R_wf.T @ -GRAVITY_W
         foot_imu[foot] = ImuStream(t_ns=t_ns, omega=rng.normal(0, 1e-3, (n, 3)), accel=g_f + rng.normal(0, 0.01, (n, 3)),
                                    frame_id=robot.config.feet[foot].sole_frame)
     step = max(1, round(rate_hz / mocap_rate_hz))
@@ -174,7 +175,7 @@ def synthetic_log(robot, scenario: str = "sway", duration_s: float = 3.0, rate_h
     mq = q_b[mi].copy()
     if noise:
         s_o = nz.get("mocap_orientation_noise_rad", 1.7e-3)
-        mq = np.array([so3.R_to_quat(so3.quat_to_R(qq) @ so3.exp(rng.normal(0, s_o, 3))) for qq in mq])
+        mq = np.array([so3.R_to_quat_xyzw(so3.quat_xyzw_to_R(qq) @ so3.exp(rng.normal(0, s_o, 3))) for qq in mq])
     mocap = PoseStream(t_ns=t_ns[mi], p_wb=mp, quat_wb=mq)
     gt = BaseStateStream(t_ns=t_ns, p_wb=p_b, quat_wb=q_b, v_wb=v_b, omega_b=w_b)
     return Log(base_imu=imu, joints=joints, ft=ft, foot_imu=foot_imu, mocap=mocap, ground_truth=gt, labels=labels,

@@ -27,20 +27,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import SerowError
+from ..geometry.so3 import quats_xyzw_to_Rs, rpy
 from ..results import Result
-
-
-def _quats_to_Rs(q: np.ndarray) -> np.ndarray:
-    from ..estimation.so3 import quats_to_Rs
-
-    return quats_to_Rs(q)
-
-
-def _rpy(R: np.ndarray) -> np.ndarray:
-    roll = np.arctan2(R[..., 2, 1], R[..., 2, 2])
-    pitch = np.arcsin(np.clip(-R[..., 2, 0], -1.0, 1.0))
-    yaw = np.arctan2(R[..., 1, 0], R[..., 0, 0])
-    return np.stack([roll, pitch, yaw], axis=-1)
 
 
 @dataclass
@@ -117,8 +105,8 @@ def evaluate(estimate, reference, realtime_factor: float = float("nan"), max_dt_
     t = np.asarray(reference.t_ns, dtype=np.int64)[ir]
     p_e = np.asarray(estimate.p_wb, dtype=float)[ie]
     p_r = np.asarray(reference.p_wb, dtype=float)[ir]
-    R_e = _quats_to_Rs(np.asarray(estimate.quat_wb, dtype=float)[ie])
-    R_r = _quats_to_Rs(np.asarray(reference.quat_wb, dtype=float)[ir])
+    R_e = quats_xyzw_to_Rs(np.asarray(estimate.quat_wb, dtype=float)[ie])
+    R_r = quats_xyzw_to_Rs(np.asarray(reference.quat_wb, dtype=float)[ir])
     for name, a in (("estimate position", p_e), ("estimate orientation", R_e), (f"{reference_name} position", p_r),
                     (f"{reference_name} orientation", R_r)):
         if not np.all(np.isfinite(a)):
@@ -129,7 +117,7 @@ def evaluate(estimate, reference, realtime_factor: float = float("nan"), max_dt_
     p_a = p_e @ R_a.T + t_a
     R_ea = R_a[None] @ R_e
     e = p_a - p_r
-    d_rpy = _rpy(R_ea) - _rpy(R_r)
+    d_rpy = rpy(R_ea) - rpy(R_r)
     d_rpy = (d_rpy + np.pi) % (2 * np.pi) - np.pi
     d_deg = np.degrees(d_rpy)
     R_u, t_u = umeyama_se3(p_e, p_r)
@@ -169,13 +157,13 @@ def error_series(estimate, reference, max_dt_s: float = 0.005) -> dict:
     ie, ir = associate(estimate.t_ns, reference.t_ns, max_dt_s)
     p_e = np.asarray(estimate.p_wb, dtype=float)[ie]
     p_r = np.asarray(reference.p_wb, dtype=float)[ir]
-    R_e = _quats_to_Rs(np.asarray(estimate.quat_wb, dtype=float)[ie])
-    R_r = _quats_to_Rs(np.asarray(reference.quat_wb, dtype=float)[ir])
+    R_e = quats_xyzw_to_Rs(np.asarray(estimate.quat_wb, dtype=float)[ie])
+    R_r = quats_xyzw_to_Rs(np.asarray(reference.quat_wb, dtype=float)[ir])
     if len(ie) == 0:
         return {"t_ns": np.zeros(0, dtype=np.int64), "e_p": np.zeros((0, 3)), "e_rpy_deg": np.zeros((0, 3))}
     R_a = R_r[0] @ R_e[0].T
     t_a = p_r[0] - R_a @ p_e[0]
     e = p_e @ R_a.T + t_a - p_r
-    d = _rpy(R_a[None] @ R_e) - _rpy(R_r)
+    d = rpy(R_a[None] @ R_e) - rpy(R_r)
     d = np.degrees((d + np.pi) % (2 * np.pi) - np.pi)
     return {"t_ns": np.asarray(reference.t_ns, dtype=np.int64)[ir], "e_p": e, "e_rpy_deg": d}

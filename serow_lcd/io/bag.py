@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LogError
+from ..geometry.so3 import rotate_by_quats_xyzw
 from ..log import BaseStateStream, ImuStream, JointStream, LabelStream, Log, PoseStream, WrenchStream
 
 T_IMU = "sensor_msgs/msg/Imu"
@@ -220,13 +221,6 @@ _FIELDS = {
 }
 
 
-def _quat_rotate(q_xyzw: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Rotate vectors v (N,3) by unit quaternions q (N,4) xyzw."""
-    u, w = q_xyzw[:, :3], q_xyzw[:, 3:4]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
-
-
 def _build(path: Path, c: _Collector):
     t = c.t[:c.n]
     vals = c.vals[:c.n]
@@ -253,7 +247,7 @@ def _build(path: Path, c: _Collector):
         return PoseStream(t_ns=t, p_wb=vals[:, :3], quat_wb=vals[:, 3:7], frame_id=c.frame_id or "world")
     if c.msgtype == T_ODOM:
         # nav_msgs/Odometry: twist in the child (base) frame; the Log keeps v_wb in the world frame
-        v_wb = _quat_rotate(vals[:, 3:7], vals[:, 7:10])
+        v_wb = rotate_by_quats_xyzw(vals[:, 3:7], vals[:, 7:10])
         return BaseStateStream(t_ns=t, p_wb=vals[:, :3], quat_wb=vals[:, 3:7], v_wb=v_wb, omega_b=vals[:, 10:13],
                                frame_id=c.frame_id or "world")
     if c.msgtype == T_LABEL:
@@ -425,7 +419,7 @@ def _messages(log: Log, roles: dict, f: _MsgFactory):
                 T["geometry_msgs/msg/TwistWithCovariance"], T["geometry_msgs/msg/Twist"]
             q = st.quat_wb
             qinv = np.concatenate([-q[:, :3], q[:, 3:]], axis=1)
-            v_b = _quat_rotate(qinv, st.v_wb)  # Odometry twist is in the child (base) frame
+            v_b = rotate_by_quats_xyzw(qinv, st.v_wb)  # Odometry twist is in the child (base) frame
             for i in range(len(t)):
                 yield topic, msgtype, t[i], Od(
                     header=f.header(t[i], st.frame_id, i), child_frame_id="base_link",

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LogError
+from ..geometry.so3 import quats_xyzw_to_Rs
 from ..results import atomic_write_text
 
 TRAJECTORY_TOPIC = "/estimate/base_odom"
@@ -63,8 +64,6 @@ def write_trajectory_bag(path, t_ns, p_wb, quat_wb, v_wb, cov_diag=None, topic: 
     from rosbags.rosbag1 import Writer
     from rosbags.typesys import Stores, get_typestore
 
-    from ..estimation.so3 import quats_to_Rs
-
     path = Path(path)
     ts = get_typestore(Stores.ROS1_NOETIC)
     T = ts.types
@@ -73,7 +72,7 @@ def write_trajectory_bag(path, t_ns, p_wb, quat_wb, v_wb, cov_diag=None, topic: 
                           T["geometry_msgs/msg/Pose"], T["geometry_msgs/msg/Twist"])
     Pt, Q, V3 = T["geometry_msgs/msg/Point"], T["geometry_msgs/msg/Quaternion"], T["geometry_msgs/msg/Vector3"]
     t_ns = np.asarray(t_ns, dtype=np.int64)
-    R = quats_to_Rs(np.asarray(quat_wb, dtype=float))
+    R = quats_xyzw_to_Rs(np.asarray(quat_wb, dtype=float))
     v_b = np.einsum("nji,nj->ni", R, np.asarray(v_wb, dtype=float))
     zero36 = np.zeros(36)
     path.parent.mkdir(parents=True, exist_ok=True)

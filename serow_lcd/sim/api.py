@@ -18,6 +18,7 @@ import mujoco
 import numpy as np
 
 from ..errors import ConfigError
+from ..geometry.frames import GRAVITY_M_S2
 from ..log import (
     LABEL_NAMES,
     LABEL_SLIP,
@@ -226,7 +227,7 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
                 q_prev = q_tgt
                 q_tgt, v_tgt = walker.step(meas)
                 tau_ff = _load_feedforward(walker, rb, world, rec, i_s)
-                _ankle_compliance(walker, pd, rec, i_s, world.mass_kg * 9.81)
+                _ankle_compliance(walker, pd, rec, i_s, world.mass_kg * GRAVITY_M_S2)
                 q_interp = 0.5 * (q_prev + q_tgt)
                 tr = walker.traj
                 both = tr.support_is_both(walker.t)

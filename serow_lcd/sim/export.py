@@ -27,7 +27,9 @@ import numpy as np
 from ..errors import LogError
 from ..log import LABEL_NAMES, Log, interp_to
 from ..results import Result, atomic_write_text
-from ..robot import GRAVITY, Robot
+from ..geometry.frames import GRAVITY_M_S2
+from ..geometry.so3 import quats_xyzw_to_Rs
+from ..robot import Robot
 
 
 @dataclass
@@ -46,16 +48,6 @@ class ExportResult(Result):
                          f"{100 * s.get('no_contact', 0):>11.1f}%{100 * s.get('slip', 0):>7.1f}%")
         lines.append(f"wrote {len(self.files)} files ({self.rate_hz:.0f} Hz, gravity {self.gravity}d) to {self.out_dir}")
         return "\n".join(lines)
-
-
-def _quat_to_R(q: np.ndarray) -> np.ndarray:
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    n = np.sqrt(x * x + y * y + z * z + w * w)
-    x, y, z, w = x / n, y / n, z / n, w / n
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
-        np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
-        np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1)], -2)
 
 
 def lcd_features(log: Log, foot: str, robot: Robot, decimation: int = 5, gravity: str = "remove",
@@ -97,10 +89,10 @@ def lcd_features(log: Log, foot: str, robot: Robot, decimation: int = 5, gravity
     if gravity == "remove":
         gt = log.ground_truth
         idx = np.clip(np.searchsorted(gt.t_ns, t[mid]), 0, len(gt) - 1)
-        R_wb = _quat_to_R(gt.quat_wb[idx])
+        R_wb = quats_xyzw_to_Rs(gt.quat_wb[idx])
         jidx = robot.joint_index(log.joints.names)
         Q = interp_to(log.joints.t_ns, log.joints.q, t[mid])
-        g_w = np.array([0.0, 0.0, GRAVITY])
+        g_w = np.array([0.0, 0.0, GRAVITY_M_S2])
         for i in range(len(mid)):
             q = np.empty(robot.nj)
             q[jidx] = Q[i]

@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..geometry import so3
+
 
 @dataclass
 class NoiseSpec:
@@ -55,12 +57,10 @@ def corrupt(clean: np.ndarray, spec: NoiseSpec, rng: np.random.Generator, bias0=
 
 def perturb_quaternions(quat_xyzw: np.ndarray, std_rad: float, rng: np.random.Generator) -> np.ndarray:
     """Right-multiply each orientation by exp(w), w ~ N(0, std^2 I3) (a small rotation in the body frame)."""
-    from scipy.spatial.transform import Rotation
-
     if std_rad <= 0:
         return np.asarray(quat_xyzw, dtype=float).copy()
-    dR = Rotation.from_rotvec(rng.normal(0.0, std_rad, size=(len(quat_xyzw), 3)))
-    q = (Rotation.from_quat(quat_xyzw) * dR).as_quat()
+    dR = so3.exps(rng.normal(0.0, std_rad, size=(len(quat_xyzw), 3)))
+    q = so3.Rs_to_quats_xyzw(so3.quats_xyzw_to_Rs(quat_xyzw) @ dR)
     # keep a continuous sign (w >= 0 like the input where possible)
     flip = np.sum(q * quat_xyzw, axis=1) < 0
     q[flip] *= -1

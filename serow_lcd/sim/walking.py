@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..geometry import so3
+from ..geometry.frames import GRAVITY_M_S2
 from ..robot import Robot
 from .model import prepared_urdf
 
@@ -129,7 +131,7 @@ class Walker:
         p.walk_max_dx_forward = gait.max_dx_forward_m
         p.walk_max_dx_backward = gait.max_dx_backward_m
         self.params = p
-        self.omega = math.sqrt(9.81 / gait.com_height_m)
+        self.omega = math.sqrt(GRAVITY_M_S2 / gait.com_height_m)
         solver = placo.KinematicsSolver(pr)
         solver.enable_velocity_limits(True)
         solver.dt = dt_s
@@ -178,10 +180,8 @@ class Walker:
     def initial_state(self):
         """Base pose (p_wb, quat xyzw) and joint positions of the kinematic model's starting posture."""
         T = self.pr.get_T_world_fbase()
-        from scipy.spatial.transform import Rotation
-
         q = self.pr.state.q
-        return T[:3, 3].copy(), Rotation.from_matrix(T[:3, :3]).as_quat(), q[self.q_idx].copy()
+        return T[:3, 3].copy(), so3.R_to_quat_xyzw(T[:3, :3]), q[self.q_idx].copy()
 
     def set_command(self, cmd: Command) -> None:
         self.command = cmd
@@ -328,7 +328,7 @@ class Walker:
         T1 = _rz(-y1) @ R_ik
         T2 = _rz(-_yaw(R_wb_meas)) @ R_wb_meas
         C = _rz(y1) @ T1 @ T2.T @ _rz(-y1)
-        rv = _rotvec(C)
+        rv = so3.log(C)
         ds = max(float(self.params.double_support_duration()), 1e-3)
         for foot, task in (("left", self.tasks.left_foot_task), ("right", self.tasks.right_foot_task)):
             if self._t_lift[foot] is not None:          # swing: follow the current tilt error
@@ -336,21 +336,21 @@ class Walker:
                 if R_sole_meas is not None and self.gait.flat_landing_gain > 0:
                     Rm = R_sole_meas[foot]
                     ym = _yaw(Rm)
-                    e = _rotvec(_rz(ym) @ (_rz(-ym) @ Rm).T @ _rz(-ym))     # rotation that flattens the sole
+                    e = so3.log(_rz(ym) @ (_rz(-ym) @ Rm).T @ _rz(-ym))     # rotation that flattens the sole
                     e = _rz(y1 - _yaw(R_wb_meas)) @ e                       # simulator axes -> IK axes
                     e[2] = 0.0
                     ti = self._tilt_int[foot] + w * self.gait.flat_landing_gain * self.dt * e
                     n = float(np.linalg.norm(ti))
                     self._tilt_int[foot] = ti if n <= 0.05 else ti * (0.05 / n)
                 self._tilt_rv[foot] = w * rv + self._tilt_int[foot]
-                C_f = _rotm(self._tilt_rv[foot])
+                C_f = so3.exp(self._tilt_rv[foot])
             elif self._t_land[foot] is not None:        # landed: fade the correction held at touchdown
                 w = max(0.0, 1.0 - (t - self._t_land[foot]) / ds)
                 if w == 0.0:
                     self._t_land[foot] = None
                     self._tilt_rv[foot] = np.zeros(3)
                     continue
-                C_f = _rotm(w * self._tilt_rv[foot])
+                C_f = so3.exp(w * self._tilt_rv[foot])
             else:
                 continue
             M = np.array(task.T_world_frame)
@@ -367,7 +367,7 @@ class Walker:
         loaded feet."""
         tr, t = self.traj, self.t
         a = np.asarray(tr.get_a_world_CoM(t), dtype=float)
-        f_w = mass_kg * np.array([a[0], a[1], 9.81 + a[2]])
+        f_w = mass_kg * np.array([a[0], a[1], GRAVITY_M_S2 + a[2]])
         zmp = np.asarray(tr.get_p_world_ZMP(t, self.omega), dtype=float)
         T = {"left": tr.get_T_world_left(t), "right": tr.get_T_world_right(t)}
         if tr.support_is_both(t):
@@ -505,26 +505,6 @@ def _yaw(R) -> float:
 
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
-
-
-def _rotvec(R) -> np.ndarray:
-    """Rotation vector (axis * angle, rad) of a rotation matrix (angles below pi)."""
-    c = float(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))
-    a = math.acos(c)
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if a < 1e-9:
-        return 0.5 * v
-    return v * (a / (2.0 * math.sin(a)))
-
-
-def _rotm(rv) -> np.ndarray:
-    """Rotation matrix of a rotation vector (Rodrigues)."""
-    a = float(np.linalg.norm(rv))
-    if a < 1e-12:
-        return np.eye(3)
-    k = np.asarray(rv) / a
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + math.sin(a) * K + (1.0 - math.cos(a)) * (K @ K)
 
 
 def _rz(a: float) -> np.ndarray:

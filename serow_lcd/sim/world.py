@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from ..geometry.frames import GRAVITY_W
 from ..robot import Robot
 from .model import prepared_urdf
 
@@ -41,7 +42,7 @@ class World:
         cfg = robot.config
         spec = mujoco.MjSpec.from_file(str(prepared_urdf(cfg.source or cfg.name)))
         spec.option.timestep = timestep_s
-        spec.option.gravity = [0.0, 0.0, -9.81]
+        spec.option.gravity = GRAVITY_W.tolist()
         spec.option.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
         spec.body(cfg.base_frame).add_freejoint()
         floor = spec.worldbody.add_geom()

@@ -51,7 +51,7 @@ def test_plot_figures(compared, capsys):
             assert img.size == size, p
             a = np.asarray(img.convert("L"), dtype=float)
             assert a.std() > 5.0  # not a blank canvas
-    from serow_lcd.evaluation.plots import plot
+    from serow_lcd.pipeline.plots import plot
     res = plot(out)
     for fig, counts in res.lines_per_axes.items():
         assert sum(counts) > 0, fig

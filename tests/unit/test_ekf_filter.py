@@ -7,7 +7,7 @@ import pytest
 from serow_lcd.contact import get_source
 from serow_lcd.contact.base import ContactProbabilities
 from serow_lcd.errors import LogError, SerowError
-from serow_lcd.estimation import so3
+from serow_lcd.geometry import so3
 from serow_lcd.estimation.base import (
     ImuSample,
     KinematicsSample,
@@ -61,7 +61,7 @@ def test_streaming_equals_batch(robot, logs):
     assert len(rows) == len(traj)
     assert np.array_equal([r.t_ns for r in rows], traj.t_ns)
     assert np.allclose([r.p_wb for r in rows], traj.p_wb, atol=1e-12, rtol=0)
-    assert np.allclose([so3.R_to_quat(r.R_wb) for r in rows], traj.quat_wb, atol=1e-12, rtol=0)
+    assert np.allclose([so3.R_to_quat_xyzw(r.R_wb) for r in rows], traj.quat_wb, atol=1e-12, rtol=0)
     assert np.allclose([r.v_wb for r in rows], traj.v_wb, atol=1e-12, rtol=0)
     assert np.allclose([r.cov_diag for r in rows], traj.cov_diag, rtol=1e-9, atol=1e-18)
 
@@ -188,7 +188,7 @@ def test_standing_start_without_mocap(robot):
     assert init.source == "standing"
     traj = ContactEKF(robot).run(inputs)
     assert traj.info["init"] == "standing"
-    gt_R = so3.quat_to_R(log.ground_truth.quat_wb[0])
+    gt_R = so3.quat_xyzw_to_R(log.ground_truth.quat_wb[0])
     d = so3.rpy(traj.R_wb()[0]) - so3.rpy(gt_R)
     assert np.all(np.abs(np.degrees(d[:2])) < 0.5)  # roll and pitch from gravity
     m = evaluate(traj, log.ground_truth)  # evaluated after the shared initial pose

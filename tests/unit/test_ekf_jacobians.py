@@ -2,9 +2,10 @@
 import numpy as np
 import pytest
 
-from serow_lcd.estimation import so3
+from serow_lcd.geometry import so3
 from serow_lcd.estimation.base import InitialState
-from serow_lcd.estimation.ekf import NB, ContactEKF, base_error_jacobian, base_outputs
+from serow_lcd.estimation.ekf import ContactEKF
+from serow_lcd.estimation.models import NB, base_error_jacobian, base_outputs
 from serow_lcd.estimation.models import (
     LegKinematics,
     foot_from_kinematics,
@@ -50,7 +51,7 @@ def test_foot_kinematics_matches_full_floating_base_model(robot):
     import pinocchio as pin
 
     q = _q(robot, 3)
-    qf = robot.full_q(q, p_wb=(0.3, -0.2, 1.0), quat_wb=so3.R_to_quat(so3.exp([0.1, -0.2, 0.3])))
+    qf = robot.full_q(q, p_wb=(0.3, -0.2, 1.0), quat_wb=so3.R_to_quat_xyzw(so3.exp([0.1, -0.2, 0.3])))
     M_b = robot.frame_pose_world(robot.config.base_frame, qf)
     fk = robot.foot_kinematics(q, jacobians=False)
     for k, f in robot.config.feet.items():

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from serow_lcd.errors import ConfigError
-from serow_lcd.estimation import so3
+from serow_lcd.geometry import so3
 from serow_lcd.estimation.base import get_estimator, prepare_inputs
 from serow_lcd.estimation.graph import (
     BatchGraph,
@@ -48,7 +48,7 @@ def test_batch_recovers_sway(robot, sway):
     rmse = np.sqrt((e ** 2).mean(axis=0))
     assert np.all(rmse < 2.5e-3), rmse
     gt = sway.ground_truth
-    R_e, R_g = traj.R_wb(), so3.quats_to_Rs(gt.quat_wb[i])
+    R_e, R_g = traj.R_wb(), so3.quats_xyzw_to_Rs(gt.quat_wb[i])
     ang = np.degrees([np.linalg.norm(so3.log(a.T @ b)) for a, b in zip(R_g, R_e)])
     assert ang.max() < 0.3
     assert np.sqrt(((traj.v_wb - gt.v_wb[i]) ** 2).mean()) < 0.02
@@ -131,7 +131,7 @@ def test_bad_options(robot):
 
 def test_interval_weights_and_swing_cut(robot, slip):
     from serow_lcd.estimation.base import initial_state
-    from serow_lcd.estimation.graph import select_keyframes
+    from serow_lcd.estimation.preintegration import select_keyframes
 
     moving = robot.feet[-1]
     inp = prepare_inputs(slip, robot, None)

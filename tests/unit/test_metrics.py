@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from serow_lcd.errors import SerowError
-from serow_lcd.estimation import so3
+from serow_lcd.geometry import so3
 from serow_lcd.evaluation import associate, evaluate, umeyama_se3
 from serow_lcd.log import PoseStream
 
@@ -13,7 +13,7 @@ def _ref(n=600, rate=100.0, seed=0):
     t = np.arange(n) / rate
     p = np.stack([0.4 * t, 0.1 * np.sin(2 * t), 0.9 + 0.02 * np.cos(5 * t)], axis=1)
     R = [so3.exp([0.05 * np.sin(3 * ti), 0.04 * np.cos(2 * ti), 0.3 * ti]) for ti in t]
-    q = np.array([so3.R_to_quat(r) for r in R])
+    q = np.array([so3.R_to_quat_xyzw(r) for r in R])
     return PoseStream(t_ns=(1_000_000_000 + t * 1e9).astype(np.int64), p_wb=p, quat_wb=q), rng
 
 
@@ -21,7 +21,7 @@ def _perturbed(ref, rng, offset=True):
     """An estimate: the reference drifting and noisy, seen from another initial pose."""
     n = len(ref)
     t = ref.t_s - ref.t_s[0]
-    R_ref = so3.quats_to_Rs(ref.quat_wb)
+    R_ref = so3.quats_xyzw_to_Rs(ref.quat_wb)
     drift_p = np.stack([0.01 * t, -0.005 * t ** 1.5, 0.002 * t], axis=1) + rng.normal(0, 0.002, (n, 3))
     drift_R = [so3.exp([0.002 * ti, -0.003 * ti, 0.01 * ti] + rng.normal(0, 0.001, 3)) for ti in t]
     R_e = np.array([r @ d for r, d in zip(R_ref, drift_R)])
@@ -30,7 +30,7 @@ def _perturbed(ref, rng, offset=True):
         Ro, to = so3.exp([0.1, -0.2, 0.7]), np.array([1.0, -2.0, 0.5])
         R_e = Ro[None] @ R_e
         p_e = p_e @ Ro.T + to
-    return PoseStream(t_ns=ref.t_ns.copy(), p_wb=p_e, quat_wb=so3.Rs_to_quats(R_e))
+    return PoseStream(t_ns=ref.t_ns.copy(), p_wb=p_e, quat_wb=so3.Rs_to_quats_xyzw(R_e))
 
 
 def _evo(s):
@@ -87,16 +87,16 @@ def test_known_answers():
     ref, _ = _ref(seed=1)
     # identical trajectory seen from another frame: every error is zero after the initial alignment
     Ro, to = so3.exp([0.3, 0.2, -1.0]), np.array([5.0, 1.0, -1.0])
-    R = Ro[None] @ so3.quats_to_Rs(ref.quat_wb)
-    same = PoseStream(t_ns=ref.t_ns, p_wb=ref.p_wb @ Ro.T + to, quat_wb=so3.Rs_to_quats(R))
+    R = Ro[None] @ so3.quats_xyzw_to_Rs(ref.quat_wb)
+    same = PoseStream(t_ns=ref.t_ns, p_wb=ref.p_wb @ Ro.T + to, quat_wb=so3.Rs_to_quats_xyzw(R))
     m = evaluate(same, ref)
     assert m.ate_m["initial"] < 1e-9 and m.ate_m["se3"] < 1e-9 and m.rpe_1s_m < 1e-9
     assert max(m.orientation_rmse_deg.values()) < 1e-6
     # a constant yaw error of 2 degrees after the first pose
-    R_ref = so3.quats_to_Rs(ref.quat_wb)
+    R_ref = so3.quats_xyzw_to_Rs(ref.quat_wb)
     R_e = R_ref.copy()
     R_e[1:] = so3.exp([0, 0, np.radians(2.0)])[None] @ R_ref[1:]
-    m = evaluate(PoseStream(t_ns=ref.t_ns, p_wb=ref.p_wb, quat_wb=so3.Rs_to_quats(R_e)), ref)
+    m = evaluate(PoseStream(t_ns=ref.t_ns, p_wb=ref.p_wb, quat_wb=so3.Rs_to_quats_xyzw(R_e)), ref)
     assert m.orientation_rmse_deg["yaw"] == pytest.approx(2.0 * np.sqrt((len(ref) - 1) / len(ref)), rel=1e-6)
     assert m.orientation_rmse_deg["roll"] < 1e-6
     # a constant position offset after the first pose: 3 cm in z

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from serow_lcd.robot import GRAVITY
+from serow_lcd.geometry.frames import GRAVITY_M_S2 as GRAVITY
 from serow_lcd.sim.api import PHYSICS_DT_S, SENSOR_DECIMATION, simulate
 from serow_lcd.sim.sensors import noise_specs
 

@@ -1,11 +1,11 @@
-"""SO(3) identities of serow_lcd.estimation.so3 (exp/log, plus/minus, right Jacobians, quaternions)."""
+"""SO(3) identities of serow_lcd.geometry (exp/log, plus/minus, right Jacobians, quaternions)."""
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from serow_lcd.estimation import so3
+from serow_lcd.geometry import so3
 
 vec = st.lists(st.floats(-3.0, 3.0, allow_nan=False), min_size=3, max_size=3).map(np.array)
 small = st.lists(st.floats(-0.3, 0.3, allow_nan=False), min_size=3, max_size=3).map(np.array)
@@ -53,13 +53,13 @@ def test_right_jacobian_by_finite_differences(phi):
 @given(vec)
 def test_quaternion_round_trip_and_vectorised(phi):
     R = so3.exp(phi)
-    q = so3.R_to_quat(R)
+    q = so3.R_to_quat_xyzw(R)
     assert q[3] >= 0 and np.isclose(np.linalg.norm(q), 1.0)
-    assert np.allclose(so3.quat_to_R(q), R, atol=1e-12)
+    assert np.allclose(so3.quat_xyzw_to_R(q), R, atol=1e-12)
     ref = Rotation.from_matrix(R).as_quat()
     assert np.allclose(q, ref if ref[3] >= 0 else -ref, atol=1e-9)
-    assert np.allclose(so3.Rs_to_quats(R[None])[0], q, atol=1e-12)
-    assert np.allclose(so3.quats_to_Rs(q[None])[0], R, atol=1e-12)
+    assert np.allclose(so3.Rs_to_quats_xyzw(R[None])[0], q, atol=1e-12)
+    assert np.allclose(so3.quats_xyzw_to_Rs(q[None])[0], R, atol=1e-12)
 
 
 def test_rpy_matches_scipy():
@@ -82,4 +82,4 @@ def test_cross_and_skew():
 
 def test_quat_to_R_rejects_zero():
     with pytest.raises(ValueError):
-        so3.quat_to_R([0, 0, 0, 0])
+        so3.quat_xyzw_to_R([0, 0, 0, 0])

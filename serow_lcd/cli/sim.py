@@ -29,7 +29,7 @@ def register(sub) -> None:
 def _simulate(args) -> int:
     import sys
 
-    from .api import simulate
+    from ..sim.api import simulate
 
     res = simulate(args.scenario, args.duration, args.seed, out=args.out, progress=not args.no_progress,
                    robot=args.robot, compression=args.compression)
@@ -41,7 +41,7 @@ def _simulate(args) -> int:
 
 
 def _export(args) -> int:
-    from .export import export_lcd
+    from ..sim.export import export_lcd
 
     res = export_lcd(args.logs, args.out, robot=args.robot, gravity=args.gravity)
     print(res.to_json() if args.json else res.summary())

@@ -26,7 +26,7 @@ def register(sub) -> None:
 
 
 def _compare(args) -> int:
-    from .compare import compare
+    from ..pipeline.compare import compare
 
     res = compare(args.logs, estimators=_csv(args.estimators), contacts=_csv(args.contacts), out=args.out,
                   weighting=args.weighting, robot=args.robot, model=args.model, jobs=args.jobs)
@@ -36,7 +36,7 @@ def _compare(args) -> int:
 
 
 def _plot(args) -> int:
-    from .plots import plot
+    from ..pipeline.plots import plot
 
     res = plot(args.dir, out=args.out)
     print(res.summary())

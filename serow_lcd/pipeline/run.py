@@ -20,22 +20,8 @@ import numpy as np
 from ..errors import ConfigError, LogError
 from ..log import Log
 from ..results import Result, atomic_write_text
-from .base import COV_COLUMNS, Trajectory, get_estimator, prepare_inputs
-
-_ROBOTS: dict = {}
-
-
-def get_robot(robot="talos"):
-    """A (cached) :class:`serow_lcd.robot.Robot` by config name or path; a Robot passes through."""
-    from ..robot import Robot
-
-    if isinstance(robot, Robot):
-        return robot
-    key = str(robot)
-    if key not in _ROBOTS:
-        _ROBOTS[key] = Robot(key)
-    return _ROBOTS[key]
-
+from ..estimation.base import COV_COLUMNS, Trajectory, get_estimator, prepare_inputs
+from .common import load_robot
 
 @dataclass
 class RunResult(Result):
@@ -110,7 +96,7 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
     from ..contact import get_source
     from ..evaluation.metrics import evaluate
 
-    rob = get_robot(robot)
+    rob = load_robot(robot)
     log_name = str(log) if not isinstance(log, Log) else str(log.meta.get("source", "<log>"))
     if not isinstance(log, Log):
         from ..io import read_log

@@ -106,7 +106,7 @@ def normalize(R: np.ndarray) -> np.ndarray:
     return U @ D @ Vt
 
 
-def quat_to_R(q) -> np.ndarray:
+def quat_xyzw_to_R(q) -> np.ndarray:
     """Rotation matrix of the quaternion (x, y, z, w) (normalised first)."""
     x, y, z, w = (float(v) for v in q)
     n = math.sqrt(x * x + y * y + z * z + w * w)
@@ -120,7 +120,7 @@ def quat_to_R(q) -> np.ndarray:
     ])
 
 
-def R_to_quat(R: np.ndarray) -> np.ndarray:
+def R_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
     """Quaternion (x, y, z, w) with w >= 0 of the rotation matrix ``R``."""
     m00, m11, m22 = R[0, 0], R[1, 1], R[2, 2]
     tr = m00 + m11 + m22
@@ -141,8 +141,8 @@ def R_to_quat(R: np.ndarray) -> np.ndarray:
     return -q if q[3] < 0 else q
 
 
-def quats_to_Rs(q: np.ndarray) -> np.ndarray:
-    """Vectorised :func:`quat_to_R`: (N,4) xyzw -> (N,3,3)."""
+def quats_xyzw_to_Rs(q: np.ndarray) -> np.ndarray:
+    """Vectorised :func:`quat_xyzw_to_R`: (N,4) xyzw -> (N,3,3)."""
     q = np.asarray(q, dtype=float)
     q = q / np.linalg.norm(q, axis=1, keepdims=True)
     x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
@@ -168,8 +168,8 @@ def rpy(R: np.ndarray) -> np.ndarray:
     return np.stack([roll, pitch, yaw], axis=-1)
 
 
-def Rs_to_quats(R: np.ndarray) -> np.ndarray:
-    """Vectorised :func:`R_to_quat`: (N,3,3) -> (N,4) xyzw with w >= 0."""
+def Rs_to_quats_xyzw(R: np.ndarray) -> np.ndarray:
+    """Vectorised :func:`R_to_quat_xyzw`: (N,3,3) -> (N,4) xyzw with w >= 0."""
     R = np.asarray(R, dtype=float).reshape(-1, 3, 3)
     m00, m11, m22 = R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]
     # the four candidate magnitudes 4q_i^2, take the largest per row for conditioning
@@ -203,3 +203,23 @@ def skews(v: np.ndarray) -> np.ndarray:
     S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
     S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
     return S
+
+
+def exps(phi: np.ndarray) -> np.ndarray:
+    """Vectorised :func:`exp`: rotation vectors (N,3) rad -> rotation matrices (N,3,3) (Rodrigues)."""
+    phi = np.asarray(phi, dtype=float)
+    t2 = np.einsum("ni,ni->n", phi, phi)
+    t = np.sqrt(t2)
+    small = t2 < _EPS * _EPS
+    ts = np.where(small, 1.0, t)
+    a = np.where(small, 1.0 - t2 / 6.0, np.sin(ts) / ts)
+    b = np.where(small, 0.5 - t2 / 24.0, (1.0 - np.cos(ts)) / np.where(small, 1.0, t2))
+    K = skews(phi)
+    return np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
+
+
+def rotate_by_quats_xyzw(q_xyzw: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Rotate vectors ``v`` (N,3) by unit quaternions ``q_xyzw`` (N,4): ``R(q) v`` row by row."""
+    u, w = q_xyzw[:, :3], q_xyzw[:, 3:4]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)

@@ -53,7 +53,7 @@ def register(sub) -> None:
 
 
 def _features(spec: str):
-    from .features import FEATURES, RATIO_FEATURES, REDUCED_FEATURES
+    from ..contact.features import FEATURES, RATIO_FEATURES, REDUCED_FEATURES
 
     if spec == "full":
         return FEATURES
@@ -65,8 +65,8 @@ def _features(spec: str):
 
 
 def _train(args) -> int:
-    from .features import check_features
-    from .train import train_lcd
+    from ..contact.features import check_features
+    from ..contact.train import train_lcd
 
     feats = None if args.features is None else check_features(_features(args.features))  # unknown names: a clear error
     res = train_lcd(args.data, args.out, features=feats, seed=args.seed, epochs=args.epochs, lr=args.lr,
@@ -77,7 +77,7 @@ def _train(args) -> int:
 
 
 def _eval(args) -> int:
-    from .evaluate import contact_eval
+    from ..contact.evaluate import contact_eval
 
     red = None if str(args.reduced_model).lower() == "none" else args.reduced_model
     res = contact_eval(args.data, model=args.model, scaling=args.scaling, reduced_model=red, tune_on=args.tune_on,

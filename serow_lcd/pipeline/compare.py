@@ -1,6 +1,6 @@
 """``serow-lcd compare``: every estimator x contact-source combination on every log, in one table.
 
-Each combination runs through :func:`serow_lcd.estimation.api.run` (the same function ``serow-lcd run``
+Each combination runs through :func:`serow_lcd.pipeline.run.run` (the same function ``serow-lcd run``
 calls) into ``DIR/runs/<log stem>/<estimator>__<contact>/``. The table (Markdown, CSV and JSON) holds the
 metrics per combination and log, then the mean and spread (standard deviation) over logs.
 ``DIR/compare.json`` is also the manifest ``serow-lcd plot`` reads.
@@ -59,7 +59,7 @@ def _run_one(task: dict) -> dict:
     import torch
 
     torch.set_num_threads(1)
-    from ..estimation.api import run
+    from .run import run
 
     row = {"log": task["log"], "log_stem": task["stem"], "estimator": task["estimator"], "contact": task["contact"],
            "dir": task["dir"], "error": None}

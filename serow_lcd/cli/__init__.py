@@ -10,11 +10,11 @@ import argparse
 import importlib
 import sys
 
-from .errors import SerowError
+from ..errors import SerowError
 
 # packages that register commands, in help order; a package whose cli module is missing is skipped
-_COMMAND_MODULES = ["serow_lcd.io.cli", "serow_lcd.sim.cli", "serow_lcd.contact.cli",
-                    "serow_lcd.estimation.cli", "serow_lcd.evaluation.cli"]
+_COMMAND_MODULES = ["serow_lcd.cli.info", "serow_lcd.cli.sim", "serow_lcd.cli.contact",
+                    "serow_lcd.cli.run", "serow_lcd.cli.evaluation"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -11,7 +11,7 @@ def register(sub) -> None:
 
 
 def _info(args) -> int:
-    from .info import info
+    from ..io.info import info
 
     res = info(args.log, config=args.robot)
     print(res.to_json() if args.json else res.summary())

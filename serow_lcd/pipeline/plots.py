@@ -63,14 +63,14 @@ def plot(directory, out=None) -> PlotResult:
     import matplotlib.pyplot as plt
 
     from ..contact import get_source
-    from ..estimation.api import get_robot
+    from .common import load_robot
     from ..io import read_log
     from ..io.trajectory import read_tum
-    from .metrics import error_series
+    from ..evaluation.metrics import error_series
 
     man = load_manifest(directory)
     out = Path(out or directory)
-    robot = get_robot(man.get("robot", "talos"))
+    robot = load_robot(man.get("robot", "talos"))
     figures, lines = [], {}
     for log_path in man["logs"]:
         rows = [r for r in man["rows"] if r["log"] == log_path]

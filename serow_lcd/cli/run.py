@@ -1,9 +1,9 @@
-"""``serow-lcd run``: one estimator over one log (thin wrapper over :func:`serow_lcd.estimation.api.run`)."""
+"""``serow-lcd run``: one estimator over one log (thin wrapper over :func:`serow_lcd.pipeline.run.run`)."""
 from __future__ import annotations
 
 from ..errors import ConfigError
-from .base import ESTIMATOR_MODULES
-from .models import WEIGHTINGS
+from ..estimation.base import ESTIMATOR_MODULES
+from ..estimation.models import WEIGHTINGS
 
 CONTACTS = ("lcd", "lcd-reduced", "threshold", "schmitt", "fcm", "truth")
 
@@ -55,7 +55,7 @@ def _slip_gate_level(text: str) -> float | None:
 
 
 def _run(args) -> int:
-    from .api import run
+    from ..pipeline.run import run
 
     opts = None
     if args.kin_update_hz is not None:
