@@ -224,7 +224,8 @@ def iter_samples(inputs: EstimatorInputs, t_start_ns: int | None = None) -> Iter
 class InitialState:
     """The shared initial base state: ``t_ns``, ``R_wb``, ``p_wb`` m, ``v_wb`` m/s (world), the gyro bias
     guess ``b_g`` rad/s (IMU frame), ``q_j`` the joint positions at ``t_ns``, ``source`` ("mocap" or
-    "standing"), and prior standard deviations."""
+    "standing"), ``omega_i`` the base gyro reading interpolated at ``t_ns`` (for the IMU's lever-arm
+    velocity, :func:`serow_lcd.estimation.models.initial_imu_state`), and prior standard deviations."""
 
     t_ns: int
     R_wb: np.ndarray
@@ -233,9 +234,16 @@ class InitialState:
     b_g: np.ndarray
     q_j: np.ndarray
     source: str
+    omega_i: np.ndarray = field(default_factory=lambda: np.zeros(3))  # gyro reading at t_ns, rad/s (IMU frame)
     sigma_theta_rad: float = 0.01
     sigma_p_m: float = 0.005
     sigma_v_m_s: float = 0.05
+
+
+def _gyro_at(imu: ImuStream, t_ns: int) -> np.ndarray:
+    """The gyro reading (rad/s, IMU frame) linearly interpolated at ``t_ns`` (held beyond the ends)."""
+    t = imu.t_ns.astype(np.float64)
+    return np.array([np.interp(float(t_ns), t, imu.omega[:, j]) for j in range(3)])
 
 
 def initial_state(inputs: EstimatorInputs, robot, use_mocap: bool = True, still_window_s: float = 0.25) -> InitialState:
@@ -258,7 +266,7 @@ def initial_state(inputs: EstimatorInputs, robot, use_mocap: bool = True, still_
             v = coef[1]
         kin = int(np.clip(np.searchsorted(inputs.t_kin_ns, t0, side="right") - 1, 0, len(inputs.t_kin_ns) - 1))
         return InitialState(t_ns=t0, R_wb=R_wb, p_wb=mocap.p_wb[j].copy(), v_wb=v, b_g=np.zeros(3),
-                            q_j=inputs.q_j[kin].copy(), source="mocap")
+                            q_j=inputs.q_j[kin].copy(), source="mocap", omega_i=_gyro_at(inputs.imu, t0))
     imu = inputs.imu
     t0 = t_first
     i0 = int(np.searchsorted(imu.t_ns, t0))
@@ -283,7 +291,7 @@ def initial_state(inputs: EstimatorInputs, robot, use_mocap: bool = True, still_
     yaw = so3.rpy(R_wb)[2]
     R_wb = so3.exp([0, 0, -yaw]) @ R_wb
     return InitialState(t_ns=t0, R_wb=R_wb, p_wb=np.zeros(3), v_wb=np.zeros(3), b_g=bg, q_j=q0,
-                        source="standing", sigma_theta_rad=0.02, sigma_p_m=0.001, sigma_v_m_s=0.02)
+                        source="standing", omega_i=_gyro_at(imu, t0), sigma_theta_rad=0.02, sigma_p_m=0.001, sigma_v_m_s=0.02)
 
 
 # ----- interface and registry

@@ -128,17 +128,16 @@ class ContactEKF(Estimator):
         self._initialized = False
 
     # ----- initialisation
-    def initialize(self, init: InitialState, b_a=None, omega_i=None) -> None:
-        """Start the filter at ``init`` (base pose and velocity, joints for the IMU mount and the feet);
-        ``omega_i`` rad/s, the gyro reading at ``init.t_ns``, gives the IMU's lever-arm velocity
-        (:func:`serow_lcd.estimation.models.initial_imu_state`)."""
+    def initialize(self, init: InitialState, b_a=None) -> None:
+        """Start the filter at ``init`` (base pose and velocity, the gyro reading for the IMU's lever-arm
+        velocity, joints for the IMU mount and the feet: :func:`serow_lcd.estimation.models.initial_imu_state`)."""
         frame = self.kin.measure(np.asarray(init.q_j, dtype=float))
         self._frame = frame
         R_bi, p_bi = frame.R_bi, frame.p_bi
         self.t = int(init.t_ns)
         self.bg = np.asarray(init.b_g, dtype=float).copy()
-        omega_i = np.zeros(3) if omega_i is None else np.asarray(omega_i, dtype=float) - self.bg
-        self.R, self.p, self.v = initial_imu_state(init.R_wb, init.p_wb, init.v_wb, R_bi, p_bi, omega_i)
+        self.R, self.p, self.v = initial_imu_state(init.R_wb, init.p_wb, init.v_wb, R_bi, p_bi,
+                                                   np.asarray(init.omega_i, dtype=float) - self.bg)
         self.ba = np.zeros(3) if b_a is None else np.asarray(b_a, dtype=float).copy()
         self.Pc = np.zeros((self.n, self.n))
         self.Pc[TH, TH] = np.eye(3) * init.sigma_theta_rad ** 2
@@ -518,9 +517,7 @@ class ContactEKF(Estimator):
         if init is None:
             init = initial_state(inputs, self.robot, use_mocap=self.use_mocap_init)
         t0 = int(init.t_ns)
-        omega0 = np.array([np.interp(float(t0), inputs.imu.t_ns.astype(np.float64), inputs.imu.omega[:, j])
-                           for j in range(3)])
-        self.initialize(init, omega_i=omega0)
+        self.initialize(init)
         n_rows = int(np.count_nonzero(inputs.imu.t_ns >= t0))
         buf = _RowBuffer(n_rows)
         pending = None

@@ -162,7 +162,7 @@ class _GraphModel:
         """Priors on the first keyframe and its kinematic factors; with its initial values."""
         init, fr = self.init, self.frame(0)
         R_wi, p_wi, v_wi = initial_imu_state(init.R_wb, init.p_wb, init.v_wb, fr.R_bi, fr.p_bi,
-                                             self.seg.omega_at_kf[0] - init.b_g)
+                                             init.omega_i - init.b_g)
         bias = gtsam.imuBias.ConstantBias(np.zeros(3), np.asarray(init.b_g, dtype=float))
         g = gtsam.NonlinearFactorGraph()
         vals = gtsam.Values()

@@ -105,7 +105,7 @@ class _GtsamLeggedPeer(Estimator):
         K = len(kf.t_ns)
         frame0 = self.kin.measure(inputs.q_j[kf.kin_idx[0]])
         R_wi, p_wi, v_wi = initial_imu_state(init.R_wb, init.p_wb, init.v_wb, frame0.R_bi, frame0.p_bi,
-                                             seg.omega_at_kf[0] - init.b_g)
+                                             init.omega_i - init.b_g)
         nav0 = gtsam.NavState(gtsam.Rot3(R_wi), p_wi, v_wi)
         footholds0 = np.stack([p_wi + R_wi @ frame0.feet[f].p_if for f in self.feet], axis=1)
         cov_c = np.mean([frame0.feet[f].Sigma[:3, :3] for f in self.feet], axis=0)
