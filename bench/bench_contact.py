@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from serow_lcd.geometry.frames import GRAVITY_W
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -41,7 +43,7 @@ def _log(n: int, seed: int = 0):
     X, _ = read_lcd_csv(ROOT / "data" / "lcd" / "ATLAS_21k_02ground.csv")
     X = X[:n]
     t = (np.arange(len(X)) * 10_000_000).astype(np.int64)
-    g = np.array([0, 0, 9.81])
+    g = -GRAVITY_W
     ft = {f: WrenchStream(t, force=X[:, :3], torque=X[:, 3:6]) for f in ("left", "right")}
     imu = {f: ImuStream(t, accel=X[:, 6:9] + g, omega=X[:, 9:12]) for f in ("left", "right")}
     return Log(base_imu=ImuStream(t, omega=np.zeros((len(t), 3)), accel=np.zeros((len(t), 3))),

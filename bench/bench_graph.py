@@ -37,7 +37,6 @@ from pathlib import Path
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("MKL_NUM_THREADS", "1")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np
 
@@ -181,11 +180,9 @@ def main(argv=None) -> int:
         print(summarize(rows))
         return 0
 
-    from serow_lcd.contact import get_source
     from serow_lcd.pipeline.common import load_robot
-    from serow_lcd.estimation.base import get_estimator, prepare_inputs
-    from serow_lcd.evaluation.metrics import evaluate
-    from serow_lcd.io import read_log
+    from serow_lcd.pipeline.run import contact_probabilities, load_log, make_estimator, score
+    from serow_lcd.estimation.base import prepare_inputs
 
     robot = load_robot("talos")
     rows = []
@@ -196,21 +193,19 @@ def main(argv=None) -> int:
     print(hdr)
     print("-" * len(hdr))
     for path in _logs(args):
-        log = read_log(path, config=robot.config)
+        log, _ = load_log(path, robot)
         for contact in args.contacts:
-            probs = get_source(contact, robot).batch(log)
-            inputs = prepare_inputs(log, robot, probs)
+            inputs = prepare_inputs(log, robot, contact_probabilities(log, robot, contact))
             dur = inputs.duration_s
             for cname in args.configs:
                 run_inputs = inputs
                 if cname.endswith("-p0.03"):
-                    run_inputs = prepare_inputs(log, robot, probs)
-                    run_inputs.p_stable = {f: 0.03 * v for f, v in inputs.p_stable.items()}
+                    run_inputs = prepare_inputs(log, robot, contact_probabilities(log, robot, contact, p_scale=0.03))
                 est_name, weighting, opts = CONFIGS[cname]
                 opts = dict(opts)
                 if est_name.startswith("graph") and not args.covariance:
                     opts["covariance"] = False
-                est = get_estimator(est_name)(robot, weighting=weighting, **opts)
+                est = make_estimator(robot, est_name, weighting, opts)
                 w0, c0 = time.perf_counter(), time.process_time()
                 try:
                     traj = est.run(run_inputs)
@@ -219,7 +214,7 @@ def main(argv=None) -> int:
                     rows.append(dict(log=str(path), contact=contact, config=cname, error=str(e)))
                     continue
                 wall, cpu = time.perf_counter() - w0, time.process_time() - c0
-                m = evaluate(traj, log.mocap, realtime_factor=dur / cpu).to_dict()
+                m = score(traj, log, realtime_factor=dur / cpu)
                 p, o = m["position_rmse_m"], m["orientation_rmse_deg"]
                 pn = float(np.sqrt(p["x"] ** 2 + p["y"] ** 2 + p["z"] ** 2))
                 print(f"{path.stem:<28} {contact:<8} {cname:<16} {p['x'] * 1e3:6.1f} {p['y'] * 1e3:6.1f} "

@@ -28,14 +28,13 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
 from serow_lcd.contact.datasets import load_streams
 from serow_lcd.contact.evaluate import evaluate_methods, tune_baselines
 from serow_lcd.contact.metrics import contact_metrics, operating_point
 from serow_lcd.contact.model import load_model, shipped_models
 from serow_lcd.contact.train import fit_lcd
+
+ROOT = Path(__file__).resolve().parents[1]
 
 EPOCHS = (2, 5, 10, 20)
 BASES = ("lcd-atlas", "lcd-talos", "lcd-talos-atlas")

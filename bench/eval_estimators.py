@@ -26,7 +26,6 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 SETTINGS = [  # (contact, weighting, p_scale[, EKF options]); the last rows are the comparisons (old vs new)
     ("lcd", "prob", 1.0), ("lcd", "binary", 1.0), ("schmitt", "prob", 1.0), ("threshold", "prob", 1.0),

@@ -22,9 +22,6 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-
 from serow_lcd.contact.datasets import load_streams
 from serow_lcd.contact.evaluate import paper_figures, reference_code_rows
 from serow_lcd.contact.features import (
@@ -38,6 +35,8 @@ from serow_lcd.contact.metrics import contact_metrics, operating_point
 from serow_lcd.contact.model import LcdModel, load_model
 from serow_lcd.contact.thresholds import schmitt_filter, tune_schmitt
 from serow_lcd.contact.train import fit_lcd, torch_weights
+
+ROOT = Path(__file__).resolve().parents[1]
 
 TESTS = ("ATLAS_7k_04ground", "ATLAS_10k_05ground", "NAO_13k_mixedFriction")
 

@@ -12,11 +12,9 @@ mu >= 0.8 by phase and cause. It is the diagnosis behind the gait changes in doc
 
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from serow_lcd.sim.api import simulate
 from serow_lcd.sim.labels import LabelThresholds, contact_conditions
 from serow_lcd.robot import Robot

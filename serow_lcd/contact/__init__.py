@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 from ..errors import ConfigError
+from ..options import reject_unknown_options
 from .base import (
     ContactProbabilities,
     ContactSource,
@@ -26,20 +27,28 @@ CONTACT_SOURCES = ("lcd", "lcd-reduced", "threshold", "schmitt", "fcm", "truth")
 def get_source(name: str, robot=None, model: str | None = None, **options) -> ContactSource:
     """A new contact source by name (one object per log run). ``robot`` is a :class:`serow_lcd.robot.Robot`
     (its weight scales forces and thresholds); ``model`` names the LCD model for ``lcd``/``lcd-reduced``."""
+    cls = _source_class(name)
+    reject_unknown_options(f"contact source '{name}'", options, cls)
+    if name in ("lcd", "lcd-reduced"):
+        return cls(robot, model=model, reduced=(name == "lcd-reduced"), **options)
+    return cls(robot, **options)  # ``model`` only applies to the LCD sources
+
+
+def _source_class(name: str):
     if name == "truth":
-        return TruthSource(robot)
+        return TruthSource
     if name == "threshold":
         from .thresholds import ThresholdSource
-        return ThresholdSource(robot, **options)
+        return ThresholdSource
     if name == "schmitt":
         from .thresholds import SchmittSource
-        return SchmittSource(robot, **options)
+        return SchmittSource
     if name == "fcm":
         from .fcm import FcmSource
-        return FcmSource(robot, **options)
+        return FcmSource
     if name in ("lcd", "lcd-reduced"):
         from .lcd import LcdSource
-        return LcdSource(robot, model=model, reduced=(name == "lcd-reduced"), **options)
+        return LcdSource
     raise ConfigError(f"unknown contact source '{name}' (known: {', '.join(CONTACT_SOURCES)})")
 
 

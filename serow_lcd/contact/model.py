@@ -13,6 +13,7 @@ sigmoid outputs (unit 0: stable contact, unit 1: unstable contact). P(stable) is
 from __future__ import annotations
 
 import hashlib
+import importlib.resources
 import io
 import json
 import math
@@ -44,9 +45,10 @@ N_LAYERS = len(HIDDEN) + 1
 
 
 def models_dir() -> Path:
-    """The shipped models: ``$SEROW_LCD_MODELS`` if set, else the repository's ``models/``."""
+    """The shipped models: ``$SEROW_LCD_MODELS`` if set, else the package data ``serow_lcd.models`` (the
+    repository's ``models/`` folder, installed into the package; an installed wheel has no checkout beside it)."""
     env = os.environ.get("SEROW_LCD_MODELS")
-    return Path(env) if env else Path(__file__).resolve().parents[2] / "models"
+    return Path(env) if env else Path(str(importlib.resources.files("serow_lcd.models")))
 
 
 def shipped_models() -> list[str]:

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ConfigError, LogError, SerowError
+from ..options import reject_unknown_options
 from ..log import ImuStream, Log, PoseStream
 from ..geometry import so3
 from .models import WEIGHTINGS
@@ -304,9 +305,10 @@ class Estimator:
     def __init__(self, robot, weighting: str = "prob", **options):
         if weighting not in WEIGHTINGS:
             raise ConfigError(f"unknown weighting '{weighting}' (known: {', '.join(WEIGHTINGS)})")
+        # what no constructor along the class's MRO took: a typo must not run with the default
+        reject_unknown_options(self.name or type(self).__name__, options, type(self))
         self.robot = robot
         self.weighting = weighting
-        self.options = options
 
     def run(self, inputs: EstimatorInputs) -> Trajectory:  # pragma: no cover - interface
         raise NotImplementedError

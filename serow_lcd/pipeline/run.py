@@ -17,7 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..contact import get_source
 from ..errors import ConfigError, LogError
+from ..evaluation.metrics import evaluate
+from ..io import read_log
+from ..io.trajectory import write_trajectory_bag, write_tum
 from ..log import Log
 from ..results import Result, atomic_write_text
 from ..estimation.base import COV_COLUMNS, Trajectory, get_estimator, prepare_inputs
@@ -85,47 +89,82 @@ def _covariance_csv(traj: Trajectory) -> str:
     return "\n".join(out) + "\n"
 
 
+def load_log(log, robot) -> tuple[Log, str]:
+    """The :class:`Log` and its name from a path (read with the robot's topic map) or a Log (passed through)."""
+    if isinstance(log, Log):
+        return log, str(log.meta.get("source", "<log>"))
+    path = Path(log)
+    if not path.exists():
+        raise LogError(f"{path}: no such log")
+    return read_log(path, config=load_robot(robot).config), str(log)
+
+
+def reference(log: Log) -> tuple:
+    """What a log's estimate is scored against: ``(stream, name)``, its mocap, else its ground truth, else
+    ``(None, "")``."""
+    if log.mocap is not None and len(log.mocap):
+        return log.mocap, "mocap"
+    if log.ground_truth is not None and len(log.ground_truth):
+        return log.ground_truth, "ground_truth"
+    return None, ""
+
+
+def contact_probabilities(log: Log, robot, contact: str = "lcd", model: str | None = None, p_scale: float = 1.0,
+                          **options):
+    """P(stable) per foot and sample from the contact source ``contact`` (``model``: the LCD model), every
+    probability multiplied by ``p_scale`` in (0, 1] (an experiment)."""
+    if not (0.0 < p_scale <= 1.0):
+        raise ConfigError(f"p_scale must be in (0, 1], got {p_scale}")
+    probs = get_source(contact, load_robot(robot), model=model, **options).batch(log)
+    if p_scale != 1.0:
+        probs.p_stable = {k: v * p_scale for k, v in probs.p_stable.items()}
+    return probs
+
+
+def make_estimator(robot, estimator: str = "ekf", weighting: str = "prob", options: dict | None = None):
+    """A new back end ``estimator`` for ``robot``, built with ``weighting`` and ``options`` (unknown options
+    are a one-line error)."""
+    return get_estimator(estimator)(load_robot(robot), weighting=weighting, **(options or {}))
+
+
+def estimate(log: Log, robot, probs, estimator: str = "ekf", weighting: str = "prob",
+             options: dict | None = None) -> Trajectory:
+    """The base trajectory of ``estimator`` (:func:`make_estimator`) on ``log`` with the contact
+    probabilities ``probs``."""
+    return make_estimator(robot, estimator, weighting, options).run(prepare_inputs(log, load_robot(robot), probs))
+
+
+def score(traj: Trajectory, log: Log, realtime_factor: float = float("nan")) -> dict | None:
+    """The :class:`serow_lcd.evaluation.metrics.Metrics` (as a dict) of ``traj`` against the log's
+    :func:`reference`, or None when the log has none."""
+    ref, ref_name = reference(log)
+    if ref is None:
+        return None
+    return evaluate(traj, ref, realtime_factor=realtime_factor, reference_name=ref_name).to_dict()
+
+
 def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "prob", out=None, robot="talos",
         model: str | None = None, p_scale: float = 1.0, estimator_options: dict | None = None) -> RunResult:
-    """Run ``estimator`` on ``log`` (a path or a :class:`Log`) with the contact source ``contact``.
+    """Run ``estimator`` on ``log`` (a path or a :class:`Log`) with the contact source ``contact``:
+    :func:`load_log`, :func:`contact_probabilities`, :func:`estimate`, :func:`score`, :func:`write_outputs`.
 
     ``weighting``: ``prob`` (the probability scales the contact covariances) or ``binary`` (it only gates at
     0.5). ``model``: the LCD model for ``lcd``/``lcd-reduced``. ``p_scale`` multiplies every probability
     (an experiment: a probability-aware estimator must react to it). ``out``: a directory for the outputs
     (module docstring), or None to write nothing."""
-    from ..contact import get_source
-    from ..evaluation.metrics import evaluate
-
     rob = load_robot(robot)
-    log_name = str(log) if not isinstance(log, Log) else str(log.meta.get("source", "<log>"))
-    if not isinstance(log, Log):
-        from ..io import read_log
-
-        path = Path(log)
-        if not path.exists():
-            raise LogError(f"{path}: no such log")
-        log = read_log(path, config=rob.config)
-    if not (0.0 < p_scale <= 1.0):
-        raise ConfigError(f"p_scale must be in (0, 1], got {p_scale}")
-    cls = get_estimator(estimator)
+    log, log_name = load_log(log, rob)
+    est = make_estimator(rob, estimator, weighting, estimator_options)  # bad settings fail before any work
     t_start = time.perf_counter()
-    source = get_source(contact, rob, model=model)
-    probs = source.batch(log)
-    if p_scale != 1.0:
-        probs.p_stable = {k: v * p_scale for k, v in probs.p_stable.items()}
+    probs = contact_probabilities(log, rob, contact, model=model, p_scale=p_scale)
     t_contact = time.perf_counter()
     inputs = prepare_inputs(log, rob, probs)
-    est = cls(rob, weighting=weighting, **(estimator_options or {}))
     traj = est.run(inputs)
     t_end = time.perf_counter()
     timings = {"contact_s": t_contact - t_start, "estimate_s": t_end - t_contact, "total_s": t_end - t_start}
     duration = inputs.duration_s
     rtf = duration / timings["total_s"] if timings["total_s"] > 0 else float("inf")
-    ref, ref_name = (log.mocap, "mocap") if log.mocap is not None and len(log.mocap) else \
-        ((log.ground_truth, "ground_truth") if log.ground_truth is not None and len(log.ground_truth) else (None, ""))
-    metrics = None
-    if ref is not None:
-        metrics = evaluate(traj, ref, realtime_factor=rtf, reference_name=ref_name).to_dict()
+    metrics = score(traj, log, realtime_factor=rtf)
     res = RunResult(log=log_name, estimator=estimator, contact=contact, weighting=weighting, robot=rob.config.name,
                     model=model, duration_s=duration, n_poses=len(traj), timings_s=timings, realtime_factor=rtf,
                     metrics=metrics, info=dict(traj.info, p_scale=p_scale), _trajectory=traj)
@@ -136,8 +175,6 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
 
 def write_outputs(res: RunResult, traj: Trajectory, out: Path) -> dict:
     """Write the run's files into ``out`` (see the module docstring); returns ``{kind: path}``."""
-    from ..io.trajectory import write_trajectory_bag, write_tum
-
     out.mkdir(parents=True, exist_ok=True)
     if not os.access(out, os.W_OK):
         raise LogError(f"{out}: output directory is not writable")

@@ -213,3 +213,22 @@ def test_kinematic_update_rate_option(robot, logs):
     assert _ate(traj, log) < 0.004
     with pytest.raises(SerowError, match="kin_update_hz must be positive"):
         ContactEKF(robot, kin_update_hz=0.0)
+
+
+@pytest.mark.parametrize("name,opts", [("ekf", {"slip_gaet": 0.5}), ("graph", {"lagg": 2.0}),
+                                       ("graph-fixed-lag", {"rate": 50.0}), ("gtsam-inekf", {"gate": 0.9})])
+def test_estimators_reject_unknown_options(robot, name, opts):
+    from serow_lcd.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=f"unknown option.*{next(iter(opts))}.*known: "):
+        get_estimator(name)(robot, **opts)
+
+
+def test_contact_sources_reject_unknown_options(robot):
+    from serow_lcd.contact import get_source
+    from serow_lcd.errors import ConfigError
+
+    for name, opts in (("schmitt", {"lo_n": 3.0}), ("threshold", {"treshold_n": 1.0}), ("lcd", {"debias": False}),
+                       ("fcm", {"fuzzyness": 1.5}), ("truth", {"x": 1})):
+        with pytest.raises(ConfigError, match=f"'{name}': unknown option"):
+            get_source(name, robot, **opts)
