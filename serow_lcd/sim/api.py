@@ -136,234 +136,36 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
     at the fall and ``fell`` is true. ``keep_truth`` keeps noise-free sensor signals in ``result.truth``."""
     t_wall0 = time.perf_counter()
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-    try:
-        duration_s = float(duration_s)
-    except (TypeError, ValueError):
-        raise ConfigError(f"duration must be a number of seconds, got {duration_s!r}") from None
-    if not (0.1 <= duration_s <= 3600.0):
-        raise ConfigError(f"duration {duration_s} s is outside [0.1, 3600] s")
-    if int(seed) != seed or seed < 0:
-        raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
-    seed = int(seed)
+    duration_s, seed = _checked_duration(duration_s), _checked_seed(seed)
     th = thresholds or LabelThresholds()
     rb = Robot(robot)
-    ss = np.random.SeedSequence(seed)
-    rng_floor, rng_gait, rng_noise = (np.random.default_rng(s) for s in ss.spawn(3))
+    rng_floor, rng_gait, rng_noise = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
     fmap = FrictionMap(sc, rng_floor)
     schedule = command_schedule(sc, duration_s, rng_gait)
     step_T = float(rng_gait.uniform(*sc.step_duration_s)) if sc.step_duration_s[1] > sc.step_duration_s[0] \
         else float(sc.step_duration_s[0])
     gait = GaitParams(step_duration_s=step_T, double_support_ratio=sc.double_support_ratio)
-
     world = World(rb, PHYSICS_DT_S)
     walker = Walker(rb, gait, PHYSICS_DT_S * CONTROL_DECIMATION)
     pd = JointPD(rb, kp_ankle_low=gait.ankle_kp_low)
     p0, quat0, qj0 = walker.initial_state()
     world.set_state(p0, quat0, qj0)
-    m, d = world.model, world.data
-    feet = list(world.feet)
-    nj = rb.nj
 
-    n_ticks = round(duration_s / PHYSICS_DT_S)
-    n_s = n_ticks // SENSOR_DECIMATION
-    n_m = n_ticks // MOCAP_DECIMATION
-    # noise-free recordings
-    rec = {
-        "t": np.zeros(n_s, dtype=np.int64),
-        "imu_w": np.zeros((n_s, 3)), "imu_a": np.zeros((n_s, 3)),
-        "q": np.zeros((n_s, nj)), "v": np.zeros((n_s, nj)), "tau": np.zeros((n_s, nj)),
-        "p": np.zeros((n_s, 3)), "quat": np.zeros((n_s, 4)), "vw": np.zeros((n_s, 3)), "wb": np.zeros((n_s, 3)),
-    }
-    for k in feet:
-        rec.update({f"{k}_fimu_w": np.zeros((n_s, 3)), f"{k}_fimu_a": np.zeros((n_s, 3)),
-                    f"{k}_ft_f": np.zeros((n_s, 3)), f"{k}_ft_t": np.zeros((n_s, 3)),
-                    f"{k}_sole_f": np.zeros((n_s, 3)), f"{k}_sole_t": np.zeros((n_s, 3)),
-                    f"{k}_sole_v": np.zeros((n_s, 3)), f"{k}_sole_w": np.zeros((n_s, 3)),
-                    f"{k}_mu": np.zeros(n_s)})
-    imu_n = np.zeros(n_s)  # physics ticks summed into each IMU sample
-    mocap_t = np.zeros(n_m, dtype=np.int64)
-    mocap_p = np.zeros((n_m, 3))
-    mocap_q = np.zeros((n_m, 4))
+    rec = _Recorder(world, rb.nj, round(duration_s / PHYSICS_DT_S))
+    ctrl = _Controller(walker, pd, rb, world, fmap, rng_floor, schedule, sc.footstep_patches, rec)
+    fell_at = _run(world, ctrl, rec, sc.name, duration_s, progress)
+    rec.finish()
 
-    v6 = np.zeros(6)
-    sched_i = 0
-    cmd = schedule[0][1]
-    yaw_des = 0.0
-    q_prev, _ = world.joint_state()
-    q_tgt, v_tgt = q_prev.copy(), np.zeros(nj)
-    q_interp = q_prev.copy()
-    was_both = True
-    tau_ff = None
-    fell_at = None
-    i_s = i_m = 0
-    fp = sc.footstep_patches
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=n_ticks // 100, file=sys.stderr, desc=f"simulate {sc.name} {duration_s:g} s",
-                   bar_format="{l_bar}{bar}| [{elapsed}<{remaining}]")
-    try:
-        for tick in range(n_ticks):
-            t = tick * PHYSICS_DT_S
-            # ----- friction under each sole (sole centre position from the last step)
-            for k, fg in world.feet.items():
-                x, y = d.xpos[fg.sole_body][:2]
-                world.set_foot_friction(k, fmap.mu_at(float(x), float(y)))
-            # ----- whole-body control at 500 Hz
-            if tick % CONTROL_DECIMATION == 0:
-                while sched_i + 1 < len(schedule) and schedule[sched_i + 1][0] <= t:
-                    sched_i += 1
-                    cmd = schedule[sched_i][1]
-                R_wb = d.xmat[world.base_body].reshape(3, 3)
-                yaw_des = _wrap(yaw_des + cmd.wz * PHYSICS_DT_S * CONTROL_DECIMATION)
-                wz = cmd.wz + float(np.clip(HEADING_GAIN * _wrap(yaw_des - _yaw_of(R_wb)), -HEADING_MAX_RAD_S, HEADING_MAX_RAD_S))
-                walker.set_command(Command(cmd.vx, cmd.vy, wz))
-                mujoco.mj_subtreeVel(m, d)
-                meas = {"R_base": R_wb.copy(), "com": d.subtree_com[world.base_body].copy(), "com_vel": d.subtree_linvel[world.base_body].copy(),
-                        "p_sole": {k: d.xpos[fg.sole_body].copy() for k, fg in world.feet.items()},
-                        "R_sole": {k: d.xmat[fg.sole_body].reshape(3, 3).copy() for k, fg in world.feet.items()},
-                        "fz_sole": {k: float(rec[f"{k}_sole_f"][i_s - 1][2]) if i_s > 0 else 0.0 for k in world.feet}}
-                q_prev = q_tgt
-                q_tgt, v_tgt = walker.step(meas)
-                tau_ff = _load_feedforward(walker, rb, world, rec, i_s)
-                _ankle_compliance(walker, pd, rec, i_s, world.mass_kg * GRAVITY_M_S2)
-                q_interp = 0.5 * (q_prev + q_tgt)
-                tr = walker.traj
-                both = tr.support_is_both(walker.t)
-                if fp is not None and was_both and not both and walker.t >= fp.start_after_s:
-                    _maybe_footstep_patch(walker, world, fmap, fp, rng_floor, meas)
-                was_both = both
-                q_cmd = q_interp
-            else:
-                q_cmd = q_tgt
-            # ----- joint PD + bias
-            qpos_pre = d.qpos.copy()
-            qvel_pre = d.qvel.copy()
-            qj, vj = qpos_pre[world.qadr], qvel_pre[world.vadr]
-            tau = pd.torques(qj, vj, q_cmd, v_tgt, d.qfrc_bias[world.vadr], tau_ff)
-            d.qfrc_applied[world.vadr] = tau
-            mujoco.mj_step(m, d)
-            # after mj_step: kinematics, contacts and sensors describe the state at time t (qpos is t + dt)
-            if tick % SENSOR_DECIMATION == 0 and i_s < n_s:
-                j = i_s
-                rec["t"][j] = round(t * 1e9)
-                # IMUs: the boxcar mean over the sensor period [t, t + period), as an IMU's anti-aliasing
-                # filter and decimation give; instantaneous samples would alias the 500 Hz control ripple
-                imu_n[j] = 1
-                rec["imu_w"][j] = world.sensor("base_imu_gyro")
-                rec["imu_a"][j] = world.sensor("base_imu_acc")
-                rec["q"][j], rec["v"][j], rec["tau"][j] = qj, vj, tau
-                rec["p"][j] = qpos_pre[:3]
-                w_, x_, y_, z_ = qpos_pre[3:7]
-                rec["quat"][j] = (x_, y_, z_, w_)
-                rec["vw"][j] = qvel_pre[:3]
-                rec["wb"][j] = qvel_pre[3:6]
-                cw = world.foot_contact_wrenches()
-                for k, fg in world.feet.items():
-                    rec[f"{k}_fimu_w"][j] = world.sensor(f"{k}_foot_imu_gyro")
-                    rec[f"{k}_fimu_a"][j] = world.sensor(f"{k}_foot_imu_acc")
-                    P, F, Tf = cw[k]
-                    pa, Ra = d.xpos[fg.ft_body], d.xmat[fg.ft_body].reshape(3, 3)
-                    f_w, tau_w = world.wrench_about(P, F, Tf, pa)
-                    rec[f"{k}_ft_f"][j], rec[f"{k}_ft_t"][j] = Ra.T @ f_w, Ra.T @ tau_w
-                    ps, Rs = d.xpos[fg.sole_body], d.xmat[fg.sole_body].reshape(3, 3)
-                    f_w, tau_w = world.wrench_about(P, F, Tf, ps)
-                    rec[f"{k}_sole_f"][j], rec[f"{k}_sole_t"][j] = Rs.T @ f_w, Rs.T @ tau_w
-                    mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, fg.sole_site, v6, 1)
-                    rec[f"{k}_sole_w"][j], rec[f"{k}_sole_v"][j] = v6[:3], v6[3:]
-                    rec[f"{k}_mu"][j] = m.geom_friction[fg.geom_id, 0]
-                i_s += 1
-            elif 0 < i_s and imu_n[i_s - 1] < SENSOR_DECIMATION:
-                j = i_s - 1
-                imu_n[j] += 1
-                rec["imu_w"][j] += world.sensor("base_imu_gyro")
-                rec["imu_a"][j] += world.sensor("base_imu_acc")
-                for k in world.feet:
-                    rec[f"{k}_fimu_w"][j] += world.sensor(f"{k}_foot_imu_gyro")
-                    rec[f"{k}_fimu_a"][j] += world.sensor(f"{k}_foot_imu_acc")
-            if tick % MOCAP_DECIMATION == 0 and i_m < n_m:
-                mocap_t[i_m] = round(t * 1e9)
-                mocap_p[i_m] = qpos_pre[:3]
-                w_, x_, y_, z_ = qpos_pre[3:7]
-                mocap_q[i_m] = (x_, y_, z_, w_)
-                i_m += 1
-            if bar is not None and tick % 100 == 99:
-                bar.update(1)
-            # ----- fall detection
-            if d.qpos[2] < FALL_HEIGHT_M or d.xmat[world.base_body][8] < math.cos(FALL_TILT_RAD):
-                fell_at = t
-                break
-    finally:
-        if bar is not None:
-            bar.close()
-    n_s, n_m = i_s, i_m
-    for key in rec:
-        rec[key] = rec[key][:n_s]
-    imu_n = imu_n[:n_s, None]
-    for key in ["imu_w", "imu_a"] + [f"{k}_fimu_{c}" for k in feet for c in "wa"]:
-        rec[key] /= imu_n
-    mocap_t, mocap_p, mocap_q = mocap_t[:n_m], mocap_p[:n_m], mocap_q[:n_m]
-
-    # ----- labels (noise-free)
-    labels = {}
-    for k in feet:
-        fc = rb.config.feet[k]
-        lab = contact_labels(rec[f"{k}_sole_f"], rec[f"{k}_sole_t"], rec[f"{k}_sole_v"], rec[f"{k}_sole_w"],
-                             rec[f"{k}_mu"], fc.length_m / 2, fc.width_m / 2, th)
-        labels[k] = LabelStream(t_ns=rec["t"], label=lab, mu=rec[f"{k}_mu"], f_normal=rec[f"{k}_sole_f"][:, 2])
-
-    # ----- sensor noise
-    rate = 1.0 / (PHYSICS_DT_S * SENSOR_DECIMATION)
-    ns = noise_specs(rb.config.noise, rate, rate)
-    t_ns = rec["t"]
-    w_meas, _ = corrupt(rec["imu_w"], ns["gyro"], rng_noise)
-    a_meas, _ = corrupt(rec["imu_a"], ns["accel"], rng_noise)
-    base_imu = ImuStream(t_ns=t_ns, omega=qz(w_meas, RES["gyro"]), accel=qz(a_meas, RES["accel"]), frame_id=rb.config.imu_frame)
-    foot_imu, ft = {}, {}
-    for k in feet:
-        fc = rb.config.feet[k]
-        fw, _ = corrupt(rec[f"{k}_fimu_w"], ns["gyro"], rng_noise)
-        fa, _ = corrupt(rec[f"{k}_fimu_a"], ns["accel"], rng_noise)
-        foot_imu[k] = ImuStream(t_ns=t_ns, omega=qz(fw, RES["gyro"]), accel=qz(fa, RES["accel"]),
-                                frame_id=fc.imu_frame or fc.sole_frame)
-        ff, _ = corrupt(rec[f"{k}_ft_f"], ns["force"], rng_noise)
-        ftq, _ = corrupt(rec[f"{k}_ft_t"], ns["torque"], rng_noise)
-        ft[k] = WrenchStream(t_ns=t_ns, force=qz(ff, RES["force"]), torque=qz(ftq, RES["torque"]), frame_id=fc.ft_frame)
-    qn, _ = corrupt(rec["q"], ns["encoder_q"], rng_noise)
-    vn, _ = corrupt(rec["v"], ns["encoder_v"], rng_noise)
-    taun, _ = corrupt(rec["tau"], ns["effort"], rng_noise)
-    joints = JointStream(t_ns=t_ns, names=tuple(rb.joint_names), q=qz(qn, RES["encoder_q"]), v=qz(vn, RES["encoder_v"]),
-                         tau=qz(taun, RES["effort"]))
-    mp, _ = corrupt(mocap_p, ns["mocap_p"], rng_noise)
-    mq = perturb_quaternions(mocap_q, ns["mocap_R"].white, rng_noise) if n_m else mocap_q
-    mocap = PoseStream(t_ns=mocap_t, p_wb=qz(mp, RES["position"]), quat_wb=quantize_quat(mq) if n_m else mq, frame_id="world")
-    gt = BaseStateStream(t_ns=t_ns, p_wb=qz(rec["p"], RES["position"]), quat_wb=quantize_quat(rec["quat"]) if n_s else rec["quat"],
-                         v_wb=qz(rec["vw"], RES["velocity"]), omega_b=qz(rec["wb"], RES["velocity"]), frame_id="world")
-    for k in feet:
-        labels[k].f_normal = qz(labels[k].f_normal, RES["f_normal"])
-
-    # ----- summary figures
-    all_lab = np.concatenate([labels[k].label for k in feet]) if n_s else np.zeros(0, np.int8)
-    all_mu = np.concatenate([labels[k].mu for k in feet]) if n_s else np.zeros(0)
-    label_shares = {k: _shares(labels[k].label) for k in feet}
-    label_shares["all"] = _shares(all_lab)
-    classes = {f"mu<{LOW_MU}": all_mu < LOW_MU, f"{LOW_MU}<=mu<{HIGH_MU}": (all_mu >= LOW_MU) & (all_mu < HIGH_MU),
-               f"mu>={HIGH_MU}": all_mu >= HIGH_MU}
-    shares_by_floor = {k: _shares(all_lab[msk]) for k, msk in classes.items() if np.any(msk)}
-    n_slip = int(np.count_nonzero(all_lab == LABEL_SLIP))
-    slip_by_floor = {k: float(np.count_nonzero(all_lab[msk] == LABEL_SLIP)) / n_slip for k, msk in classes.items()} if n_slip else {}
-    xy = rec["p"][::50, :2]
-    dist = float(np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1))) if len(xy) > 1 else 0.0
-    disp = float(np.linalg.norm(xy[-1] - xy[0])) if len(xy) > 1 else 0.0
-    sim_dur = n_s * PHYSICS_DT_S * SENSOR_DECIMATION
-
+    labels = _labels(rb, rec, th)
+    streams, ns = _measured_streams(rb, rec, rng_noise)
+    figures = _label_figures(labels, rec)
+    sim_dur = len(rec.t) * PHYSICS_DT_S * SENSOR_DECIMATION
     meta = {
         "robot": rb.config.name, "generator": "serow_lcd.sim", "scenario": sc.name, "scenario_source": Path(sc.source).name,
         "scenario_spec": sc.raw, "seed": seed, "requested_duration_s": duration_s, "duration_s": sim_dur,
         "fell": fell_at is not None, "fell_at_s": fell_at,
-        "physics": {"engine": "mujoco", "dt_s": PHYSICS_DT_S, "solref": list(map(float, m.geom_solref[0])),
-                    "cone": "pyramidal", "condim": int(m.geom_condim[0]), "feet": "box soles",
+        "physics": {"engine": "mujoco", "dt_s": PHYSICS_DT_S, "solref": list(map(float, world.model.geom_solref[0])),
+                    "cone": "pyramidal", "condim": int(world.model.geom_condim[0]), "feet": "box soles",
                     "friction": "per-sole coefficient of the patch under the sole centre"},
         "control": {"walk": "placo WalkPatternGenerator + KinematicsSolver, DCM feedback from the support foot, "
                             "swing placement feedback, flat swing sole, re-anchoring at the measured touchdown",
@@ -376,12 +178,11 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
         "floor": fmap.describe(), "patches": fmap.describe()["patches"],
         "noise_discrete": {k: {"white": v.white, "bias_step": v.bias_step} for k, v in ns.items()},
         "resolution": dict(RES),
-        "rates_hz": {"imu": rate, "ft": rate, "joints": rate, "ground_truth": rate, "labels": rate,
-                     "mocap": 1.0 / (PHYSICS_DT_S * MOCAP_DECIMATION)},
+        "rates_hz": {"imu": SENSOR_RATE_HZ, "ft": SENSOR_RATE_HZ, "joints": SENSOR_RATE_HZ, "ground_truth": SENSOR_RATE_HZ,
+                     "labels": SENSOR_RATE_HZ, "mocap": 1.0 / (PHYSICS_DT_S * MOCAP_DECIMATION)},
         "versions": _versions(),
     }
-    log = Log(base_imu=base_imu, joints=joints, ft=ft, foot_imu=foot_imu, mocap=mocap, ground_truth=gt,
-              labels=labels, meta=meta)
+    log = Log(labels=labels, meta=meta, **streams)
     out_s = None
     if out is not None:
         from ..io import write_log
@@ -389,24 +190,292 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
         write_log(log, out, config=robot, compression=compression)
         out_s = str(out)
     wall = time.perf_counter() - t_wall0
-    truth = None
-    if keep_truth:
-        truth = {"t_ns": t_ns, "q": rec["q"], "v": rec["v"], "tau": rec["tau"],
+    return SimulateResult(scenario=sc.name, seed=seed, requested_duration_s=duration_s, duration_s=sim_dur, out=out_s,
+                          fell=fell_at is not None, fell_at_s=fell_at, wall_s=wall,
+                          realtime_factor=sim_dur / wall if wall > 0 else 0.0, step_duration_s=step_T,
+                          n_patches=len(fmap.patches), _log=log, _truth=rec.truth() if keep_truth else None, **figures)
+
+
+SENSOR_RATE_HZ = 1.0 / (PHYSICS_DT_S * SENSOR_DECIMATION)
+
+
+def _checked_duration(duration_s) -> float:
+    try:
+        duration_s = float(duration_s)
+    except (TypeError, ValueError):
+        raise ConfigError(f"duration must be a number of seconds, got {duration_s!r}") from None
+    if not (0.1 <= duration_s <= 3600.0):
+        raise ConfigError(f"duration {duration_s} s is outside [0.1, 3600] s")
+    return duration_s
+
+
+def _checked_seed(seed) -> int:
+    if int(seed) != seed or seed < 0:
+        raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
+    return int(seed)
+
+
+class _Recorder:
+    """The noise-free recordings: 500 Hz sensor samples (IMUs as the boxcar mean over the sensor period) and
+    200 Hz mocap, in preallocated arrays cut to length by :meth:`finish`."""
+
+    def __init__(self, world: World, nj: int, n_ticks: int):
+        self.world, self.feet = world, list(world.feet)
+        n_s, n_m = n_ticks // SENSOR_DECIMATION, n_ticks // MOCAP_DECIMATION
+        z3 = lambda: np.zeros((n_s, 3))  # noqa: E731
+        self.rec = {"t": np.zeros(n_s, dtype=np.int64), "imu_w": z3(), "imu_a": z3(),
+                    "q": np.zeros((n_s, nj)), "v": np.zeros((n_s, nj)), "tau": np.zeros((n_s, nj)),
+                    "p": z3(), "quat": np.zeros((n_s, 4)), "vw": z3(), "wb": z3()}
+        for k in self.feet:
+            self.rec.update({f"{k}_{name}": z3() for name in ("fimu_w", "fimu_a", "ft_f", "ft_t", "sole_f", "sole_t",
+                                                                 "sole_v", "sole_w")})
+            self.rec[f"{k}_mu"] = np.zeros(n_s)
+        self.imu_n = np.zeros(n_s)  # physics ticks summed into each IMU sample
+        self.mocap_t = np.zeros(n_m, dtype=np.int64)
+        self.mocap_p, self.mocap_q = np.zeros((n_m, 3)), np.zeros((n_m, 4))
+        self.n_s, self.n_m = n_s, n_m
+        self.i_s = self.i_m = 0
+        self._v6 = np.zeros(6)
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.rec["t"]
+
+    def last_fz(self, foot: str, default: float) -> float:
+        """The normal force (N) on the sole in the last recorded sample (``default`` before the first)."""
+        return float(self.rec[f"{foot}_sole_f"][self.i_s - 1][2]) if self.i_s > 0 else default
+
+    def sample(self, t: float, qpos_pre, qvel_pre, qj, vj, tau) -> None:
+        """Start a sensor sample at time ``t`` (after mj_step: kinematics, contacts and sensors describe the
+        state at t; ``qpos_pre``/``qvel_pre`` the generalised state before the step)."""
+        world, m, d, rec, j = self.world, self.world.model, self.world.data, self.rec, self.i_s
+        rec["t"][j] = round(t * 1e9)
+        # IMUs: the boxcar mean over the sensor period [t, t + period), as an IMU's anti-aliasing filter and
+        # decimation give; instantaneous samples would alias the 500 Hz control ripple
+        self.imu_n[j] = 1
+        rec["imu_w"][j] = world.sensor("base_imu_gyro")
+        rec["imu_a"][j] = world.sensor("base_imu_acc")
+        rec["q"][j], rec["v"][j], rec["tau"][j] = qj, vj, tau
+        rec["p"][j] = qpos_pre[:3]
+        w_, x_, y_, z_ = qpos_pre[3:7]
+        rec["quat"][j] = (x_, y_, z_, w_)
+        rec["vw"][j] = qvel_pre[:3]
+        rec["wb"][j] = qvel_pre[3:6]
+        cw = world.foot_contact_wrenches()
+        for k, fg in world.feet.items():
+            rec[f"{k}_fimu_w"][j] = world.sensor(f"{k}_foot_imu_gyro")
+            rec[f"{k}_fimu_a"][j] = world.sensor(f"{k}_foot_imu_acc")
+            P, F, Tf = cw[k]
+            pa, Ra = d.xpos[fg.ft_body], d.xmat[fg.ft_body].reshape(3, 3)
+            f_w, tau_w = world.wrench_about(P, F, Tf, pa)
+            rec[f"{k}_ft_f"][j], rec[f"{k}_ft_t"][j] = Ra.T @ f_w, Ra.T @ tau_w
+            ps, Rs = d.xpos[fg.sole_body], d.xmat[fg.sole_body].reshape(3, 3)
+            f_w, tau_w = world.wrench_about(P, F, Tf, ps)
+            rec[f"{k}_sole_f"][j], rec[f"{k}_sole_t"][j] = Rs.T @ f_w, Rs.T @ tau_w
+            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, fg.sole_site, self._v6, 1)
+            rec[f"{k}_sole_w"][j], rec[f"{k}_sole_v"][j] = self._v6[:3], self._v6[3:]
+            rec[f"{k}_mu"][j] = m.geom_friction[fg.geom_id, 0]
+        self.i_s += 1
+
+    def accumulate_imus(self) -> None:
+        """Add this physics tick's IMU readings to the open sample (until it holds a sensor period)."""
+        if not (0 < self.i_s and self.imu_n[self.i_s - 1] < SENSOR_DECIMATION):
+            return
+        world, rec, j = self.world, self.rec, self.i_s - 1
+        self.imu_n[j] += 1
+        rec["imu_w"][j] += world.sensor("base_imu_gyro")
+        rec["imu_a"][j] += world.sensor("base_imu_acc")
+        for k in self.feet:
+            rec[f"{k}_fimu_w"][j] += world.sensor(f"{k}_foot_imu_gyro")
+            rec[f"{k}_fimu_a"][j] += world.sensor(f"{k}_foot_imu_acc")
+
+    def mocap(self, t: float, qpos_pre) -> None:
+        i = self.i_m
+        self.mocap_t[i] = round(t * 1e9)
+        self.mocap_p[i] = qpos_pre[:3]
+        w_, x_, y_, z_ = qpos_pre[3:7]
+        self.mocap_q[i] = (x_, y_, z_, w_)
+        self.i_m += 1
+
+    def finish(self) -> None:
+        """Cut every array to what was recorded; IMU sums to means."""
+        n_s, n_m = self.i_s, self.i_m
+        for key in self.rec:
+            self.rec[key] = self.rec[key][:n_s]
+        imu_n = self.imu_n[:n_s, None]
+        for key in ["imu_w", "imu_a"] + [f"{k}_fimu_{c}" for k in self.feet for c in "wa"]:
+            self.rec[key] /= imu_n
+        self.mocap_t, self.mocap_p, self.mocap_q = self.mocap_t[:n_m], self.mocap_p[:n_m], self.mocap_q[:n_m]
+
+    def truth(self) -> dict:
+        """The noise-free signals (``SimulateResult.truth``)."""
+        rec = self.rec
+        truth = {"t_ns": rec["t"], "q": rec["q"], "v": rec["v"], "tau": rec["tau"],
                  "base_imu_omega": rec["imu_w"], "base_imu_accel": rec["imu_a"],
-                 "mocap_p": mocap_p, "mocap_quat": mocap_q}
-        for k in feet:
+                 "mocap_p": self.mocap_p, "mocap_quat": self.mocap_q}
+        for k in self.feet:
             truth.update({f"{k}_ft_force": rec[f"{k}_ft_f"], f"{k}_ft_torque": rec[f"{k}_ft_t"],
                           f"{k}_foot_imu_omega": rec[f"{k}_fimu_w"], f"{k}_foot_imu_accel": rec[f"{k}_fimu_a"],
-                          f"{k}_sole_force": rec[f"{k}_sole_f"], f"{k}_sole_torque": rec[f"{k}_sole_t"], f"{k}_sole_v": rec[f"{k}_sole_v"],
-                          f"{k}_sole_omega": rec[f"{k}_sole_w"]})
-    return SimulateResult(scenario=sc.name, seed=seed, requested_duration_s=duration_s, duration_s=sim_dur, out=out_s,
-                          fell=fell_at is not None, fell_at_s=fell_at, distance_m=dist, displacement_m=disp, wall_s=wall,
-                          realtime_factor=sim_dur / wall if wall > 0 else 0.0, step_duration_s=step_T,
-                          label_shares=label_shares, shares_by_floor=shares_by_floor, slip_samples_by_floor=slip_by_floor,
-                          n_patches=len(fmap.patches), _log=log, _truth=truth)
+                          f"{k}_sole_force": rec[f"{k}_sole_f"], f"{k}_sole_torque": rec[f"{k}_sole_t"],
+                          f"{k}_sole_v": rec[f"{k}_sole_v"], f"{k}_sole_omega": rec[f"{k}_sole_w"]})
+        return truth
 
 
-def _ankle_compliance(walker: Walker, pd: JointPD, rec: dict, i_s: int, weight_n: float) -> None:
+class _Controller:
+    """Whole-body control at 500 Hz (the command schedule with heading feedback, placo walk and IK, contact
+    wrench feedforward, load-dependent ankles, footstep patches) and the 1 kHz PD target between updates."""
+
+    def __init__(self, walker: Walker, pd: JointPD, rb: Robot, world: World, fmap: FrictionMap, rng_floor, schedule,
+                 footstep_patches, rec: _Recorder):
+        self.walker, self.pd, self.rb, self.world, self.fmap, self.rng_floor = walker, pd, rb, world, fmap, rng_floor
+        self.schedule, self.fp, self.rec = schedule, footstep_patches, rec
+        self.sched_i, self.cmd, self.yaw_des = 0, schedule[0][1], 0.0
+        q_prev, _ = world.joint_state()
+        self.q_tgt, self.v_tgt = q_prev.copy(), np.zeros(rb.nj)
+        self.q_interp = q_prev.copy()
+        self.was_both = True
+        self.tau_ff = None
+
+    def update(self, t: float) -> np.ndarray:
+        """A control update at time ``t``: the joint position target for the next tick."""
+        d, world, walker = self.world.data, self.world, self.walker
+        while self.sched_i + 1 < len(self.schedule) and self.schedule[self.sched_i + 1][0] <= t:
+            self.sched_i += 1
+            self.cmd = self.schedule[self.sched_i][1]
+        cmd = self.cmd
+        R_wb = d.xmat[world.base_body].reshape(3, 3)
+        self.yaw_des = _wrap(self.yaw_des + cmd.wz * PHYSICS_DT_S * CONTROL_DECIMATION)
+        wz = cmd.wz + float(np.clip(HEADING_GAIN * _wrap(self.yaw_des - _yaw_of(R_wb)), -HEADING_MAX_RAD_S,
+                                    HEADING_MAX_RAD_S))
+        walker.set_command(Command(cmd.vx, cmd.vy, wz))
+        mujoco.mj_subtreeVel(world.model, d)
+        meas = {"R_base": R_wb.copy(), "com": d.subtree_com[world.base_body].copy(),
+                "com_vel": d.subtree_linvel[world.base_body].copy(),
+                "p_sole": {k: d.xpos[fg.sole_body].copy() for k, fg in world.feet.items()},
+                "R_sole": {k: d.xmat[fg.sole_body].reshape(3, 3).copy() for k, fg in world.feet.items()},
+                "fz_sole": {k: self.rec.last_fz(k, 0.0) for k in world.feet}}
+        q_prev = self.q_tgt
+        self.q_tgt, self.v_tgt = walker.step(meas)
+        self.tau_ff = _load_feedforward(walker, self.rb, world, self.rec)
+        _ankle_compliance(walker, self.pd, self.rec, world.mass_kg * GRAVITY_M_S2)
+        self.q_interp = 0.5 * (q_prev + self.q_tgt)
+        both = walker.traj.support_is_both(walker.t)
+        if self.fp is not None and self.was_both and not both and walker.t >= self.fp.start_after_s:
+            _maybe_footstep_patch(walker, world, self.fmap, self.fp, self.rng_floor, meas)
+        self.was_both = both
+        return self.q_interp
+
+    def torques(self, q_cmd, qj, vj) -> np.ndarray:
+        return self.pd.torques(qj, vj, q_cmd, self.v_tgt, self.world.data.qfrc_bias[self.world.vadr], self.tau_ff)
+
+
+def _run(world: World, ctrl: _Controller, rec: _Recorder, name: str, duration_s: float, progress: bool):
+    """The 1 kHz physics loop: friction under each sole, control, PD torques, mj_step, recording, fall
+    detection. Returns the time of a fall (s) or None."""
+    m, d = world.model, world.data
+    n_ticks = round(duration_s / PHYSICS_DT_S)
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_ticks // 100, file=sys.stderr, desc=f"simulate {name} {duration_s:g} s",
+                   bar_format="{l_bar}{bar}| [{elapsed}<{remaining}]")
+    try:
+        for tick in range(n_ticks):
+            t = tick * PHYSICS_DT_S
+            for k, fg in world.feet.items():  # friction under each sole (sole centre from the last step)
+                x, y = d.xpos[fg.sole_body][:2]
+                world.set_foot_friction(k, ctrl.fmap.mu_at(float(x), float(y)))
+            q_cmd = ctrl.update(t) if tick % CONTROL_DECIMATION == 0 else ctrl.q_tgt
+            qpos_pre, qvel_pre = d.qpos.copy(), d.qvel.copy()
+            qj, vj = qpos_pre[world.qadr], qvel_pre[world.vadr]
+            tau = ctrl.torques(q_cmd, qj, vj)
+            d.qfrc_applied[world.vadr] = tau
+            mujoco.mj_step(m, d)
+            if tick % SENSOR_DECIMATION == 0 and rec.i_s < rec.n_s:
+                rec.sample(t, qpos_pre, qvel_pre, qj, vj, tau)
+            else:
+                rec.accumulate_imus()
+            if tick % MOCAP_DECIMATION == 0 and rec.i_m < rec.n_m:
+                rec.mocap(t, qpos_pre)
+            if bar is not None and tick % 100 == 99:
+                bar.update(1)
+            if d.qpos[2] < FALL_HEIGHT_M or d.xmat[world.base_body][8] < math.cos(FALL_TILT_RAD):
+                return t
+    finally:
+        if bar is not None:
+            bar.close()
+    return None
+
+
+def _labels(rb: Robot, rec: _Recorder, th: LabelThresholds) -> dict:
+    """Per-foot contact labels from the noise-free sole wrench and velocity (:mod:`.labels`)."""
+    r, labels = rec.rec, {}
+    for k in rec.feet:
+        fc = rb.config.feet[k]
+        lab = contact_labels(r[f"{k}_sole_f"], r[f"{k}_sole_t"], r[f"{k}_sole_v"], r[f"{k}_sole_w"],
+                             r[f"{k}_mu"], fc.length_m / 2, fc.width_m / 2, th)
+        labels[k] = LabelStream(t_ns=r["t"], label=lab, mu=r[f"{k}_mu"], f_normal=qz(r[f"{k}_sole_f"][:, 2], RES["f_normal"]))
+    return labels
+
+
+def _measured_streams(rb: Robot, rec: _Recorder, rng_noise) -> tuple[dict, dict]:
+    """The sensor streams with the config's noise (:mod:`.sensors`) and their resolution: ``Log`` keyword
+    arguments (base_imu, foot_imu, ft, joints, mocap, ground_truth), and the discrete noise specs."""
+    r, feet = rec.rec, rec.feet
+    ns = noise_specs(rb.config.noise, SENSOR_RATE_HZ, SENSOR_RATE_HZ)
+    t_ns = r["t"]
+    w_meas, _ = corrupt(r["imu_w"], ns["gyro"], rng_noise)
+    a_meas, _ = corrupt(r["imu_a"], ns["accel"], rng_noise)
+    base_imu = ImuStream(t_ns=t_ns, omega=qz(w_meas, RES["gyro"]), accel=qz(a_meas, RES["accel"]), frame_id=rb.config.imu_frame)
+    foot_imu, ft = {}, {}
+    for k in feet:
+        fc = rb.config.feet[k]
+        fw, _ = corrupt(r[f"{k}_fimu_w"], ns["gyro"], rng_noise)
+        fa, _ = corrupt(r[f"{k}_fimu_a"], ns["accel"], rng_noise)
+        foot_imu[k] = ImuStream(t_ns=t_ns, omega=qz(fw, RES["gyro"]), accel=qz(fa, RES["accel"]),
+                                frame_id=fc.imu_frame or fc.sole_frame)
+        ff, _ = corrupt(r[f"{k}_ft_f"], ns["force"], rng_noise)
+        ftq, _ = corrupt(r[f"{k}_ft_t"], ns["torque"], rng_noise)
+        ft[k] = WrenchStream(t_ns=t_ns, force=qz(ff, RES["force"]), torque=qz(ftq, RES["torque"]), frame_id=fc.ft_frame)
+    qn, _ = corrupt(r["q"], ns["encoder_q"], rng_noise)
+    vn, _ = corrupt(r["v"], ns["encoder_v"], rng_noise)
+    taun, _ = corrupt(r["tau"], ns["effort"], rng_noise)
+    joints = JointStream(t_ns=t_ns, names=tuple(rb.joint_names), q=qz(qn, RES["encoder_q"]), v=qz(vn, RES["encoder_v"]),
+                         tau=qz(taun, RES["effort"]))
+    n_m = len(rec.mocap_t)
+    mp, _ = corrupt(rec.mocap_p, ns["mocap_p"], rng_noise)
+    mq = perturb_quaternions(rec.mocap_q, ns["mocap_R"].white, rng_noise) if n_m else rec.mocap_q
+    mocap = PoseStream(t_ns=rec.mocap_t, p_wb=qz(mp, RES["position"]), quat_wb=quantize_quat(mq) if n_m else mq,
+                       frame_id="world")
+    gt = BaseStateStream(t_ns=t_ns, p_wb=qz(r["p"], RES["position"]),
+                         quat_wb=quantize_quat(r["quat"]) if len(t_ns) else r["quat"],
+                         v_wb=qz(r["vw"], RES["velocity"]), omega_b=qz(r["wb"], RES["velocity"]), frame_id="world")
+    return dict(base_imu=base_imu, joints=joints, ft=ft, foot_imu=foot_imu, mocap=mocap, ground_truth=gt), ns
+
+
+def _label_figures(labels: dict, rec: _Recorder) -> dict:
+    """Label shares (per foot, all, by floor class), where the slips are, distance and displacement walked."""
+    feet = list(labels)
+    n_s = len(rec.t)
+    all_lab = np.concatenate([labels[k].label for k in feet]) if n_s else np.zeros(0, np.int8)
+    all_mu = np.concatenate([labels[k].mu for k in feet]) if n_s else np.zeros(0)
+    label_shares = {k: _shares(labels[k].label) for k in feet}
+    label_shares["all"] = _shares(all_lab)
+    classes = {f"mu<{LOW_MU}": all_mu < LOW_MU, f"{LOW_MU}<=mu<{HIGH_MU}": (all_mu >= LOW_MU) & (all_mu < HIGH_MU),
+               f"mu>={HIGH_MU}": all_mu >= HIGH_MU}
+    shares_by_floor = {k: _shares(all_lab[msk]) for k, msk in classes.items() if np.any(msk)}
+    n_slip = int(np.count_nonzero(all_lab == LABEL_SLIP))
+    slip_by_floor = {k: float(np.count_nonzero(all_lab[msk] == LABEL_SLIP)) / n_slip
+                     for k, msk in classes.items()} if n_slip else {}
+    xy = rec.rec["p"][::50, :2]
+    dist = float(np.sum(np.linalg.norm(np.diff(xy, axis=0), axis=1))) if len(xy) > 1 else 0.0
+    disp = float(np.linalg.norm(xy[-1] - xy[0])) if len(xy) > 1 else 0.0
+    return dict(label_shares=label_shares, shares_by_floor=shares_by_floor, slip_samples_by_floor=slip_by_floor,
+                distance_m=dist, displacement_m=disp)
+
+
+def _ankle_compliance(walker: Walker, pd: JointPD, rec: _Recorder, weight_n: float) -> None:
     """Soft ankles on a foot that does not carry the robot alone, stiff ones in single support.
 
     With the legs' stiff PD the centre of pressure of a foot that carries part of the weight follows the
@@ -418,7 +487,7 @@ def _ankle_compliance(walker: Walker, pd: JointPD, rec: dict, i_s: int, weight_n
     trajectory."""
     g = walker.gait
     for foot in ("left", "right"):
-        fz = float(rec[f"{foot}_sole_f"][i_s - 1][2]) if i_s > 0 else weight_n / 2
+        fz = rec.last_fz(foot, weight_n / 2)
         if fz < 20.0:
             s = 1.0
         else:
@@ -426,7 +495,7 @@ def _ankle_compliance(walker: Walker, pd: JointPD, rec: dict, i_s: int, weight_n
         pd.set_ankle_stiffness(foot, s)
 
 
-def _load_feedforward(walker: Walker, rb: Robot, world: World, rec: dict, i_s: int) -> np.ndarray | None:
+def _load_feedforward(walker: Walker, rb: Robot, world: World, rec: _Recorder) -> np.ndarray | None:
     """Joint torques ``-J^T w`` that carry the planned contact wrench ``w`` of each stance foot (the body's
     weight and the planned CoM acceleration at the planned ZMP, :meth:`Walker.planned_loads`), so the stiff PD
     does not have to build the support torques from tracking errors (a few degrees in the stance leg, which
@@ -444,7 +513,7 @@ def _load_feedforward(walker: Walker, rb: Robot, world: World, rec: dict, i_s: i
     tau = np.zeros(rb.nj)
     jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
     for foot, (f_s, m_s) in loads.items():
-        fz_meas = float(rec[f"{foot}_sole_f"][i_s - 1][2]) if i_s > 0 else 0.0
+        fz_meas = rec.last_fz(foot, 0.0)
         scale = gain * min(max(fz_meas / max(float(f_s[2]), 1.0), 0.0), 1.0)
         if scale <= 0.0:
             continue
