@@ -49,6 +49,7 @@ HEADING_MAX_RAD_S = 0.25
 FALL_HEIGHT_M = 0.55       # base below this height (nominal ~0.99 m) ...
 FALL_TILT_RAD = 0.8        # ... or tilted beyond this: the robot fell
 LOW_MU, HIGH_MU = 0.3, 0.8
+SETTLE_S = 0.2            # the controller runs this long before the log starts (see _run)
 
 
 @dataclass
@@ -139,7 +140,9 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
     duration_s, seed = _checked_duration(duration_s), _checked_seed(seed)
     th = thresholds or LabelThresholds()
     rb = Robot(robot)
-    rng_floor, rng_gait, rng_noise = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3))
+    # one child stream each for the floor, the gait, the paper's sensor noise and the real-sensor effects (a
+    # scenario without a ``sensors:`` section never draws from the last: its logs are as before it existed)
+    rng_floor, rng_gait, rng_noise, rng_real = (np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4))
     fmap = FrictionMap(sc, rng_floor)
     schedule = command_schedule(sc, duration_s, rng_gait)
     step_T = float(rng_gait.uniform(*sc.step_duration_s)) if sc.step_duration_s[1] > sc.step_duration_s[0] \
@@ -158,6 +161,8 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
 
     labels = _labels(rb, rec, th)
     streams, ns = _measured_streams(rb, rec, rng_noise)
+    if sc.sensors is not None:
+        streams = sc.sensors.apply(streams, rng_real)
     figures = _label_figures(labels, rec)
     sim_dur = len(rec.t) * PHYSICS_DT_S * SENSOR_DECIMATION
     meta = {
@@ -173,10 +178,12 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
                     "kp_ankle_low": float(pd.kp_ankle_low),
                     "rate_hz": 1.0 / (PHYSICS_DT_S * CONTROL_DECIMATION), "kp_legs": float(pd.kp[0]), "kd_legs": float(pd.kd[0]),
                     "gait": {k: getattr(gait, k) for k in gait.__dataclass_fields__}},
+        "log_starts_at_s": SETTLE_S,  # simulation (walker) time of log time 0; command times are simulation times
         "commands": [{"t_s": round(ts, 3), "vx": round(c.vx, 4), "vy": round(c.vy, 4), "wz": round(c.wz, 4)} for ts, c in schedule],
         "label_thresholds": th.to_dict(), "label_rule": "serow_lcd.sim.labels (docs/simulation.md)",
         "floor": fmap.describe(), "patches": fmap.describe()["patches"],
         "noise_discrete": {k: {"white": v.white, "bias_step": v.bias_step} for k, v in ns.items()},
+        "real_sensor_effects": sc.sensors.to_dict() if sc.sensors is not None else None,
         "resolution": dict(RES),
         "rates_hz": {"imu": SENSOR_RATE_HZ, "ft": SENSOR_RATE_HZ, "joints": SENSOR_RATE_HZ, "ground_truth": SENSOR_RATE_HZ,
                      "labels": SENSOR_RATE_HZ, "mocap": 1.0 / (PHYSICS_DT_S * MOCAP_DECIMATION)},
@@ -236,14 +243,24 @@ class _Recorder:
         self.n_s, self.n_m = n_s, n_m
         self.i_s = self.i_m = 0
         self._v6 = np.zeros(6)
+        self._fz_last: dict = {}
 
     @property
     def t(self) -> np.ndarray:
         return self.rec["t"]
 
     def last_fz(self, foot: str, default: float) -> float:
-        """The normal force (N) on the sole in the last recorded sample (``default`` before the first)."""
-        return float(self.rec[f"{foot}_sole_f"][self.i_s - 1][2]) if self.i_s > 0 else default
+        """The normal force (N) on the sole at the last sensor tick (``default`` before the first)."""
+        return self._fz_last.get(foot, default)
+
+    def measure_fz(self) -> None:
+        """A sensor tick that is not logged (while settling): only the sole normal forces the controller reads."""
+        world, d = self.world, self.world.data
+        cw = world.foot_contact_wrenches()
+        for k, fg in world.feet.items():
+            P, F, Tf = cw[k]
+            f_w, _ = world.wrench_about(P, F, Tf, d.xpos[fg.sole_body])
+            self._fz_last[k] = float(d.xmat[fg.sole_body].reshape(3, 3)[:, 2] @ f_w)
 
     def sample(self, t: float, qpos_pre, qvel_pre, qj, vj, tau) -> None:
         """Start a sensor sample at time ``t`` (after mj_step: kinematics, contacts and sensors describe the
@@ -272,6 +289,7 @@ class _Recorder:
             ps, Rs = d.xpos[fg.sole_body], d.xmat[fg.sole_body].reshape(3, 3)
             f_w, tau_w = world.wrench_about(P, F, Tf, ps)
             rec[f"{k}_sole_f"][j], rec[f"{k}_sole_t"][j] = Rs.T @ f_w, Rs.T @ tau_w
+            self._fz_last[k] = float(rec[f"{k}_sole_f"][j][2])
             mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, fg.sole_site, self._v6, 1)
             rec[f"{k}_sole_w"][j], rec[f"{k}_sole_v"][j] = self._v6[:3], self._v6[3:]
             rec[f"{k}_mu"][j] = m.geom_friction[fg.geom_id, 0]
@@ -371,9 +389,15 @@ class _Controller:
 
 def _run(world: World, ctrl: _Controller, rec: _Recorder, name: str, duration_s: float, progress: bool):
     """The 1 kHz physics loop: friction under each sole, control, PD torques, mj_step, recording, fall
-    detection. Returns the time of a fall (s) or None."""
+    detection. Returns the time of a fall (s, log time) or None.
+
+    The initial posture is placed on the floor kinematically, and the first tens of milliseconds are a landing
+    transient (the soles sink into the soft contact; the base accelerometer and the normal forces ring). The
+    loop therefore runs ``SETTLE_S`` before the log starts: log time 0 is simulation time ``SETTLE_S``, well
+    inside the walk's initial double support (about 0.7 s), so every log starts standing still and settled."""
     m, d = world.model, world.data
-    n_ticks = round(duration_s / PHYSICS_DT_S)
+    skip = round(SETTLE_S / PHYSICS_DT_S)
+    n_ticks = round(duration_s / PHYSICS_DT_S) + skip
     bar = None
     if progress:
         from tqdm import tqdm
@@ -381,27 +405,32 @@ def _run(world: World, ctrl: _Controller, rec: _Recorder, name: str, duration_s:
         bar = tqdm(total=n_ticks // 100, file=sys.stderr, desc=f"simulate {name} {duration_s:g} s",
                    bar_format="{l_bar}{bar}| [{elapsed}<{remaining}]")
     try:
-        for tick in range(n_ticks):
+        for tick_sim in range(n_ticks):
+            t_sim, tick = tick_sim * PHYSICS_DT_S, tick_sim - skip  # walker time; log tick (< 0 while settling)
             t = tick * PHYSICS_DT_S
             for k, fg in world.feet.items():  # friction under each sole (sole centre from the last step)
                 x, y = d.xpos[fg.sole_body][:2]
                 world.set_foot_friction(k, ctrl.fmap.mu_at(float(x), float(y)))
-            q_cmd = ctrl.update(t) if tick % CONTROL_DECIMATION == 0 else ctrl.q_tgt
+            q_cmd = ctrl.update(t_sim) if tick_sim % CONTROL_DECIMATION == 0 else ctrl.q_tgt
             qpos_pre, qvel_pre = d.qpos.copy(), d.qvel.copy()
             qj, vj = qpos_pre[world.qadr], qvel_pre[world.vadr]
             tau = ctrl.torques(q_cmd, qj, vj)
             d.qfrc_applied[world.vadr] = tau
             mujoco.mj_step(m, d)
-            if tick % SENSOR_DECIMATION == 0 and rec.i_s < rec.n_s:
-                rec.sample(t, qpos_pre, qvel_pre, qj, vj, tau)
+            if tick < 0:
+                if tick % SENSOR_DECIMATION == 0:
+                    rec.measure_fz()
             else:
-                rec.accumulate_imus()
-            if tick % MOCAP_DECIMATION == 0 and rec.i_m < rec.n_m:
-                rec.mocap(t, qpos_pre)
-            if bar is not None and tick % 100 == 99:
+                if tick % SENSOR_DECIMATION == 0 and rec.i_s < rec.n_s:
+                    rec.sample(t, qpos_pre, qvel_pre, qj, vj, tau)
+                else:
+                    rec.accumulate_imus()
+                if tick % MOCAP_DECIMATION == 0 and rec.i_m < rec.n_m:
+                    rec.mocap(t, qpos_pre)
+            if bar is not None and tick_sim % 100 == 99:
                 bar.update(1)
             if d.qpos[2] < FALL_HEIGHT_M or d.xmat[world.base_body][8] < math.cos(FALL_TILT_RAD):
-                return t
+                return max(t, 0.0)
     finally:
         if bar is not None:
             bar.close()

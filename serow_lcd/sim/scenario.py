@@ -27,6 +27,7 @@ import numpy as np
 import yaml
 
 from ..errors import ConfigError
+from .sensors import RealSensorEffects
 from .walking import Command
 
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "configs" / "scenarios"
@@ -85,6 +86,7 @@ class Scenario:
     random: dict | None
     source: str = ""
     raw: dict = field(default_factory=dict)
+    sensors: RealSensorEffects | None = None   # the ``sensors:`` section: real-sensor effects on top of the noise
 
 
 def list_scenarios() -> list[str]:
@@ -129,7 +131,7 @@ def _range(src, where, v, lo, hi) -> tuple:
     return (x, x)
 
 
-_KNOWN_TOP = {"name", "description", "floor", "gait"}
+_KNOWN_TOP = {"name", "description", "floor", "gait", "sensors"}
 _KNOWN_FLOOR = {"default_mu", "grid", "patches", "footstep_patches"}
 _KNOWN_GAIT = {"step_duration_s", "double_support_ratio", "commands", "random"}
 
@@ -195,7 +197,21 @@ def parse_scenario(raw: dict, src: str = "<scenario>") -> Scenario:
         raise ConfigError(f"{src}: gait.random must be a mapping")
     return Scenario(name=str(raw.get("name", Path(src).stem)), description=str(raw.get("description", "")),
                     default_mu=default_mu, grid=grid, patches=patches, footstep_patches=fp, step_duration_s=step,
-                    double_support_ratio=dsr, commands=commands, random=rnd, source=src, raw=raw)
+                    double_support_ratio=dsr, commands=commands, random=rnd, source=src, raw=raw,
+                    sensors=_sensors(src, raw.get("sensors")))
+
+
+def _sensors(src: str, sec) -> RealSensorEffects | None:
+    """The optional ``sensors:`` section (:class:`serow_lcd.sim.sensors.RealSensorEffects`; every key optional)."""
+    if sec is None:
+        return None
+    if not isinstance(sec, dict):
+        raise ConfigError(f"{src}: sensors must be a mapping")
+    known = RealSensorEffects.__dataclass_fields__
+    unknown = sorted(set(sec) - set(known))
+    if unknown:
+        raise ConfigError(f"{src}: sensors: unknown key(s) {', '.join(unknown)} (known: {', '.join(known)})")
+    return RealSensorEffects(**{k: _num(src, f"sensors.{k}", v, 0.0, 1e4) for k, v in sec.items()})
 
 
 # ----- random gait commands

@@ -6,7 +6,7 @@ white noise ``sigma_d = sigma_c * sqrt(f)``; bias random walk step ``sigma_b * s
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -93,3 +93,55 @@ def quantize(x: np.ndarray, step: float) -> np.ndarray:
 def quantize_quat(q: np.ndarray) -> np.ndarray:
     q = quantize(q, RESOLUTION["quat"])
     return q / np.linalg.norm(q, axis=1, keepdims=True)
+
+
+@dataclass
+class RealSensorEffects:
+    """What real robots' sensors add to the paper's noise model (a scenario's optional ``sensors:`` section).
+    Each value is a standard deviation (0 = off), drawn from the seed:
+
+    * ``foot_imu_gyro_noise_rad_s``, ``foot_imu_accel_noise_m_s2``: extra white noise per foot IMU sample (real
+      TALOS foot IMUs show 0.02-0.08 rad/s of gyro noise in stance, against 0.011 rad/s of the paper's model);
+    * ``ft_force_offset_n``, ``ft_torque_offset_nm``: a constant offset per F/T axis for the whole walk (an
+      uncalibrated sensor); ``ft_scale_std``: a per-foot gain error ``1 + N(0, std)`` on force and torque;
+    * ``stamp_jitter_s``: every sensor message (base and foot IMUs, joints, F/T; each stream its own draw) is
+      stamped ``N(0, std)`` off its sampling time (clipped to 40 % of the period, so the order holds); the
+      values are those at the true time, as with a driver that stamps on receipt. Ground truth, mocap and labels
+      keep exact stamps.
+    """
+
+    foot_imu_gyro_noise_rad_s: float = 0.0
+    foot_imu_accel_noise_m_s2: float = 0.0
+    ft_force_offset_n: float = 0.0
+    ft_torque_offset_nm: float = 0.0
+    ft_scale_std: float = 0.0
+    stamp_jitter_s: float = 0.0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    def apply(self, streams: dict, rng: np.random.Generator) -> dict:
+        """The measured streams (``Log`` keyword arguments, as ``sim.api`` builds them) with these effects.
+        Values stay at the resolution they had only where no effect applies (added noise is not re-quantised)."""
+        from dataclasses import replace
+
+        out = dict(streams)
+        out["foot_imu"] = {k: replace(s, omega=s.omega + rng.normal(0.0, self.foot_imu_gyro_noise_rad_s, s.omega.shape),
+                                      accel=s.accel + rng.normal(0.0, self.foot_imu_accel_noise_m_s2, s.accel.shape))
+                           for k, s in streams["foot_imu"].items()}
+        ft = {}
+        for k, s in streams["ft"].items():
+            gain = 1.0 + rng.normal(0.0, self.ft_scale_std)
+            ft[k] = replace(s, force=gain * s.force + rng.normal(0.0, self.ft_force_offset_n, 3),
+                            torque=gain * s.torque + rng.normal(0.0, self.ft_torque_offset_nm, 3))
+        out["ft"] = ft
+        if self.stamp_jitter_s > 0:
+            def jitter(s):
+                period = float(np.median(np.diff(s.t_ns))) if len(s.t_ns) > 1 else 0.0
+                dt = np.clip(rng.normal(0.0, self.stamp_jitter_s * 1e9, len(s.t_ns)), -0.4 * period, 0.4 * period)
+                return replace(s, t_ns=s.t_ns + np.round(dt).astype(np.int64))
+            out["base_imu"] = jitter(out["base_imu"])
+            out["joints"] = jitter(out["joints"])
+            out["foot_imu"] = {k: jitter(s) for k, s in out["foot_imu"].items()}
+            out["ft"] = {k: jitter(s) for k, s in out["ft"].items()}
+        return out
