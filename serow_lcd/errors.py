@@ -11,3 +11,11 @@ class LogError(SerowError):
 
 class ConfigError(SerowError):
     """A robot, scenario or model configuration that cannot be used."""
+
+
+def print_warnings(warnings) -> None:
+    """Print each warning (e.g. a log's ``meta["warnings"]``) once to stderr as ``warning: ...``."""
+    import sys
+
+    for w in dict.fromkeys(warnings or ()):
+        print(f"warning: {w}", file=sys.stderr)

@@ -72,6 +72,8 @@ class RobotConfig:
             raw = json.loads(text) if p.suffix == ".json" else yaml.safe_load(text)
         except (OSError, ValueError, yaml.YAMLError) as e:
             raise ConfigError(f"{p}: cannot parse robot config: {str(e).splitlines()[0]}") from None
+        from .robot_schema import validate_config_dict
+        validate_config_dict(raw, p)  # one-line errors naming the file and the field (feet, topics, noise...)
         if not isinstance(raw, dict):
             raise ConfigError(f"{p}: robot config must be a mapping")
         for key in ("name", "urdf", "base_frame", "imu", "feet", "topics"):
@@ -123,9 +125,8 @@ class Robot:
         self.config = config if isinstance(config, RobotConfig) else RobotConfig.load(config)
         cfg = self.config
         urdf = cfg.resolve(cfg.urdf)
-        if not urdf.is_file():
-            raise ConfigError(f"{cfg.source}: URDF not found: {urdf}")
-        self.model = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
+        from .robot_schema import build_urdf_model, load_reference_postures
+        self.model = build_urdf_model(urdf, cfg.source)  # ConfigError if missing or not a URDF
         self.data = self.model.createData()
         for frame in [cfg.base_frame, cfg.imu_frame] + [f.sole_frame for f in cfg.feet.values()] + \
                 [f.ft_frame for f in cfg.feet.values()] + [f.imu_frame for f in cfg.feet.values() if f.imu_frame]:
@@ -141,7 +142,7 @@ class Robot:
         self._q_ref = pin.neutral(self.model)
         if cfg.srdf and cfg.reference_posture:
             srdf = cfg.resolve(cfg.srdf)
-            pin.loadReferenceConfigurations(self.model, str(srdf), False)
+            load_reference_postures(self.model, srdf, cfg.source)
             if cfg.reference_posture in self.model.referenceConfigurations:
                 self._q_ref = self.model.referenceConfigurations[cfg.reference_posture].copy()
 

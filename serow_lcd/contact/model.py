@@ -17,6 +17,8 @@ import io
 import json
 import math
 import os
+import zipfile
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -270,8 +272,14 @@ def load_model(name_or_path: str | os.PathLike | None = None, expect_features=No
         with np.load(wpath, allow_pickle=False) as z:
             W = [z[f"W{i}"] for i in range(N_LAYERS)]
             b = [z[f"b{i}"] for i in range(N_LAYERS)]
-    except (OSError, ValueError, KeyError) as e:
-        raise ConfigError(f"model {jpath}: cannot read weights {wpath.name}: {str(e).splitlines()[0]}") from None
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as e:
+        why = (str(e).splitlines() or [type(e).__name__])[0]
+        why = "not a numpy .npz archive" if "pickle" in why else why  # what np.load says of any other file
+        raise ConfigError(f"model {jpath}: cannot read weights {wpath.name}: {why}") from None
+    bad = next((f"{k}{i}" for k, arrs in (("W", W), ("b", b)) for i, a in enumerate(arrs)
+                if not np.issubdtype(a.dtype, np.number) or np.issubdtype(a.dtype, np.complexfloating)), None)
+    if bad is not None:
+        raise ConfigError(f"model {jpath}: weights {wpath.name}: array '{bad}' is not real numbers")
     model = LcdModel(W, b, meta, path=str(jpath))
     if expect_features is not None and tuple(expect_features) != model.features:
         raise ConfigError(f"model {jpath}: its features ({' '.join(model.features)}) do not match the ones "

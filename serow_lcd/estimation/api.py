@@ -55,6 +55,7 @@ class RunResult(Result):
     metrics: dict | None
     files: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)  # the log's warnings (optional topics skipped...)
     _trajectory: Trajectory | None = None
 
     @property
@@ -142,7 +143,8 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
         metrics = evaluate(traj, ref, realtime_factor=rtf, reference_name=ref_name).to_dict()
     res = RunResult(log=log_name, estimator=estimator, contact=contact, weighting=weighting, robot=rob.config.name,
                     model=model, duration_s=duration, n_poses=len(traj), timings_s=timings, realtime_factor=rtf,
-                    metrics=metrics, info=dict(traj.info, p_scale=p_scale), _trajectory=traj)
+                    metrics=metrics, info=dict(traj.info, p_scale=p_scale),
+                    warnings=list(log.meta.get("warnings", [])), _trajectory=traj)
     if out is not None:
         res.files = write_outputs(res, traj, Path(out))
     return res

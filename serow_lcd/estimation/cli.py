@@ -1,7 +1,7 @@
 """``serow-lcd run``: one estimator over one log (thin wrapper over :func:`serow_lcd.estimation.api.run`)."""
 from __future__ import annotations
 
-from ..errors import ConfigError
+from ..errors import ConfigError, print_warnings
 from .base import ESTIMATOR_MODULES
 from .models import WEIGHTINGS
 
@@ -80,5 +80,6 @@ def _run(args) -> int:
         opts = dict(opts or {}, **{option: value})
     res = run(args.log, estimator=args.estimator, contact=args.contact, weighting=args.weighting, out=args.out,
               robot=args.robot, model=args.model, estimator_options=opts)
+    print_warnings(res.warnings)
     print(res.to_json() if args.json else res.summary())
     return 0

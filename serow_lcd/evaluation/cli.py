@@ -26,10 +26,12 @@ def register(sub) -> None:
 
 
 def _compare(args) -> int:
+    from ..errors import print_warnings
     from .compare import compare
 
     res = compare(args.logs, estimators=_csv(args.estimators), contacts=_csv(args.contacts), out=args.out,
                   weighting=args.weighting, robot=args.robot, model=args.model, jobs=args.jobs)
+    print_warnings(w for r in res.rows for w in r.get("warnings", ()))
     print(res.to_json() if args.json else res.summary())
     failed = [r for r in res.rows if r["error"]]
     return 1 if failed and len(failed) == len(res.rows) else 0

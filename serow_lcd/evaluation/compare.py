@@ -66,6 +66,7 @@ def _run_one(task: dict) -> dict:
     try:
         res = run(task["log"], estimator=task["estimator"], contact=task["contact"], weighting=task["weighting"],
                   out=task["dir"], robot=task["robot"], model=task["model"])
+        row["warnings"] = res.warnings
         m = res.metrics
         if m is None:
             row["error"] = f"{task['log']}: no mocap or ground truth to score against"

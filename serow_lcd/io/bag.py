@@ -18,6 +18,8 @@ import numpy as np
 
 from ..errors import LogError
 from ..log import BaseStateStream, ImuStream, JointStream, LabelStream, Log, PoseStream, WrenchStream
+from . import msgtypes
+from .msgtypes import xyz as _vec
 
 T_IMU = "sensor_msgs/msg/Imu"
 T_JOINTS = "sensor_msgs/msg/JointState"
@@ -67,35 +69,29 @@ def _stamp_ns(header) -> int:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
-def _vec(v) -> tuple:
-    return (v.x, v.y, v.z)
-
-
-def _quat(q) -> tuple:
-    return (q.x, q.y, q.z, q.w)
-
-
 class _Collector:
-    """Decodes the messages of one role into arrays."""
-
-    WIDTH = {T_IMU: 6, T_WRENCH: 6, T_POSE: 7, T_ODOM: 13, T_LABEL: 3}
+    """Decodes the messages of one role into arrays (any type :mod:`.msgtypes` accepts for the role)."""
 
     def __init__(self, role: str, topic: str, msgtype: str, count: int):
         self.role, self.topic, self.msgtype = role, topic, msgtype
         self.n = 0
         self.t = np.empty(count, dtype=np.int64)
         # preallocated: a 10-minute 500 Hz log must fit in ~1 GB
-        self.vals = None if msgtype == T_JOINTS else np.empty((count, self.WIDTH[msgtype]))
+        self.vals = None if msgtype == T_JOINTS else np.empty((count, msgtypes.WIDTH[msgtype]))
         self.count = count
         self.names = None
         self.frame_id = ""
         self._raws: list = []
+        self._rx: list = []  # receive times: the stamps of messages without a header
+        self.header = msgtypes.has_header(msgtype)
 
     CHUNK = 5000  # raw messages decoded at a time (bounds the memory of the raw bytes)
 
-    def add_raw(self, raw, reader, cdr: bool) -> None:
-        """Queue one serialized message; decoded in chunks, vectorised where the layout allows."""
+    def add_raw(self, raw, reader, cdr: bool, t_rx: int = 0) -> None:
+        """Queue one serialized message (received at ``t_rx`` ns); decoded in chunks, vectorised where the
+        layout allows."""
         self._raws.append(raw)
+        self._rx.append(t_rx)
         if len(self._raws) >= self.CHUNK:
             self.flush(reader, cdr)
 
@@ -103,7 +99,14 @@ class _Collector:
         from .fastdecode import decode_fixed, decode_joint_states
 
         raws, self._raws = self._raws, []
+        rx, self._rx = self._rx, []
         if not raws:
+            return
+        if not self.header:  # std_msgs scalars: stamped with the bag's receive time
+            vals = msgtypes.decode_scalars(raws, self.msgtype, cdr)
+            if vals is None:
+                vals = np.array([msgtypes.row(reader.deserialize(r, self.msgtype), self.msgtype) for r in raws])
+            self._block(np.asarray(rx, dtype=np.int64), vals)
             return
         if self.msgtype == T_JOINTS:
             fast = decode_joint_states(raws, cdr)
@@ -117,7 +120,7 @@ class _Collector:
         else:
             fast = decode_fixed(raws, self.msgtype, cdr)
             if fast is not None:
-                if self.msgtype in (T_IMU, T_WRENCH, T_POSE, T_ODOM):
+                if self.msgtype != T_LABEL:
                     self.frame_id = _frame_id(raws[0], cdr)
                 self._block(*fast)
                 return
@@ -149,16 +152,10 @@ class _Collector:
         elif mt == T_WRENCH:
             self.frame_id = msg.header.frame_id
             self._row(_vec(msg.wrench.force) + _vec(msg.wrench.torque))
-        elif mt == T_POSE:
-            self.frame_id = msg.header.frame_id
-            self._row(_vec(msg.pose.position) + _quat(msg.pose.orientation))
-        elif mt == T_ODOM:
-            self.frame_id = msg.header.frame_id
-            p = msg.pose.pose
-            tw = msg.twist.twist
-            self._row(_vec(p.position) + _quat(p.orientation) + _vec(tw.linear) + _vec(tw.angular))
-        elif mt == T_LABEL:
-            self._row(_vec(msg.vector))
+        elif mt in msgtypes.WIDTH:  # pose and label types with a header
+            if mt != T_LABEL:
+                self.frame_id = msg.header.frame_id
+            self._row(msgtypes.row(msg, mt))
         elif mt == T_JOINTS:
             names = tuple(msg.name)
             n = len(names)
@@ -187,7 +184,8 @@ def _frame_id(raw: bytes, cdr: bool) -> str:
     return bytes(raw[off + 4: off + 4 + n]).rstrip(b"\0").decode(errors="replace")
 
 
-def _check_stream(path: Path, topic: str, t: np.ndarray, values: np.ndarray, fields: list[str]) -> None:
+def _check_stream(path: Path, topic: str, t: np.ndarray, values: np.ndarray, fields: list[str],
+                  stamp: str = "header stamp") -> None:
     """Non-finite values and stamps that go backwards or repeat: a one-line LogError."""
     if values.size:
         bad = ~np.isfinite(values)
@@ -198,11 +196,11 @@ def _check_stream(path: Path, topic: str, t: np.ndarray, values: np.ndarray, fie
     d = np.diff(t)
     if (d < 0).any():
         i = int(np.argmax(d < 0)) + 1
-        raise LogError(f"{path}: topic {topic}: header stamps go backwards at message {i} "
+        raise LogError(f"{path}: topic {topic}: {stamp}s go backwards at message {i} "
                        f"({t[i - 1] * 1e-9:.9f} s -> {t[i] * 1e-9:.9f} s)")
     if (d == 0).any():
         i = int(np.argmax(d == 0)) + 1
-        raise LogError(f"{path}: topic {topic}: duplicate header stamp at message {i} ({t[i] * 1e-9:.9f} s)")
+        raise LogError(f"{path}: topic {topic}: duplicate {stamp} at message {i} ({t[i] * 1e-9:.9f} s)")
 
 
 _FIELDS = {
@@ -234,10 +232,12 @@ def _build(path: Path, c: _Collector):
         n = len(c.names or ())
         fields = [f"{k}[{nm}]" for k in ("position", "velocity", "effort") for nm in (c.names or ())]
     else:
-        fields = _FIELDS[c.msgtype]
+        fields = _FIELDS.get(c.msgtype) or msgtypes.FIELDS[c.msgtype]
+    kind = c.role.split("/")[0]
     # a label's mu and normal force may be NaN (unknown); every other value must be finite
-    _check_stream(path, c.topic, t, vals[:, :1] if c.msgtype == T_LABEL else vals, fields)
-    if c.msgtype in (T_POSE, T_ODOM):
+    _check_stream(path, c.topic, t, vals[:, :1] if kind == "labels" else vals, fields,
+                  "header stamp" if c.header else "receive time")
+    if kind in ("mocap", "ground_truth"):
         qn = np.linalg.norm(vals[:, 3:7], axis=1)
         if len(qn) and np.any(np.abs(qn - 1.0) > 1e-3):
             i = int(np.argmax(np.abs(qn - 1.0) > 1e-3))
@@ -249,18 +249,21 @@ def _build(path: Path, c: _Collector):
         return ImuStream(t_ns=t, omega=vals[:, :3], accel=vals[:, 3:], frame_id=c.frame_id)
     if c.msgtype == T_WRENCH:
         return WrenchStream(t_ns=t, force=vals[:, :3], torque=vals[:, 3:], frame_id=c.frame_id)
-    if c.msgtype == T_POSE:
+    if kind == "mocap":
         return PoseStream(t_ns=t, p_wb=vals[:, :3], quat_wb=vals[:, 3:7], frame_id=c.frame_id or "world")
-    if c.msgtype == T_ODOM:
-        # nav_msgs/Odometry: twist in the child (base) frame; the Log keeps v_wb in the world frame
-        v_wb = _quat_rotate(vals[:, 3:7], vals[:, 7:10])
-        return BaseStateStream(t_ns=t, p_wb=vals[:, :3], quat_wb=vals[:, 3:7], v_wb=v_wb, omega_b=vals[:, 10:13],
+    if kind == "ground_truth":
+        if c.msgtype == T_ODOM:
+            # nav_msgs/Odometry: twist in the child (base) frame; the Log keeps v_wb in the world frame
+            v_wb, omega_b = _quat_rotate(vals[:, 3:7], vals[:, 7:10]), vals[:, 10:13]
+        else:  # a pose without a twist: velocities by finite differences
+            v_wb, omega_b = msgtypes.pose_rates(t, vals[:, :3], vals[:, 3:7])
+        return BaseStateStream(t_ns=t, p_wb=vals[:, :3], quat_wb=vals[:, 3:7], v_wb=v_wb, omega_b=omega_b,
                                frame_id=c.frame_id or "world")
-    if c.msgtype == T_LABEL:
+    if kind == "labels":
         lab = vals[:, 0]
         if len(lab) and (np.any(lab != np.round(lab)) or np.any((lab < 0) | (lab > 2))):
             i = int(np.argmax((lab != np.round(lab)) | (lab < 0) | (lab > 2)))
-            raise LogError(f"{path}: topic {c.topic}: field 'vector.x' must be a contact label 0, 1 or 2 "
+            raise LogError(f"{path}: topic {c.topic}: field '{msgtypes.label_field(c.msgtype)}' must be a contact label 0, 1 or 2 "
                            f"(message {i}, value {lab[i]})")
         return LabelStream(t_ns=t, label=lab.astype(np.int8), mu=vals[:, 1], f_normal=vals[:, 2])
     n = len(c.names or ())
@@ -303,25 +306,25 @@ def read_bag(path, config="talos", robot=None) -> Log:
         by_topic = {}
         for conn in reader.connections:
             by_topic.setdefault(conn.topic, []).append(conn)
-        collectors = {}
-        for role, (topic, msgtype, required) in roles.items():
+        collectors, warnings = {}, []
+        for role, (topic, _written, required) in roles.items():
             conns = by_topic.get(topic)
             if not conns:
                 if required:
                     raise LogError(f"{path}: required topic {topic} ({role}) is missing")
                 continue
-            if conns[0].msgtype != msgtype:
-                raise LogError(f"{path}: topic {topic} has message type {conns[0].msgtype}, expected {msgtype}")
-            collectors[topic] = _Collector(role, topic, msgtype, sum(c.msgcount for c in conns))
+            msgtype = msgtypes.check_type(path, topic, role, [c.msgtype for c in conns], required, warnings)
+            if msgtype is not None:
+                collectors[topic] = _Collector(role, topic, msgtype, sum(c.msgcount for c in conns))
         meta = {}
         wanted = [c for c in reader.connections if c.topic in collectors or c.topic == META_TOPIC]
         try:
             cdr = bool(reader.is2)
-            for conn, _t, raw in reader.messages(connections=wanted):
+            for conn, t_rx, raw in reader.messages(connections=wanted):
                 if conn.topic == META_TOPIC:
                     meta = json.loads(reader.deserialize(raw, conn.msgtype).data)
                 else:
-                    collectors[conn.topic].add_raw(raw, reader, cdr)
+                    collectors[conn.topic].add_raw(raw, reader, cdr, t_rx)
             for c in collectors.values():
                 c.flush(reader, cdr)
         except LogError:
@@ -353,6 +356,9 @@ def read_bag(path, config="talos", robot=None) -> Log:
     feet = list(cfg.feet)
     meta = dict(meta)
     meta.setdefault("source", str(path))
+    meta.pop("warnings", None)  # the warnings of this read only, not of the read before a write
+    if warnings:
+        meta["warnings"] = warnings
     return Log(
         base_imu=streams["base_imu"], joints=joints,
         ft={f: streams[f"ft/{f}"] for f in feet},

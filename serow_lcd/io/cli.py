@@ -11,8 +11,10 @@ def register(sub) -> None:
 
 
 def _info(args) -> int:
+    from ..errors import print_warnings
     from .info import info
 
     res = info(args.log, config=args.robot)
+    print_warnings(res.meta.get("warnings"))
     print(res.to_json() if args.json else res.summary())
     return 0

@@ -75,6 +75,12 @@ def _layout(raw: bytes, msgtype: str, cdr: bool):
         runs.append((c.doubles(6), 6))
     elif msgtype == "geometry_msgs/msg/PoseStamped":
         runs.append((c.doubles(7), 7))
+    elif msgtype == "geometry_msgs/msg/PoseWithCovarianceStamped":
+        runs.append((c.doubles(7), 7))
+        c.doubles(36)
+    elif msgtype == "geometry_msgs/msg/TransformStamped":
+        c.string()  # child_frame_id
+        runs.append((c.doubles(7), 7))
     elif msgtype == "geometry_msgs/msg/Vector3Stamped":
         runs.append((c.doubles(3), 3))
     elif msgtype == "nav_msgs/msg/Odometry":
