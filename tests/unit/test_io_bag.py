@@ -1,13 +1,13 @@
 """Bag I/O: round trips per storage, bags written by other tools, and every bad-input case."""
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import random_log
+from plainbag import write_plain_bag as _write_foreign
 from rosbags.typesys import Stores, get_typestore
 
-from conftest import random_log
 from serow_lcd.cli import main
 from serow_lcd.errors import LogError
 from serow_lcd.io import read_log, write_log
@@ -49,27 +49,6 @@ def test_write_is_atomic_and_leaves_no_temporaries(tmp_path):
 
 
 # ------------------------------------------------------------------ bags written directly with rosbags
-def _write_foreign(path: Path, topics: dict, ros1: bool):
-    """Write a bag with rosbags only (no serow_lcd code): topics = {name: (msgtype, [(t_ns, msg)])}."""
-    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
-    if ros1:
-        from rosbags.rosbag1 import Writer
-        w = Writer(path)
-    else:
-        from rosbags.rosbag2 import StoragePlugin, Writer
-        w = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
-    ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
-    with w:
-        conns = {t: w.add_connection(t, mt, typestore=ts) for t, (mt, _) in topics.items()}
-        allmsgs = sorted(((tt, t, m) for t, (mt, ms) in topics.items() for tt, m in ms), key=lambda x: x[0])
-        for tt, t, m in allmsgs:
-            w.write(conns[t], tt, ser(m, topics[t][0]))
-    if not ros1:
-        mcap = next(path.glob("*.mcap"))
-        return mcap
-    return path
-
-
 def foreign_topics(ros1: bool, n=50, joints=TALOS_JOINTS, imu_type="sensor_msgs/msg/Imu", nan_at=None,
                    stamps=None, drop=()):
     ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
