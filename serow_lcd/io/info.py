@@ -80,8 +80,9 @@ def info(path, config="talos") -> InfoResult:
         raise LogError(f"{path}: topic {robot.config.topics['joint_states']}: joints the leg kinematics need are "
                        f"missing: {', '.join(missing)}")
     roles = role_topics(robot.config.topics, log.feet)
-    topic_role = {t: r for r, (t, _m, _q) in roles.items()}
     streams = log.streams()
+    # a topic of a type its role does not read, or without messages, is listed but not read
+    topic_role = {t: r if r in streams else f"{r} (not read)" for r, (t, _m, _q) in roles.items()}
     t0 = log.time_span_ns()[0]
     reader = open_reader(path)
     try:

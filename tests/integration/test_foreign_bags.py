@@ -83,7 +83,10 @@ def test_optional_topic_of_an_odd_type_warns_once_and_the_run_goes_on(walk, tmp_
     assert json.loads((tmp_path / "odd" / "run.json").read_text())["warnings"] == [lines[0][len("warning: "):]]
     assert main(["info", str(bag), "--json"]) == 0
     out, err = capfd.readouterr()
-    assert err == lines[0] + "\n" and json.loads(out)["optional_streams"]["mocap"] is False
+    info = json.loads(out)
+    assert err == lines[0] + "\n" and info["optional_streams"]["mocap"] is False
+    assert info["topics"]["/mocap/base_pose"]["role"] == "mocap (not read)"
+    assert info["meta"]["warnings"] == [lines[0][len("warning: "):]]
 
 
 def test_required_topic_of_another_type_is_a_one_line_error(walk, tmp_path, capfd):
