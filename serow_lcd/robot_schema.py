@@ -181,12 +181,15 @@ def _reason(err: Exception, captured: str) -> str:
     return (str(err).splitlines() or [type(err).__name__])[0]
 
 
+_WHERE = " (a relative path is looked for beside the config file, then in example-robot-data)"
+
+
 def build_urdf_model(urdf: Path, source: str):
     """Pinocchio model (free-flyer root) of the URDF at ``urdf`` (the config's ``urdf`` field, resolved)."""
     import pinocchio as pin
 
     if not urdf.is_file():
-        raise ConfigError(f"{source}: field 'urdf': no such file {urdf}")
+        raise ConfigError(f"{source}: field 'urdf': no such file {urdf}{_WHERE}")
     model, err, captured = _quiet_stderr(pin.buildModelFromUrdf, str(urdf), pin.JointModelFreeFlyer())
     if err is not None:
         raise ConfigError(f"{source}: field 'urdf': {urdf} is not a valid URDF model: {_reason(err, captured)}")
@@ -198,7 +201,7 @@ def load_reference_postures(model, srdf: Path, source: str) -> None:
     import pinocchio as pin
 
     if not srdf.is_file():
-        raise ConfigError(f"{source}: field 'srdf': no such file {srdf}")
+        raise ConfigError(f"{source}: field 'srdf': no such file {srdf}{_WHERE}")
     _, err, captured = _quiet_stderr(pin.loadReferenceConfigurations, model, str(srdf), False)
     if err is not None:
         raise ConfigError(f"{source}: field 'srdf': {srdf} is not a valid SRDF file: {_reason(err, captured)}")
