@@ -223,3 +223,19 @@ def rotate_by_quats_xyzw(q_xyzw: np.ndarray, v: np.ndarray) -> np.ndarray:
     u, w = q_xyzw[:, :3], q_xyzw[:, 3:4]
     t = 2.0 * np.cross(u, v)
     return v + w * t + np.cross(u, t)
+
+
+def logs(R: np.ndarray) -> np.ndarray:
+    """Vectorised :func:`log`: rotation matrices (N,3,3) -> rotation vectors (N,3) rad (angles below pi; near pi
+    the axis comes from the symmetric part, as in :func:`log`)."""
+    R = np.asarray(R, dtype=float)
+    c = np.clip(0.5 * (np.trace(R, axis1=1, axis2=2) - 1.0), -1.0, 1.0)
+    w = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1)
+    t = np.arccos(c)
+    small = c > 1.0 - 1e-10
+    s = np.where(small, 1.0, np.sin(t))
+    k = np.where(small, 0.5 * (1.0 + 0.25 * np.einsum("ni,ni->n", w, w) / 6.0), 0.5 * t / s)
+    out = k[:, None] * w
+    for i in np.flatnonzero(c < -0.999):  # near pi: the scalar path's symmetric-part axis
+        out[i] = log(R[i])
+    return out

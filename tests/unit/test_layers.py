@@ -15,8 +15,8 @@ import pytest
 PKG = Path(__file__).resolve().parents[2] / "serow_lcd"
 
 LAYERS = [
-    {"geometry", "errors", "results"},                              # maths, constants, result and error types
-    {"log", "robot", "robot_schema", "options"},                    # the Log type; the robot model, its config; options
+    {"geometry", "errors", "results", "robot_schema"},              # maths, constants; result, error types; config schema
+    {"log", "robot", "options"},                                    # the Log type; the robot model and its config; options
     {"io"},                                                         # files to and from a Log
     {"contact", "estimation", "evaluation", "sim", "diagnostics"},  # the domain packages, independent of each other
     {"pipeline"},                                                   # orchestration: read, estimate, score, write

@@ -83,3 +83,19 @@ def test_cross_and_skew():
 def test_quat_to_R_rejects_zero():
     with pytest.raises(ValueError):
         so3.quat_xyzw_to_R([0, 0, 0, 0])
+
+
+def test_vectorised_forms_match_the_scalar_ones():
+    """exps / logs / rotate_by_quats_xyzw (the batch forms used by the simulator, the bag reader and the metrics)
+    agree with exp / log / quat_xyzw_to_R, small angles and angles near pi included."""
+    rng = np.random.default_rng(7)
+    phi = rng.normal(0.0, 1.0, (300, 3))
+    phi[:10] *= 1e-9
+    phi[10] = [np.pi - 1e-5, 0.0, 0.0]
+    phi[11] = [0.0, -(np.pi - 1e-3), 0.0]
+    Rs = so3.exps(phi)
+    assert np.allclose(Rs, [so3.exp(p) for p in phi], atol=1e-14)
+    assert np.allclose(so3.logs(Rs), [so3.log(R) for R in Rs], atol=1e-10)
+    q = so3.Rs_to_quats_xyzw(Rs)
+    v = rng.normal(0.0, 1.0, (300, 3))
+    assert np.allclose(so3.rotate_by_quats_xyzw(q, v), np.einsum("nij,nj->ni", Rs, v), atol=1e-12)
