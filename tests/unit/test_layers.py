@@ -15,7 +15,8 @@ import pytest
 PKG = Path(__file__).resolve().parents[2] / "serow_lcd"
 
 LAYERS = [
-    {"geometry", "errors", "results", "robot_schema"},              # maths, constants; result, error types; config schema
+    {"errors"},                                                     # the error types every layer raises
+    {"geometry", "results", "robot_schema"},                        # maths, constants; result types; config schema
     {"log", "robot", "options"},                                    # the Log type; the robot model and its config; options
     {"io"},                                                         # files to and from a Log
     {"contact", "estimation", "evaluation", "sim", "diagnostics"},  # the domain packages, independent of each other
