@@ -105,9 +105,9 @@ class RealSensorEffects:
     * ``ft_force_offset_n``, ``ft_torque_offset_nm``: a constant offset per F/T axis for the whole walk (an
       uncalibrated sensor); ``ft_scale_std``: a per-foot gain error ``1 + N(0, std)`` on force and torque;
     * ``stamp_jitter_s``: every sensor message (base and foot IMUs, joints, F/T; each stream its own draw) is
-      stamped ``N(0, std)`` off its sampling time (clipped to 40 % of the period, so the order holds); the
-      values are those at the true time, as with a driver that stamps on receipt. Ground truth, mocap and labels
-      keep exact stamps.
+      stamped ``|N(0, std)|`` after its sampling time (a driver that stamps on receipt; clipped to 40 % of the
+      period, so the order holds); the values are those at the sampling time. Ground truth, mocap and labels keep
+      exact stamps.
     """
 
     foot_imu_gyro_noise_rad_s: float = 0.0
@@ -138,7 +138,7 @@ class RealSensorEffects:
         if self.stamp_jitter_s > 0:
             def jitter(s):
                 period = float(np.median(np.diff(s.t_ns))) if len(s.t_ns) > 1 else 0.0
-                dt = np.clip(rng.normal(0.0, self.stamp_jitter_s * 1e9, len(s.t_ns)), -0.4 * period, 0.4 * period)
+                dt = np.minimum(np.abs(rng.normal(0.0, self.stamp_jitter_s * 1e9, len(s.t_ns))), 0.4 * period)
                 return replace(s, t_ns=s.t_ns + np.round(dt).astype(np.int64))
             out["base_imu"] = jitter(out["base_imu"])
             out["joints"] = jitter(out["joints"])

@@ -119,3 +119,57 @@ def test_quantize_is_exact_and_fine():
     q = quantize(x, 2.0 ** -10)
     assert np.abs(q - x).max() <= 2.0 ** -11
     assert np.all(q * 2 ** 10 == np.round(q * 2 ** 10))
+
+
+def test_cop_on_the_sole_edge_is_inside_and_rolling_is_not_stable():
+    """The paper's CoP condition is inclusive: a foot pivoting still on its heel edge (CoP on the edge, a few um
+    beyond it as MuJoCo's box contact gives) is stable; the same foot rolling (omega above the threshold) is not."""
+    edge = (0, (HL + 1e-5) * 800, 0)  # tau_y = -cop_x f_z: CoP 10 um behind the heel edge
+    assert _lab((0, 0, 800), tau=edge, w=(0, 0.05, 0)) == LABEL_STABLE
+    assert _lab((0, 0, 800), tau=edge, w=(0, 0.5, 0)) == LABEL_NO_CONTACT
+    assert _lab((0, 0, 800), tau=(0, (HL + 0.003) * 800, 0)) == LABEL_NO_CONTACT  # CoP 3 mm outside: not
+
+
+def test_label_hysteresis_and_minimum_dwell():
+    from serow_lcd.sim.labels import LabelThresholds, min_dwell
+
+    n = 40
+    f = np.tile([0.0, 0.0, 800.0], (n, 1))
+    v = np.zeros((n, 3))
+    v[10:30, 0] = 0.06    # above v_max (0.05) but below 1.5 v_max: a stable foot stays stable ...
+    v[20, 0] = 0.2        # ... until it really slides; then it must come back below v_max to be stable again
+    lab = contact_labels(f, np.zeros((n, 3)), v, np.zeros((n, 3)), np.ones(n), HL, HW, LabelThresholds(min_run_samples=1))
+    assert list(lab[:20]) == [LABEL_STABLE] * 20 and lab[20] == LABEL_SLIP
+    assert set(lab[21:30]) == {LABEL_SLIP} and set(lab[30:]) == {LABEL_STABLE}
+    plain = contact_labels(f, np.zeros((n, 3)), v, np.zeros((n, 3)), np.ones(n), HL, HW,
+                           LabelThresholds(hysteresis=1.0, min_run_samples=1))
+    assert set(plain[10:30]) == {LABEL_SLIP}
+    # dwell: runs shorter than 3 between two runs of one label take it; longer runs and the ends are kept
+    seq = np.array([0, 0, 1, 0, 0, 2, 2, 0, 0, 1, 1, 1, 0, 1], dtype=np.int8)
+    assert list(min_dwell(seq, 3)) == [0, 0, 0, 0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1]
+    assert list(min_dwell(seq, 1)) == list(seq)
+
+
+def test_sensors_section_parses_and_applies(make_log):
+    from serow_lcd.sim.sensors import RealSensorEffects
+
+    sc = parse_scenario({"name": "x", "sensors": {"foot_imu_gyro_noise_rad_s": 0.05, "stamp_jitter_s": 0.0003,
+                                                   "ft_force_offset_n": 10.0, "ft_scale_std": 0.02}})
+    assert sc.sensors == RealSensorEffects(foot_imu_gyro_noise_rad_s=0.05, stamp_jitter_s=0.0003,
+                                           ft_force_offset_n=10.0, ft_scale_std=0.02)
+    with pytest.raises(ConfigError, match="sensors: unknown key.*gyro_noise"):
+        parse_scenario({"name": "x", "sensors": {"gyro_noise": 1.0}})
+    with pytest.raises(ConfigError, match="sensors.stamp_jitter_s"):
+        parse_scenario({"name": "x", "sensors": {"stamp_jitter_s": -1.0}})
+    assert parse_scenario({"name": "x"}).sensors is None
+    log = make_log(duration_s=2.0)
+    streams = dict(base_imu=log.base_imu, joints=log.joints, ft=log.ft, foot_imu=log.foot_imu)
+    out = sc.sensors.apply(streams, np.random.default_rng(0))
+    d_gyro = out["foot_imu"]["left"].omega - log.foot_imu["left"].omega
+    assert 0.045 < d_gyro.std() < 0.055
+    d_f = out["ft"]["left"].force - log.ft["left"].force
+    assert np.ptp(d_f - d_f.mean(axis=0), axis=0).max() > 0  # gain error: not a pure offset
+    for s0, s1 in ((log.base_imu, out["base_imu"]), (log.joints, out["joints"])):
+        dt = (s1.t_ns - s0.t_ns) * 1e-9
+        assert np.all(dt >= 0) and 0.00018 < dt.mean() < 0.0003 and np.all(np.diff(s1.t_ns) > 0)  # mean 0.8 std
+    assert np.array_equal(out["base_imu"].omega, log.base_imu.omega) and np.array_equal(out["joints"].q, log.joints.q)

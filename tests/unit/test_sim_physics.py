@@ -17,6 +17,15 @@ def sim():
     return simulate("flat", DURATION_S, seed=3, progress=False, keep_truth=True)
 
 
+def test_log_starts_settled(sim, robot):
+    """No landing transient: the first 50 ms read gravity and the weight (the controller settles before t = 0)."""
+    tr = sim.truth
+    a = np.linalg.norm(tr["base_imu_accel"][:25], axis=1)
+    fz = tr["left_sole_force"][:25, 2] + tr["right_sole_force"][:25, 2]
+    assert np.all(np.abs(a - GRAVITY) < 0.3)
+    assert np.all(np.abs(fz - robot.weight_n) < 0.05 * robot.weight_n)
+
+
 def test_walks_without_falling_and_moves(sim):
     assert not sim.fell
     assert sim.duration_s == pytest.approx(DURATION_S, abs=0.01)
