@@ -1,0 +1,6 @@
+"""Input checks: what a log and a robot config say about each other, before any estimate
+(``serow-lcd check``; ``docs/checks.md``)."""
+from .api import check, check_log, preflight
+from .report import CheckError, CheckReport, Finding
+
+__all__ = ["check", "check_log", "preflight", "CheckError", "CheckReport", "Finding"]

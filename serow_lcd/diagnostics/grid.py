@@ -1,0 +1,115 @@
+"""The common time grid of the consistency checks: the log's streams resampled onto a uniform grid over the
+joints' span, with forward kinematics (soles and IMU in the base frame) at every point.
+
+Frames: ``R_bf``/``p_bf`` sole f in the base frame b, ``R_bi``/``p_bi`` the IMU sensor frame i (with the
+config's mount rotation) in b, ``R_wb`` the mocap base orientation in the world w. Units SI; ``gyro`` rad/s
+and ``accel`` m/s^2 as the log gives them (after any unit correction the checks decided on).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..estimation import so3
+from ..log import Log
+from . import limits as L
+from .signals import resample, resample_quats
+
+
+@dataclass
+class Grid:
+    t_ns: np.ndarray                 # (M,) uniform stamps
+    dt_s: float
+    q: np.ndarray                    # (M, nj) joint positions in the robot's order, rad
+    valid_q: np.ndarray              # (M,) inside the joints' span and not in a gap
+    R_bf: dict                       # foot -> (M,3,3)
+    p_bf: dict                       # foot -> (M,3) m
+    R_bi: np.ndarray                 # (M,3,3)
+    p_bi: np.ndarray                 # (M,3) m
+    gyro: np.ndarray                 # (M,3) rad/s, IMU frame
+    accel: np.ndarray                # (M,3) m/s^2, IMU frame (specific force)
+    valid_imu: np.ndarray
+    force: dict                      # foot -> (M,3) N in the F/T frame (as logged)
+    valid_ft: dict
+    R_wb: np.ndarray | None = None   # (M,3,3) mocap base orientation
+    p_wb: np.ndarray | None = None   # (M,3) mocap base position (log units)
+    valid_mocap: np.ndarray | None = None
+    extra: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.t_ns)
+
+    def n(self, seconds: float) -> int:
+        """A window of ``seconds`` in grid samples (at least 1)."""
+        return max(1, int(round(seconds / self.dt_s)))
+
+
+def grid_rate_hz(joint_rate_hz: float, duration_s: float) -> float:
+    rate = min(L.GRID_MAX_RATE_HZ, joint_rate_hz)
+    if duration_s * rate > L.GRID_MAX_SAMPLES:
+        rate = max(L.GRID_MIN_RATE_HZ, L.GRID_MAX_SAMPLES / duration_s)
+    return rate
+
+
+def joints_in_robot_order(log: Log, robot, q_scale: float = 1.0) -> tuple[np.ndarray, list[int]]:
+    """Joint positions (N, nj) in the robot's order (the reference posture where the log lacks a joint),
+    multiplied by ``q_scale`` on revolute joints (a degrees-to-radians correction), and the robot indices
+    the log provides."""
+    lookup = {n: i for i, n in enumerate(robot.joint_names)}
+    cols, src = [], []
+    for k, n in enumerate(log.joints.names):
+        if n in lookup:
+            cols.append(lookup[n])
+            src.append(k)
+    q = np.tile(robot.reference_joints(), (len(log.joints), 1))
+    q[:, cols] = log.joints.q[:, src] * q_scale
+    return q, cols
+
+
+def build_grid(log: Log, robot, q_scale: float = 1.0, accel_scale: float = 1.0, gyro_scale: float = 1.0,
+               mocap_scale: float = 1.0) -> Grid | None:
+    """The grid over the joints' span (None when the joints or the IMU have fewer than 3 samples)."""
+    js, imu = log.joints, log.base_imu
+    if len(js) < 3 or len(imu) < 3:
+        return None
+    order = np.argsort(js.t_ns, kind="stable")
+    tj = js.t_ns[order]
+    d = np.diff(tj)
+    med = float(np.median(d[d > 0])) if (d > 0).any() else 0.0
+    if med <= 0:
+        return None
+    span_s = (int(tj[-1]) - int(tj[0])) * 1e-9
+    rate = grid_rate_hz(1e9 / med, span_s)
+    dt_ns = int(round(1e9 / rate))
+    t = np.arange(int(tj[0]), int(tj[-1]) + 1, dt_ns, dtype=np.int64)
+    q_all, _cols = joints_in_robot_order(log, robot, q_scale)
+    q, valid_q = resample(tj, q_all[order], t, L.GAP_FACTOR)
+    feet = list(robot.feet)
+    M = len(t)
+    R_bf = {f: np.empty((M, 3, 3)) for f in feet}
+    p_bf = {f: np.empty((M, 3)) for f in feet}
+    R_bi, p_bi = np.empty((M, 3, 3)), np.empty((M, 3))
+    for k in range(M):
+        fk, ik = robot.sensor_kinematics(q[k], jacobians=False)
+        for f in feet:
+            R_bf[f][k], p_bf[f][k] = fk[f].R_bf, fk[f].p_bf
+        R_bi[k], p_bi[k] = ik.R_bf, ik.p_bf
+    ti = np.sort(imu.t_ns)
+    oi = np.argsort(imu.t_ns, kind="stable")
+    gyro, valid_imu = resample(ti, imu.omega[oi] * gyro_scale, t, L.GAP_FACTOR)
+    accel, _ = resample(ti, imu.accel[oi] * accel_scale, t, L.GAP_FACTOR)
+    force, valid_ft = {}, {}
+    for f in feet:
+        w = log.ft[f]
+        ow = np.argsort(w.t_ns, kind="stable")
+        force[f], valid_ft[f] = resample(w.t_ns[ow], w.force[ow], t, L.GAP_FACTOR)
+    g = Grid(t_ns=t, dt_s=dt_ns * 1e-9, q=q, valid_q=valid_q, R_bf=R_bf, p_bf=p_bf, R_bi=R_bi, p_bi=p_bi,
+             gyro=gyro, accel=accel, valid_imu=valid_imu, force=force, valid_ft=valid_ft)
+    mc = log.mocap
+    if mc is not None and len(mc) >= 3 and np.isfinite(mc.quat_wb).all() and np.isfinite(mc.p_wb).all():
+        om = np.argsort(mc.t_ns, kind="stable")
+        qm, g.valid_mocap = resample_quats(mc.t_ns[om], mc.quat_wb[om], t, L.GAP_FACTOR)
+        g.R_wb = so3.quats_to_Rs(qm)
+        g.p_wb, _ = resample(mc.t_ns[om], mc.p_wb[om] * mocap_scale, t, L.GAP_FACTOR)
+    return g

@@ -1,0 +1,152 @@
+"""Signal maths of the checks: resampling with validity masks, box filters, angular rates from rotation
+sequences, sub-sample cross-correlation, and Wahba's problem (the rotation that best maps one set of
+vectors onto another). Vectorised numpy; no knowledge of logs or robots."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..log import interp_to
+
+
+def resample(t_src_ns: np.ndarray, values: np.ndarray, t_dst_ns: np.ndarray,
+             gap_factor: float) -> tuple[np.ndarray, np.ndarray]:
+    """Linear interpolation of ``values`` (N, ...) at ``t_src_ns`` onto ``t_dst_ns``, and a mask (M,) that is
+    True where a destination stamp lies inside the source span and not inside a gap (an interval longer
+    than ``gap_factor`` median periods)."""
+    t_src_ns = np.asarray(t_src_ns, dtype=np.int64)
+    out = interp_to(t_src_ns, np.asarray(values, dtype=float), t_dst_ns)
+    valid = (t_dst_ns >= t_src_ns[0]) & (t_dst_ns <= t_src_ns[-1])
+    if len(t_src_ns) > 2:
+        d = np.diff(t_src_ns)
+        long = d > gap_factor * float(np.median(d))
+        if long.any():
+            i = np.clip(np.searchsorted(t_src_ns, t_dst_ns, side="right") - 1, 0, len(d) - 1)
+            valid &= ~long[i]
+    return out, valid
+
+
+def resample_quats(t_src_ns: np.ndarray, quat: np.ndarray, t_dst_ns: np.ndarray,
+                   gap_factor: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`resample` for unit quaternions (N,4) xyzw: hemisphere-continuous, interpolated, renormalised."""
+    q = np.array(quat, dtype=float)
+    flip = np.cumprod(np.where(np.sum(q[1:] * q[:-1], axis=1) < 0, -1.0, 1.0))
+    q[1:] *= flip[:, None]
+    out, valid = resample(t_src_ns, q, t_dst_ns, gap_factor)
+    return out / np.linalg.norm(out, axis=1, keepdims=True), valid
+
+
+def box(x: np.ndarray, n: int) -> np.ndarray:
+    """Centred moving average over ``n`` samples (odd; made odd) along axis 0; shorter windows at the ends."""
+    x = np.asarray(x, dtype=float)
+    n = max(1, int(n) | 1)
+    if n == 1 or len(x) == 0:
+        return x.copy()
+    h = n // 2
+    c = np.concatenate([np.zeros((1,) + x.shape[1:]), np.cumsum(x, axis=0)])
+    i = np.arange(len(x))
+    lo, hi = np.clip(i - h, 0, len(x)), np.clip(i + h + 1, 0, len(x))
+    cnt = (hi - lo).reshape((-1,) + (1,) * (x.ndim - 1))
+    return (c[hi] - c[lo]) / cnt
+
+
+def moving_rel_std(x: np.ndarray, n: int) -> np.ndarray:
+    """For vectors x (N,3): the std over a centred window of ``n`` samples (summed over axes) divided by the
+    norm of the window mean. Unit-free: the same for m/s^2 and g."""
+    m = box(x, n)
+    var = box(x * x, n) - m * m
+    return np.sqrt(np.maximum(var.sum(axis=1), 0.0)) / np.maximum(np.linalg.norm(m, axis=1), 1e-12)
+
+
+def logs(R: np.ndarray) -> np.ndarray:
+    """Rotation vectors (N,3) rad of rotation matrices (N,3,3) with angles below pi (vectorised SO(3) log)."""
+    w = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], axis=1)
+    c = np.clip(0.5 * (np.trace(R, axis1=1, axis2=2) - 1.0), -1.0, 1.0)
+    t = np.arccos(c)
+    s = np.sin(t)
+    k = np.where(s > 1e-9, 0.5 * t / np.maximum(s, 1e-300), 0.5 * (1.0 + t * t / 6.0))
+    return w * k[:, None]
+
+
+def body_rates(R: np.ndarray, dt_s: float, span: int) -> np.ndarray:
+    """Body-frame angular rates (N,3) rad/s of a rotation sequence R (N,3,3) sampled every ``dt_s``:
+    ``log(R[k-h]^T R[k+h]) / (2 h dt)`` with ``h = span // 2`` (>= 1); NaN where the window leaves the data.
+    Equal to the box average over ``2 h`` samples of the true rate, so compare it with a gyro box-filtered
+    over the same span."""
+    h = max(1, int(span) // 2)
+    out = np.full((len(R), 3), np.nan)
+    if len(R) > 2 * h:
+        rel = np.einsum("nji,njk->nik", R[:-2 * h], R[2 * h:])
+        out[h:-h] = logs(rel) / (2 * h * dt_s)
+    return out
+
+
+def quarters(mask: np.ndarray, parts: int = 4) -> list[np.ndarray]:
+    """``parts`` masks over contiguous time ranges that each hold about the same number of ``mask``'s samples
+    (for a standard error from the spread of a measure over parts of the run)."""
+    idx = np.flatnonzero(mask)
+    out = []
+    for chunk in np.array_split(idx, parts):
+        m = np.zeros(len(mask), dtype=bool)
+        if len(chunk):
+            m[chunk[0]:chunk[-1] + 1] = True
+        out.append(m)
+    return out
+
+
+def _xc(a: np.ndarray, b: np.ndarray, size: int) -> np.ndarray:
+    """Circular ``sum_t a[t] b[t + k]`` for all k (index k mod size), summed over columns."""
+    out = np.zeros(size)
+    for j in range(a.shape[1]):
+        out += np.fft.irfft(np.conj(np.fft.rfft(a[:, j], size)) * np.fft.rfft(b[:, j], size), size)
+    return out
+
+
+def xcorr_peak(x: np.ndarray, mx: np.ndarray, y: np.ndarray, my: np.ndarray, max_lag: int,
+               min_overlap: float = 0.5) -> tuple[float, float]:
+    """The lag k (samples; sub-sample by a parabola through the peak) that maximises the normalised
+    cross-correlation of ``x[t]`` and ``y[t + k]`` over the samples where both masks hold, for |k| <= max_lag
+    with at least ``min_overlap`` of the zero-lag overlap; and the peak value in [-1, 1]. ``x``, ``y`` (N,)
+    or (N,D) with masks ``mx``, ``my`` (N,)."""
+    x = np.where(mx[:, None], np.asarray(x, dtype=float).reshape(len(x), -1), 0.0)
+    y = np.where(my[:, None], np.asarray(y, dtype=float).reshape(len(y), -1), 0.0)
+    n = len(x)
+    if n < 3 or not mx.any() or not my.any():
+        return 0.0, 0.0
+    L = int(min(max_lag, n - 2))
+    size = 1 << int(np.ceil(np.log2(2 * n)))
+    fx, fy = mx.astype(float)[:, None], my.astype(float)[:, None]
+    lags = np.arange(-L, L + 1) % size
+    num = _xc(x, y, size)[lags]
+    xx, yy = np.sum(x * x, axis=1, keepdims=True), np.sum(y * y, axis=1, keepdims=True)
+    den = np.sqrt(np.maximum(_xc(xx, fy, size)[lags] * _xc(fx, yy, size)[lags], 1e-300))
+    overlap = _xc(fx, fy, size)[lags]
+    cc = np.where(overlap >= min_overlap * max(overlap[L], 1.0), num / den, -1.0)
+    i = int(np.argmax(cc))
+    frac = 0.0
+    if 0 < i < len(cc) - 1 and cc[i - 1] > -1.0 and cc[i + 1] > -1.0:
+        a, b, d = cc[i - 1], cc[i], cc[i + 1]
+        den2 = a - 2 * b + d
+        if den2 < 0:
+            frac = float(np.clip(0.5 * (a - d) / den2, -0.5, 0.5))
+    return float(i - L + frac), float(cc[i])
+
+
+def wahba(A: np.ndarray, B: np.ndarray, w: np.ndarray | None = None, prior: float = 0.0) -> np.ndarray:
+    """The rotation R minimising ``sum_i w_i |a_i - R b_i|^2`` for vectors A, B (N,3) (SVD solution of
+    Wahba's problem). ``prior`` > 0 adds ``prior * tr(R)``: among rotations that fit equally (too little
+    excitation about some axis), the one nearest the identity."""
+    w = np.ones(len(A)) if w is None else np.asarray(w, dtype=float)
+    M = (A * w[:, None]).T @ B + prior * np.eye(3)
+    U, _, Vt = np.linalg.svd(M)
+    D = np.diag([1.0, 1.0, float(np.sign(np.linalg.det(U @ Vt)))])
+    return U @ D @ Vt
+
+
+def axis_angle_deg(R: np.ndarray) -> tuple[np.ndarray, float]:
+    """Unit axis (3,) and angle (deg, in [0, 180]) of a rotation matrix; the axis is x when the angle is 0."""
+    from ..estimation import so3
+
+    phi = so3.log(R)
+    ang = float(np.linalg.norm(phi))
+    axis = phi / ang if ang > 1e-12 else np.array([1.0, 0.0, 0.0])
+    return axis, float(np.degrees(ang))
