@@ -16,9 +16,9 @@ from ..errors import LogError
 from ..io.bag import role_topics
 from ..log import Log
 from . import limits as L
-from .clocks import best_span, measure_offset, shift, uncertainty
+from .clocks import best_span, resolve, shift, uncertainty
 from .ft import check_ft_sign, check_mass, check_swap, up_in_base
-from .grid import build_grid
+from .grid import build_grid, shift_rotations
 from .imu import (
     check_accel_units,
     check_gyro_scale,
@@ -37,7 +37,7 @@ from .stance import gravity_samples, stance, up_in_imu_flat, up_in_imu_mocap
 from .streams import REQUIRED, check_streams, kind, label
 
 # stream findings after which the consistency checks cannot run on a required stream
-_BLOCKING = ("streams.samples", "streams.finite", "streams.monotonic", "streams.clock")
+_BLOCKING = ("streams.samples", "streams.finite", "streams.monotonic", "streams.clock", "joints.missing")
 
 
 def _robot(robot):
@@ -81,10 +81,31 @@ def _consistency(rep: CheckReport, log: Log, rob, topics: dict, q_scale: float, 
     g = build_grid(log, rob, q_scale=q_scale, accel_scale=a_scale)
     if g is None:
         return
-    cfg, feet = rob.config, list(rob.feet)
-    imu_name, mocap_name = label("base_imu", topics), label("mocap", topics)
+    feet = list(rob.feet)
     st = stance(g, feet)
-    # gravity: the measured specific force at rest against the vertical the kinematics predict
+    grav = _gravity(rep, g, st, label("mocap", topics))
+    if grav is None:
+        rep.add("imu.mount", INFO, "base_imu", f"{label('base_imu', topics)}: mount, clocks and F/T not checked: "
+                "too few samples with a standing foot")
+        return
+    off, mt = _joints_clock(rep, g, st, grav, rob.config, topics)
+    # F/T: feet (on the joints' or the IMU's clock), sign, weight
+    up_b, up_ok, _how = up_in_base(g, grav["R"])
+    lags = [0] + [int(round(d / g.dt_s)) for d in off.candidates]  # F/T on the joints' or the IMU's clock
+    if check_swap(rep, g, st, up_b, up_ok, topics, lags):
+        a, b = feet
+        g.force[a], g.force[b] = g.force[b], g.force[a]
+        g.valid_ft[a], g.valid_ft[b] = g.valid_ft[b], g.valid_ft[a]
+        st = st.swap()
+    f_sole = check_ft_sign(rep, g, st, rob, topics)
+    check_mass(rep, g, st, f_sole, up_b, up_ok, rob)
+    if g.R_wb is not None:
+        _mocap(rep, g, st, off, mt, label("mocap", topics))
+
+
+def _gravity(rep: CheckReport, g, st, mocap_name: str) -> dict | None:
+    """The measured specific force at rest against the vertical the kinematics predict (the mocap's when
+    there is one, else flat stance soles): the samples and the smallest rotation between them."""
     u_meas, m_meas, g_src = gravity_samples(g, st)
     up_flat, m_flat = up_in_imu_flat(g, st)
     up_pred, m_up, v_src = up_flat, m_meas & m_flat, "flat stance soles"
@@ -93,53 +114,69 @@ def _consistency(rep: CheckReport, log: Log, rob, topics: dict, q_scale: float, 
         check_vertical(rep, moc[0], up_flat, moc[1] & m_flat & m_meas, mocap_name)
         up_pred, m_up, v_src = moc[0], moc[1] & m_meas, "mocap orientation"
     if m_up.sum() < 10:
-        rep.add("imu.mount", INFO, "base_imu", f"{imu_name}: mount not checked: too few samples with a standing foot")
-        return
-    R_g = gravity_rotation(up_pred, u_meas, m_up)
-    # F/T: feet, sign, weight
-    up_b, up_ok, _how = up_in_base(g, R_g)
-    if check_swap(rep, g, st, up_b, up_ok, topics):
-        a, b = feet
-        g.force[a], g.force[b] = g.force[b], g.force[a]
-        g.valid_ft[a], g.valid_ft[b] = g.valid_ft[b], g.valid_ft[a]
-        st = st.swap()
-    f_sole = check_ft_sign(rep, g, st, rob, topics)
-    check_mass(rep, g, st, f_sole, up_b, up_ok, rob)
-    # joints against the IMU: gyro against the stance kinematics; then the full mount from the aligned gyro
+        return None
+    return dict(pred=up_pred, meas=u_meas, m=m_up, R=gravity_rotation(up_pred, u_meas, m_up),
+                source=f"{g_src}, vertical from {v_src}")
+
+
+def _joints_clock(rep: CheckReport, g, st, grav: dict, cfg, topics: dict):
+    """Joints against the IMU (gyro against the stance kinematics), then the mount from gravity and the
+    aligned gyro, the gyro's scale; returns (Offset, Mount)."""
+    imu_name = label("base_imu", topics)
     t_s = (g.t_ns - g.t_ns[0]) * 1e-9
     max_lag = min(L.MAX_OFFSET_S, 0.25 * t_s[-1])
-    src = f"{g_src}, vertical from {v_src}"
-    mt = estimate_mount(up_pred, u_meas, m_up, source=src)
-    off, w_k, m_k, gy, m_gy = best_span(lambda n: kinematic_rates(g, st, n), lambda n: filtered_gyro(g, n),
-                                        [g.n(s) for s in L.DIFF_SPANS_S], g.dt_s, max_lag)
+    up = (grav["pred"], grav["meas"], grav["m"])
+    mt = estimate_mount(*up, source=grav["source"])
+    # the stance from the F/T as logged, and with the feet's F/T exchanged: the one whose stance legs
+    # predict the gyro better wins (the feet check below says whether the topics are swapped)
+    spans = [g.n(s) for s in L.DIFF_SPANS_S]
+    off, w_k, m_k, gy, m_gy = max((best_span(lambda n, s=s: kinematic_rates(g, s, n), lambda n: filtered_gyro(g, n),
+                                             spans, g.dt_s, max_lag) for s in (st, st.swap())),
+                                  key=lambda r: r[0].corr)
+
+    def mount_for(d_s: float):
+        gy_al, m_al = shift(t_s, gy, m_gy, d_s)
+        return estimate_mount(*up, w_k, gy_al, m_k & m_al, source=grav["source"]).R_err
+
+    off, _R = resolve(off, w_k, m_k, gy, m_gy, g.dt_s, mount_for)
     if off.measured:
-        for _ in range(2):  # mount from the aligned gyro, then the offset from the vectors, once more
-            gy_al, m_al = shift(t_s, gy, m_gy, off.offset_s)
-            mt = estimate_mount(up_pred, u_meas, m_up, w_k, gy_al, m_k & m_al, source=src)
-            refined = measure_offset(w_k, m_k, gy, m_gy, g.dt_s, max_lag, R=mt.R_err)
-            if refined.measured and abs(refined.offset_s - off.offset_s) < L.OFFSET_CHUNK_SEARCH_S:
-                refined.span, off = off.span, refined
-        off.sigma_s = uncertainty(w_k, m_k, gy, m_gy, t_s, g.dt_s, off.offset_s, mt.R_err)
         gy_al, m_al = shift(t_s, gy, m_gy, off.offset_s)
-        mt.sigma_deg = mount_sigma(mt, up_pred, u_meas, m_up, w_k, gy_al, m_k & m_al)
-        check_gyro_scale(rep, w_k, gy_al, m_k & m_al, mt.R_err, imu_name)
+        mt = estimate_mount(*up, w_k, gy_al, m_k & m_al, source=grav["source"])
+        off.sigma_s = uncertainty(w_k, m_k, gy, m_gy, g.dt_s, off.offset_s, mt.R_err)
+        mt.sigma_deg = mount_sigma(mt, *up, w_k, gy_al, m_k & m_al)
+        if _clock_ok(off):
+            check_gyro_scale(rep, w_k, gy_al, m_k & m_al, mt.R_err, imu_name)
     else:
-        mt.sigma_deg = mount_sigma(mt, up_pred, u_meas, m_up)
+        mt.sigma_deg = mount_sigma(mt, *up)
     report_mount(rep, mt, cfg, imu_name)
     _report_offset(rep, "clock.joints_imu", "joints", label("joints", topics), off,
                    "gyro against the stance-leg kinematics")
-    # mocap against the IMU, and its units
-    if g.R_wb is not None:
-        off_m, w_m, ok_m, gy_m, m_gym = best_span(lambda n: mocap_rates(g, n), lambda n: filtered_gyro(g, n),
-                                                  [g.n(s) for s in L.MOCAP_DIFF_SPANS_S], g.dt_s, max_lag)
-        if off_m.measured:
-            refined = measure_offset(w_m, ok_m, gy_m, m_gym, g.dt_s, max_lag, R=mt.R_err)
-            if refined.measured and abs(refined.offset_s - off_m.offset_s) < L.OFFSET_CHUNK_SEARCH_S:
-                off_m = refined
-            off_m.sigma_s = uncertainty(w_m, ok_m, gy_m, m_gym, t_s, g.dt_s, off_m.offset_s, mt.R_err)
-        _report_offset(rep, "clock.mocap_imu", "mocap", mocap_name, off_m, "gyro against the mocap's rates")
-        lag_n = int(round((off_m.offset_s - off.offset_s) / g.dt_s)) if off_m.measured and off.measured else 0
-        check_mocap_units(rep, g, st, mocap_name, lag_n)
+    return off, mt
+
+
+def _mocap(rep: CheckReport, g, st, off, mt, name: str) -> None:
+    """Mocap against the IMU (its rates with the torso kinematics put on the IMU's clock), and its units."""
+    t_s = (g.t_ns - g.t_ns[0]) * 1e-9
+    max_lag = min(L.MAX_OFFSET_S, 0.25 * t_s[-1])
+    R_bi = shift_rotations(g.t_ns, g.R_bi, -off.offset_s) if off.measured else g.R_bi
+    off_m, w_m, ok_m, gy_m, m_gym = best_span(lambda n: mocap_rates(g, n, R_bi), lambda n: filtered_gyro(g, n),
+                                              [g.n(s) for s in L.MOCAP_DIFF_SPANS_S], g.dt_s, max_lag)
+    off_m, _R = resolve(off_m, w_m, ok_m, gy_m, m_gym, g.dt_s, lambda _d: mt.R_err)
+    if off_m.measured:
+        off_m.sigma_s = uncertainty(w_m, ok_m, gy_m, m_gym, g.dt_s, off_m.offset_s, mt.R_err)
+    _report_offset(rep, "clock.mocap_imu", "mocap", name, off_m, "gyro against the mocap's rates")
+    lag_n = int(round((off_m.offset_s - off.offset_s) / g.dt_s)) if off_m.measured and off.measured else 0
+    if _clock_ok(off):
+        check_mocap_units(rep, g, st, name, lag_n)
+    else:
+        rep.add("mocap.units", INFO, "mocap", f"{name}: units not compared with the kinematics: the joints' clock "
+                "is off (clock.joints_imu)")
+
+
+def _clock_ok(off) -> bool:
+    """False when the joints' clock is surely off by more than OFFSET_ERROR_S: the checks that put the
+    kinematics beside the F/T stance would then report the offset again, not their own fault."""
+    return not (off.measured and abs(off.offset_s) - 2 * np.nan_to_num(off.sigma_s) > L.OFFSET_ERROR_S)
 
 
 def _report_offset(rep: CheckReport, id: str, subject: str, name: str, off, how: str) -> None:

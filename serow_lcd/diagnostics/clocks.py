@@ -5,7 +5,7 @@ Sign: an offset ``d`` > 0 means the other stream's stamps are late against the I
 was taken at t - d on the IMU's clock (shift its stamps by -d to align them)."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -21,6 +21,7 @@ class Offset:
     why: str = ""          # when not measured
     sigma_s: float = float("nan")  # standard error (spread over the run's quarters); NaN when unknown
     span: int = 0          # the difference span (grid samples) the rates were compared at
+    candidates: list = field(default_factory=list)  # offsets (s) the peak and a close rival point at
 
 
 def _centred_norm(x: np.ndarray, m: np.ndarray) -> np.ndarray:
@@ -32,10 +33,14 @@ def _centred_norm(x: np.ndarray, m: np.ndarray) -> np.ndarray:
 
 
 def measure_offset(pred: np.ndarray, pred_ok: np.ndarray, gyro: np.ndarray, gyro_ok: np.ndarray, dt_s: float,
-                   max_lag_s: float, R: np.ndarray | None = None) -> Offset:
+                   max_lag_s: float, R: np.ndarray | None = None, center_s: float = 0.0) -> Offset:
     """The offset of the stream behind ``pred`` (M,3) rad/s, the IMU's rates that stream predicts, against
-    the ``gyro`` (M,3), both on one grid of step ``dt_s`` and filtered alike. Without ``R`` the rate
-    magnitudes are correlated (independent of the IMU mount); with ``R`` (pred ~ R gyro) the vectors."""
+    the ``gyro`` (M,3), both on one uniform grid of step ``dt_s`` and filtered alike, searched within
+    ``center_s +- max_lag_s``. Without ``R`` the rate magnitudes are correlated (independent of the IMU
+    mount); with ``R`` (pred ~ R gyro) the vectors."""
+    if center_s:
+        t_s = np.arange(len(gyro)) * dt_s
+        gyro, gyro_ok = shift(t_s, gyro, gyro_ok, center_s)
     ok_p = pred_ok & np.isfinite(pred).all(axis=1)
     ok_g = gyro_ok & np.isfinite(gyro).all(axis=1)
     if ok_p.sum() < 10 or ok_g.sum() < 10:
@@ -47,10 +52,16 @@ def measure_offset(pred: np.ndarray, pred_ok: np.ndarray, gyro: np.ndarray, gyro
         x, y = _centred_norm(pred, ok_p), _centred_norm(gyro, ok_g)
     else:
         x, y = np.nan_to_num(pred), np.nan_to_num(gyro) @ R.T
-    lag, c = xcorr_peak(x, ok_p, y, ok_g, int(round(max_lag_s / dt_s)))
+    lag, c, lag2, c2 = xcorr_peak(x, ok_p, y, ok_g, int(round(max_lag_s / dt_s)),
+                                  min_sep=max(1, int(round(L.XCORR_RIVAL_SEP_S / dt_s))))
+    d, d2 = center_s - lag * dt_s, center_s - lag2 * dt_s
+    cands = [d] + ([d2] if c2 > c - L.XCORR_PLAUSIBLE else [])
     if c < L.MIN_XCORR:
-        return Offset(-lag * dt_s, c, False, f"no clear correlation (peak {c:.2f})")
-    return Offset(-lag * dt_s, c, True)
+        return Offset(d, c, False, f"no clear correlation (peak {c:.2f})")
+    if c2 > c - L.XCORR_TIE:
+        return Offset(d, c, False, f"ambiguous: peaks at {d * 1e3:+.0f} ms ({c:.2f}) and {d2 * 1e3:+.0f} ms "
+                      f"({c2:.2f}), a periodic motion", candidates=cands)
+    return Offset(d, c, True, candidates=cands)
 
 
 def shift(t_s: np.ndarray, x: np.ndarray, ok: np.ndarray, d_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -76,15 +87,39 @@ def best_span(rates_for_span, gyro_for_span, spans: list[int], dt_s: float, max_
     return best
 
 
-def uncertainty(pred, ok_p, gyro, ok_g, t_s: np.ndarray, dt_s: float, offset_s: float, R=None,
-                parts: int = 4) -> float:
-    """Standard error of an offset: the offsets left on each of ``parts`` quarters of the run after removing
-    ``offset_s`` (their std / sqrt(n)); NaN when fewer than two quarters can be measured."""
-    gy, m = shift(t_s, gyro, ok_g, offset_s)
+def resolve(norm: Offset, pred, ok, gy, ok_g, dt_s: float, mount_for) -> tuple[Offset, np.ndarray | None]:
+    """The magnitude stage's candidates tested with the vectors: for each, the mount that its alignment
+    gives (``mount_for(offset_s) -> R``), then the vector offset near it; the best-correlated wins, twice
+    (mount and offset once more), unless another candidate correlates as well (ambiguous)."""
+    if not norm.candidates:
+        return norm, None
+    tried = []
+    for c in norm.candidates:
+        R = mount_for(c)
+        tried.append((measure_offset(pred, ok, gy, ok_g, dt_s, L.OFFSET_CHUNK_SEARCH_S, R, c), R))
+    tried.sort(key=lambda x: -x[0].corr)
+    best, R = tried[0]
+    if len(tried) > 1 and tried[1][0].corr > best.corr - L.XCORR_TIE and \
+            abs(tried[1][0].offset_s - best.offset_s) >= L.XCORR_RIVAL_SEP_S:
+        o2 = tried[1][0]
+        return Offset(best.offset_s, best.corr, False, f"ambiguous: {best.offset_s * 1e3:+.0f} ms ({best.corr:.2f}) "
+                      f"or {o2.offset_s * 1e3:+.0f} ms ({o2.corr:.2f}), a periodic motion", span=norm.span,
+                      candidates=[best.offset_s, o2.offset_s]), R
+    if best.measured:
+        R = mount_for(best.offset_s)
+        again = measure_offset(pred, ok, gy, ok_g, dt_s, L.OFFSET_CHUNK_SEARCH_S, R, best.offset_s)
+        best = again if again.measured else best
+    best.span, best.candidates = norm.span, [best.offset_s]
+    return best, R
+
+
+def uncertainty(pred, ok_p, gyro, ok_g, dt_s: float, offset_s: float, R=None, parts: int = 4) -> float:
+    """Standard error of an offset: the offsets measured near ``offset_s`` on each of ``parts`` quarters of
+    the run (their std / sqrt(n)); NaN when fewer than two quarters can be measured."""
     ok = ok_p & np.isfinite(pred).all(axis=1)
     rest = []
     for part in quarters(ok, parts):
-        o = measure_offset(pred, part & ok, gy, m, dt_s, L.OFFSET_CHUNK_SEARCH_S, R)
+        o = measure_offset(pred, part & ok, gyro, ok_g, dt_s, L.OFFSET_CHUNK_SEARCH_S, R, offset_s)
         if o.measured:
             rest.append(o.offset_s)
     if len(rest) < 2:

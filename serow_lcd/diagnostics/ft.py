@@ -11,6 +11,7 @@ import numpy as np
 from . import limits as L
 from .grid import Grid
 from .report import ERROR, INFO, WARNING, CheckReport
+from .signals import advance, box
 from .stance import Stance
 
 _MAX_FK = 200  # F/T-to-sole rotations evaluated at most at this many samples when they depend on joints
@@ -78,41 +79,50 @@ def up_in_base(g: Grid, R_err_gravity: np.ndarray) -> tuple[np.ndarray, np.ndarr
     over 4 STILL_WINDOW_S and the IMU mount (config corrected by the gravity-measured ``R_err``)."""
     if g.R_wb is not None and g.valid_mocap.mean() > 0.5:
         return g.R_wb[:, 2, :].copy(), g.valid_mocap, "mocap"
-    from .signals import box
-
     a = box(g.accel, g.n(4 * L.STILL_WINDOW_S)) @ R_err_gravity.T
     u = np.einsum("nij,nj->ni", g.R_bi, a)
     return u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12), g.valid_imu, "accelerometer"
 
 
-def check_swap(rep: CheckReport, g: Grid, st: Stance, up_b: np.ndarray, up_ok: np.ndarray, topics: dict) -> bool:
-    """Single support: is the loaded F/T's foot the kinematically lower one? Returns True when swapped."""
+def check_swap(rep: CheckReport, g: Grid, st: Stance, up_b: np.ndarray, up_ok: np.ndarray, topics: dict,
+               lags: list[int] = (0,)) -> bool:
+    """Single support: is the loaded F/T's foot the kinematically lower one? ``lags`` (grid samples): the
+    F/T clock's candidate offsets against the kinematics (0: the joints' clock; the joints-IMU offset: the
+    IMU's); the best agreement counts. Returns True when swapped."""
     if len(st.feet) != 2:
         return False
     h = np.stack([np.einsum("ni,ni->n", up_b, g.p_bf[f]) for f in st.feet], axis=1)
+    ok = (np.abs(h[:, 0] - h[:, 1]) > L.SWING_HEIGHT_M) & up_ok & g.valid_q
     lower = np.argmin(h, axis=1)
-    clear = np.abs(h[:, 0] - h[:, 1]) > L.SWING_HEIGHT_M
-    m = st.single & clear & up_ok & g.valid_q
-    dur = float(m.sum() * g.dt_s)
     a, b = st.feet
-    if dur < L.MIN_SWING_S:
-        rep.add("ft.feet", INFO, "ft", f"{dur:.1f} s of single support with a foot {L.SWING_HEIGHT_M * 100:.0f} cm "
-                f"up: feet swap not checked (needs {L.MIN_SWING_S:g} s)", single_support_s=dur)
+    best = None
+    for k in lags:
+        lo, okk = advance(lower, ok, k)  # kinematics at t + k against F/T at t
+        m = st.single & okk
+        dur = float(m.sum() * g.dt_s)
+        if dur >= L.MIN_SWING_S:
+            agree = float(np.mean(st.foot[m] == lo[m]))
+            if best is None or agree > best[0]:
+                best = (agree, dur, k)
+    if best is None:
+        rep.add("ft.feet", INFO, "ft", f"less than {L.MIN_SWING_S:g} s of single support with a foot "
+                f"{L.SWING_HEIGHT_M * 100:.0f} cm up: feet swap not checked")
         return False
-    agree = float(np.mean(st.foot[m] == lower[m]))
-    vals = dict(agreement=agree, single_support_s=dur)
+    agree, dur, k = best
+    vals = dict(agreement=agree, single_support_s=dur, ft_lag_s=k * g.dt_s)
     if agree < L.FT_SWAP_AGREE_ERROR:
         rep.add("ft.feet", ERROR, "ft",
                 f"ft/{a} ({topics.get(f'ft/{a}', '')}) carries the load while the {a} foot is the higher (swing) "
                 f"foot in {1 - agree:.0%} of {dur:.1f} s of single support: the {a} and {b} F/T topics are "
                 f"swapped", **vals)
         return True
+    on = f" (F/T on the IMU's clock, {k * g.dt_s * 1e3:+.0f} ms from the joints')" if k else ""
     if agree < L.FT_SWAP_AGREE_WARN:
         rep.add("ft.feet", WARNING, "ft", f"the loaded F/T is the kinematically lower foot in only {agree:.0%} of "
-                f"{dur:.1f} s of single support (uneven ground, stairs, or F/T and feet mismatched)", **vals)
+                f"{dur:.1f} s of single support{on} (uneven ground, stairs, or F/T and feet mismatched)", **vals)
     else:
         rep.add("ft.feet", INFO, "ft", f"the loaded F/T is the lower foot in {agree:.0%} of {dur:.1f} s of single "
-                "support", **vals)
+                f"support{on}", **vals)
     return False
 
 

@@ -113,3 +113,10 @@ def build_grid(log: Log, robot, q_scale: float = 1.0, accel_scale: float = 1.0, 
         g.R_wb = so3.quats_to_Rs(qm)
         g.p_wb, _ = resample(mc.t_ns[om], mc.p_wb[om] * mocap_scale, t, L.GAP_FACTOR)
     return g
+
+
+def shift_rotations(t_ns: np.ndarray, R: np.ndarray, d_s: float) -> np.ndarray:
+    """Rotations (M,3,3) on the grid ``t_ns`` delayed by ``d_s``: the value at t is R(t - d_s) (held at the
+    ends)."""
+    q, _ = resample_quats(t_ns, so3.Rs_to_quats(R), t_ns - int(round(d_s * 1e9)), np.inf)
+    return so3.quats_to_Rs(q)

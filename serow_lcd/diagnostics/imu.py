@@ -61,10 +61,11 @@ def kinematic_rates(g: Grid, st: Stance, span: int) -> tuple[np.ndarray, np.ndar
     return w, m & steady(st, 2 * max(h, g.n(L.STANCE_SETTLE_S)) + 1) & okq & np.isfinite(w).all(axis=1)
 
 
-def mocap_rates(g: Grid, span: int) -> tuple[np.ndarray, np.ndarray]:
-    """The IMU's body rates (M,3) rad/s from the mocap base orientation: ``R_wi = R_wb R_bi``."""
+def mocap_rates(g: Grid, span: int, R_bi: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The IMU's body rates (M,3) rad/s from the mocap base orientation: ``R_wi = R_wb R_bi`` (``R_bi``
+    defaults to the grid's, on the joints' clock)."""
     h = max(1, span // 2)
-    w = body_rates(np.einsum("nij,njk->nik", g.R_wb, g.R_bi), g.dt_s, span)
+    w = body_rates(np.einsum("nij,njk->nik", g.R_wb, g.R_bi if R_bi is None else R_bi), g.dt_s, span)
     ok = (box(g.valid_mocap.astype(float), 2 * h + 1) > 0.999) & (box(g.valid_q.astype(float), 2 * h + 1) > 0.999)
     return w, ok & np.isfinite(w).all(axis=1)
 

@@ -47,6 +47,9 @@ OFFSET_WARN_S = 0.005          # a clock offset above this is reported (1 cm of 
 OFFSET_ERROR_S = 0.025         # above this it is an error (see bench/bench_checks.py for its cost on the EKF)
 MAX_OFFSET_S = 2.0             # offsets searched within +-this (and within a quarter of the run)
 OFFSET_CHUNK_SEARCH_S = 0.1    # per-quarter residual offsets (for the standard error) searched within +-this
+XCORR_TIE = 0.05               # another correlation peak within this of the best: the offset is ambiguous
+XCORR_PLAUSIBLE = 0.1          # a rival peak within this of the best is tried with the vectors too
+XCORR_RIVAL_SEP_S = 0.1        # ... if at least this far from the best peak (a gait period away, typically)
 MIN_XCORR = 0.5                # a peak correlation below this: the offset cannot be measured on this log
 MIN_RATE_RMS_RAD_S = 0.02      # less angular motion than this: offsets, gyro scale and mount not measurable
 

@@ -7,6 +7,7 @@ import numpy as np
 from . import limits as L
 from .grid import Grid
 from .report import ERROR, INFO, WARNING, CheckReport
+from .signals import advance
 from .stance import Stance, pick, steady
 
 _UNITS = ((500.0, 2000.0, "millimetres"), (50.0, 200.0, "centimetres"))
@@ -25,13 +26,7 @@ def check_mocap_units(rep: CheckReport, g: Grid, st: Stance, name: str, lag_n: i
     ``p_wb = p_wf - R_wb p_bf`` (R_wb from the mocap, unit-free). Returns the factor to metres (1/s when
     the fit says millimetres or centimetres, else 1). ``lag_n``: mocap delay in grid samples."""
     span = max(2, g.n(L.MOCAP_VEL_SPAN_S))
-    p_m, ok_m = g.p_wb.copy(), g.valid_mocap.copy()
-    if lag_n:  # the mocap sample that matches grid sample k is k + lag_n (no wrap-around)
-        p_m, ok_m = np.roll(p_m, -lag_n, axis=0), np.roll(ok_m, -lag_n)
-        if lag_n > 0:
-            ok_m[-lag_n:] = False
-        else:
-            ok_m[:-lag_n] = False
+    p_m, ok_m = advance(g.p_wb, g.valid_mocap, lag_n)  # the mocap sample that matches grid sample k: k + lag_n
     v_m = _velocity(np.where(ok_m[:, None], p_m, np.nan), g.dt_s, span)
     v_k, m = pick({f: _velocity(-np.einsum("nij,nj->ni", g.R_wb, g.p_bf[f]), g.dt_s, span) for f in st.feet}, st)
     m = m & steady(st, 2 * (span // 2) + 1) & g.valid_q & np.isfinite(v_m).all(axis=1) & np.isfinite(v_k).all(axis=1)

@@ -35,6 +35,16 @@ def resample_quats(t_src_ns: np.ndarray, quat: np.ndarray, t_dst_ns: np.ndarray,
     return out / np.linalg.norm(out, axis=1, keepdims=True), valid
 
 
+def advance(x: np.ndarray, ok: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """``x`` advanced by ``k`` samples (out[t] = x[t + k]) and its mask, False where t + k leaves the data."""
+    out, m = np.roll(x, -k, axis=0), np.roll(ok, -k)
+    if k > 0:
+        m[-k:] = False
+    elif k < 0:
+        m[:-k] = False
+    return out, m
+
+
 def box(x: np.ndarray, n: int) -> np.ndarray:
     """Centred moving average over ``n`` samples (odd; made odd) along axis 0; shorter windows at the ends."""
     x = np.asarray(x, dtype=float)
@@ -102,16 +112,18 @@ def _xc(a: np.ndarray, b: np.ndarray, size: int) -> np.ndarray:
 
 
 def xcorr_peak(x: np.ndarray, mx: np.ndarray, y: np.ndarray, my: np.ndarray, max_lag: int,
-               min_overlap: float = 0.5) -> tuple[float, float]:
+               min_overlap: float = 0.5, min_sep: int = 1) -> tuple[float, float, float, float]:
     """The lag k (samples; sub-sample by a parabola through the peak) that maximises the normalised
     cross-correlation of ``x[t]`` and ``y[t + k]`` over the samples where both masks hold, for |k| <= max_lag
-    with at least ``min_overlap`` of the zero-lag overlap; and the peak value in [-1, 1]. ``x``, ``y`` (N,)
-    or (N,D) with masks ``mx``, ``my`` (N,)."""
+    with at least ``min_overlap`` of the zero-lag overlap; the peak value in [-1, 1]; and the best rival:
+    the lag and value of the highest other local maximum at least ``min_sep`` samples away (value -1 when
+    none; a periodic motion, such as a gait, has rivals one period away). ``x``, ``y`` (N,) or (N,D) with
+    masks ``mx``, ``my`` (N,)."""
     x = np.where(mx[:, None], np.asarray(x, dtype=float).reshape(len(x), -1), 0.0)
     y = np.where(my[:, None], np.asarray(y, dtype=float).reshape(len(y), -1), 0.0)
     n = len(x)
     if n < 3 or not mx.any() or not my.any():
-        return 0.0, 0.0
+        return 0.0, 0.0, 0.0, -1.0
     L = int(min(max_lag, n - 2))
     size = 1 << int(np.ceil(np.log2(2 * n)))
     fx, fy = mx.astype(float)[:, None], my.astype(float)[:, None]
@@ -128,7 +140,10 @@ def xcorr_peak(x: np.ndarray, mx: np.ndarray, y: np.ndarray, my: np.ndarray, max
         den2 = a - 2 * b + d
         if den2 < 0:
             frac = float(np.clip(0.5 * (a - d) / den2, -0.5, 0.5))
-    return float(i - L + frac), float(cc[i])
+    peaks = np.flatnonzero((cc[1:-1] > cc[:-2]) & (cc[1:-1] >= cc[2:])) + 1
+    peaks = peaks[np.abs(peaks - i) >= min_sep]
+    j = int(peaks[np.argmax(cc[peaks])]) if len(peaks) else -1
+    return float(i - L + frac), float(cc[i]), float(j - L) if j >= 0 else 0.0, float(cc[j]) if j >= 0 else -1.0
 
 
 def wahba(A: np.ndarray, B: np.ndarray, w: np.ndarray | None = None, prior: float = 0.0) -> np.ndarray:
