@@ -13,7 +13,7 @@ import sys
 from .errors import SerowError
 
 # packages that register commands, in help order; a package whose cli module is missing is skipped
-_COMMAND_MODULES = ["serow_lcd.io.cli", "serow_lcd.sim.cli", "serow_lcd.contact.cli",
+_COMMAND_MODULES = ["serow_lcd.io.cli", "serow_lcd.diagnostics.cli", "serow_lcd.sim.cli", "serow_lcd.contact.cli",
                     "serow_lcd.estimation.cli", "serow_lcd.evaluation.cli"]
 
 

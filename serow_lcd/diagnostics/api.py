@@ -26,6 +26,7 @@ from .imu import (
     filtered_gyro,
     gravity_rotation,
     kinematic_rates,
+    gyro_in_base,
     mocap_rates,
     mount_sigma,
     report_mount,
@@ -159,11 +160,12 @@ def _mocap(rep: CheckReport, g, st, off, mt, name: str) -> None:
     t_s = (g.t_ns - g.t_ns[0]) * 1e-9
     max_lag = min(L.MAX_OFFSET_S, 0.25 * t_s[-1])
     R_bi = shift_rotations(g.t_ns, g.R_bi, -off.offset_s) if off.measured else g.R_bi
-    off_m, w_m, ok_m, gy_m, m_gym = best_span(lambda n: mocap_rates(g, n, R_bi), lambda n: filtered_gyro(g, n),
+    off_m, w_m, ok_m, gy_m, m_gym = best_span(lambda n: mocap_rates(g, n), lambda n: gyro_in_base(g, n, R_bi, mt.R_err),
                                               [g.n(s) for s in L.MOCAP_DIFF_SPANS_S], g.dt_s, max_lag)
-    off_m, _R = resolve(off_m, w_m, ok_m, gy_m, m_gym, g.dt_s, lambda _d: mt.R_err)
+    eye = np.eye(3)
+    off_m, _R = resolve(off_m, w_m, ok_m, gy_m, m_gym, g.dt_s, lambda _d: eye)
     if off_m.measured:
-        off_m.sigma_s = uncertainty(w_m, ok_m, gy_m, m_gym, g.dt_s, off_m.offset_s, mt.R_err)
+        off_m.sigma_s = uncertainty(w_m, ok_m, gy_m, m_gym, g.dt_s, off_m.offset_s, eye)
     _report_offset(rep, "clock.mocap_imu", "mocap", name, off_m, "gyro against the mocap's rates")
     lag_n = int(round((off_m.offset_s - off.offset_s) / g.dt_s)) if off_m.measured and off.measured else 0
     if _clock_ok(off):

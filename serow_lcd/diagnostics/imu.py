@@ -61,13 +61,22 @@ def kinematic_rates(g: Grid, st: Stance, span: int) -> tuple[np.ndarray, np.ndar
     return w, m & steady(st, 2 * max(h, g.n(L.STANCE_SETTLE_S)) + 1) & okq & np.isfinite(w).all(axis=1)
 
 
-def mocap_rates(g: Grid, span: int, R_bi: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """The IMU's body rates (M,3) rad/s from the mocap base orientation: ``R_wi = R_wb R_bi`` (``R_bi``
-    defaults to the grid's, on the joints' clock)."""
+def mocap_rates(g: Grid, span: int) -> tuple[np.ndarray, np.ndarray]:
+    """The base's body rates (M,3) rad/s from the mocap orientation ``R_wb`` (the mocap's clock only)."""
     h = max(1, span // 2)
-    w = body_rates(np.einsum("nij,njk->nik", g.R_wb, g.R_bi if R_bi is None else R_bi), g.dt_s, span)
-    ok = (box(g.valid_mocap.astype(float), 2 * h + 1) > 0.999) & (box(g.valid_q.astype(float), 2 * h + 1) > 0.999)
+    w = body_rates(g.R_wb, g.dt_s, span)
+    ok = box(g.valid_mocap.astype(float), 2 * h + 1) > 0.999
     return w, ok & np.isfinite(w).all(axis=1)
+
+
+def gyro_in_base(g: Grid, span: int, R_bi: np.ndarray, R_err: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The base's body rates (M,3) rad/s from the gyro: ``R_bi (R_err w_gyro - w_bi)``, where ``w_bi`` is the
+    IMU's rate relative to the base from the torso kinematics (``R_bi`` put on the IMU's clock). Without
+    removing it, a torso that counter-rotates the base mixes the joints' clock into the comparison."""
+    gy, ok = filtered_gyro(g, span)
+    w_bi = body_rates(R_bi, g.dt_s, span)
+    y = np.einsum("nij,nj->ni", R_bi, gy @ R_err.T - np.nan_to_num(w_bi))
+    return y, ok & np.isfinite(w_bi).all(axis=1) & (box(g.valid_q.astype(float), 2 * (span // 2) + 1) > 0.999)
 
 
 def filtered_gyro(g: Grid, span: int) -> tuple[np.ndarray, np.ndarray]:

@@ -18,8 +18,8 @@ class Stance:
     feet: list
     force_n: dict            # foot -> (M,) |f| N
     standing_n: float        # median total |f| over the run: the measured standing force
-    foot: np.ndarray         # (M,) index into feet of the most loaded foot when it carries >= STANCE_LOAD_FRACTION
-                             # of the standing force, else -1
+    foot: np.ndarray         # (M,) index into feet of a foot that carries >= STANCE_LOAD_FRACTION of the
+                             # standing force (the same one while it does), else -1
     single: np.ndarray       # (M,) one foot carries >= SINGLE_SUPPORT_SHARE of the total
     still: np.ndarray        # (M,) the IMU is still (accelerometer std small over STILL_WINDOW_S)
 
@@ -40,12 +40,24 @@ def stance(g: Grid, feet: list, f_scale: dict | None = None) -> Stance:
     total = F.sum(axis=1)
     ok = np.all(np.stack([g.valid_ft[f] for f in feet], axis=1), axis=1)
     standing = float(np.median(total[ok])) if ok.any() else 0.0
-    best = np.argmax(F, axis=1)
-    loaded = (F.max(axis=1) >= L.STANCE_LOAD_FRACTION * standing) & ok & (standing > 0)
-    foot = np.where(loaded, best, -1)
+    each = (F >= L.STANCE_LOAD_FRACTION * standing) & ok[:, None] & (standing > 0)
+    foot = _sticky(each, np.argmax(F, axis=1))
+    loaded = foot >= 0
     single = loaded & (F.max(axis=1) >= L.SINGLE_SUPPORT_SHARE * np.maximum(total, 1e-12))
     still = (moving_rel_std(g.accel, g.n(L.STILL_WINDOW_S)) < L.STILL_ACCEL_REL_STD) & g.valid_imu
     return Stance(feet=list(feet), force_n=norms, standing_n=standing, foot=foot, single=single, still=still)
+
+
+def _sticky(each: np.ndarray, best: np.ndarray) -> np.ndarray:
+    """The standing foot per sample: the previous one while it stays loaded (double support does not flip
+    between feet on noise), else the most loaded loaded foot, else -1."""
+    out = np.full(len(each), -1, dtype=int)
+    cur = -1
+    for k in range(len(each)):
+        if cur < 0 or not each[k, cur]:
+            cur = int(best[k]) if each[k, best[k]] else -1
+        out[k] = cur
+    return out
 
 
 def pick(per_foot: dict, st: Stance) -> tuple[np.ndarray, np.ndarray]:

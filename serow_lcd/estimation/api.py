@@ -55,6 +55,7 @@ class RunResult(Result):
     metrics: dict | None
     files: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
+    checks: dict | None = None  # the input checks' report (serow_lcd.diagnostics.CheckReport.to_dict())
     _trajectory: Trajectory | None = None
 
     @property
@@ -83,6 +84,10 @@ class RunResult(Result):
             ]
             w = max(len(a) for a, _ in rows)
             lines += [f"  {a:<{w}}  {b}" for a, b in rows]
+        c = (self.checks or {}).get("counts") or {}
+        if c.get("warning") or c.get("error"):
+            lines.append(f"input checks: {c.get('error', 0)} error(s), {c.get('warning', 0)} warning(s) "
+                         f"(serow-lcd check {self.log} --robot {self.robot} lists them)")
         if self.files:
             lines.append("wrote " + ", ".join(sorted(Path(v).name for v in self.files.values())) +
                          f" in {Path(next(iter(self.files.values()))).parent}")
@@ -100,13 +105,16 @@ def _covariance_csv(traj: Trajectory) -> str:
 
 
 def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "prob", out=None, robot="talos",
-        model: str | None = None, p_scale: float = 1.0, estimator_options: dict | None = None) -> RunResult:
+        model: str | None = None, p_scale: float = 1.0, estimator_options: dict | None = None,
+        strict: bool = False, checks: bool = True) -> RunResult:
     """Run ``estimator`` on ``log`` (a path or a :class:`Log`) with the contact source ``contact``.
 
     ``weighting``: ``prob`` (the probability scales the contact covariances) or ``binary`` (it only gates at
     0.5). ``model``: the LCD model for ``lcd``/``lcd-reduced``. ``p_scale`` multiplies every probability
     (an experiment: a probability-aware estimator must react to it). ``out``: a directory for the outputs
-    (module docstring), or None to write nothing."""
+    (module docstring), or None to write nothing. The log's input checks (``serow-lcd check``) run first:
+    a failed one (an error; with ``strict`` a warning too) stops the run unless ``checks=False``; the report
+    is kept in ``result.checks`` and run.json either way."""
     from ..contact import get_source
     from ..evaluation.metrics import evaluate
 
@@ -121,6 +129,9 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
         log = read_log(path, config=rob.config)
     if not (0.0 < p_scale <= 1.0):
         raise ConfigError(f"p_scale must be in (0, 1], got {p_scale}")
+    from ..diagnostics import preflight
+
+    report = preflight(log, rob, strict=strict, enforce=checks, source=log_name)
     cls = get_estimator(estimator)
     t_start = time.perf_counter()
     source = get_source(contact, rob, model=model)
@@ -142,7 +153,8 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
         metrics = evaluate(traj, ref, realtime_factor=rtf, reference_name=ref_name).to_dict()
     res = RunResult(log=log_name, estimator=estimator, contact=contact, weighting=weighting, robot=rob.config.name,
                     model=model, duration_s=duration, n_poses=len(traj), timings_s=timings, realtime_factor=rtf,
-                    metrics=metrics, info=dict(traj.info, p_scale=p_scale), _trajectory=traj)
+                    metrics=metrics, info=dict(traj.info, p_scale=p_scale), checks=report.to_dict(),
+                    _trajectory=traj)
     if out is not None:
         res.files = write_outputs(res, traj, Path(out))
     return res

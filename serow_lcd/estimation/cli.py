@@ -31,6 +31,9 @@ def register(sub) -> None:
     p.add_argument("--robust", default=None, choices=["huber", "cauchy", "none"],
                    help="graph, graph-fixed-lag: robust kernel of the contact factors (default huber)")
     p.add_argument("--robust-k", type=float, default=None, help="graph, graph-fixed-lag: robust kernel width")
+    p.add_argument("--strict", action="store_true", help="input check warnings stop the run too")
+    p.add_argument("--no-checks", action="store_true",
+                   help="go on despite failed input checks (the report is still kept in run.json)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_run)
 
@@ -79,6 +82,7 @@ def _run(args) -> int:
             raise ConfigError(f"--{flag.replace('_', '-')} must be positive, got {value:g}")
         opts = dict(opts or {}, **{option: value})
     res = run(args.log, estimator=args.estimator, contact=args.contact, weighting=args.weighting, out=args.out,
-              robot=args.robot, model=args.model, estimator_options=opts)
+              robot=args.robot, model=args.model, estimator_options=opts, strict=args.strict,
+              checks=not args.no_checks)
     print(res.to_json() if args.json else res.summary())
     return 0
