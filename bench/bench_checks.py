@@ -72,7 +72,7 @@ def ekf_table(log, robot) -> None:
     for ms in (0, 5, 10, 20, 30, 50):
         bad = F.delay(log, "joints", ms * 1e-3)
         res = run(bad, estimator="ekf", contact="truth", robot=robot, checks=False)
-        f = [x for x in res.checks["findings"] if x["id"] == "clock.joints_imu"][0]
+        f = next(x for x in res.checks["findings"] if x["id"] == "clock.joints_imu")
         v = f["values"]
         p = res.metrics["position_rmse_m"]
         rmse = float(np.sqrt(p["x"] ** 2 + p["y"] ** 2 + p["z"] ** 2))

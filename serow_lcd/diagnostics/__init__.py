@@ -3,4 +3,4 @@
 from .api import check, check_log, preflight
 from .report import CheckError, CheckReport, Finding
 
-__all__ = ["check", "check_log", "preflight", "CheckError", "CheckReport", "Finding"]
+__all__ = ["CheckError", "CheckReport", "Finding", "check", "check_log", "preflight"]

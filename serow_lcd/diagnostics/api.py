@@ -25,8 +25,8 @@ from .imu import (
     estimate_mount,
     filtered_gyro,
     gravity_rotation,
-    kinematic_rates,
     gyro_in_base,
+    kinematic_rates,
     mocap_rates,
     mount_sigma,
     report_mount,
@@ -92,7 +92,7 @@ def _consistency(rep: CheckReport, log: Log, rob, topics: dict, q_scale: float, 
     off, mt = _joints_clock(rep, g, st, grav, rob.config, topics)
     # F/T: feet (on the joints' or the IMU's clock), sign, weight
     up_b, up_ok, _how = up_in_base(g, grav["R"])
-    lags = [0] + [int(round(d / g.dt_s)) for d in off.candidates]  # F/T on the joints' or the IMU's clock
+    lags = [0] + [round(d / g.dt_s) for d in off.candidates]  # F/T on the joints' or the IMU's clock
     if check_swap(rep, g, st, up_b, up_ok, topics, lags):
         a, b = feet
         g.force[a], g.force[b] = g.force[b], g.force[a]
@@ -116,8 +116,8 @@ def _gravity(rep: CheckReport, g, st, mocap_name: str) -> dict | None:
         up_pred, m_up, v_src = moc[0], moc[1] & m_meas, "mocap orientation"
     if m_up.sum() < 10:
         return None
-    return dict(pred=up_pred, meas=u_meas, m=m_up, R=gravity_rotation(up_pred, u_meas, m_up),
-                source=f"{g_src}, vertical from {v_src}")
+    return {"pred": up_pred, "meas": u_meas, "m": m_up, "R": gravity_rotation(up_pred, u_meas, m_up),
+                "source": f"{g_src}, vertical from {v_src}"}
 
 
 def _joints_clock(rep: CheckReport, g, st, grav: dict, cfg, topics: dict):
@@ -167,7 +167,7 @@ def _mocap(rep: CheckReport, g, st, off, mt, name: str) -> None:
     if off_m.measured:
         off_m.sigma_s = uncertainty(w_m, ok_m, gy_m, m_gym, g.dt_s, off_m.offset_s, eye)
     _report_offset(rep, "clock.mocap_imu", "mocap", name, off_m, "gyro against the mocap's rates")
-    lag_n = int(round((off_m.offset_s - off.offset_s) / g.dt_s)) if off_m.measured and off.measured else 0
+    lag_n = round((off_m.offset_s - off.offset_s) / g.dt_s) if off_m.measured and off.measured else 0
     if _clock_ok(off):
         check_mocap_units(rep, g, st, name, lag_n)
     else:
@@ -184,7 +184,7 @@ def _clock_ok(off) -> bool:
 def _report_offset(rep: CheckReport, id: str, subject: str, name: str, off, how: str) -> None:
     """Level by the offset's lower bound ``|d| - 2 sigma``: only an offset the data are sure of fails."""
     ms, sig = off.offset_s * 1e3, off.sigma_s * 1e3
-    vals = dict(offset_s=off.offset_s, sigma_s=off.sigma_s, correlation=off.corr, measured=off.measured)
+    vals = {"offset_s": off.offset_s, "sigma_s": off.sigma_s, "correlation": off.corr, "measured": off.measured}
     if not off.measured:
         rep.add(id, INFO, subject, f"{name}: clock offset against the IMU not measured ({how}): {off.why}", **vals)
         return

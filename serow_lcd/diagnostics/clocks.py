@@ -52,8 +52,8 @@ def measure_offset(pred: np.ndarray, pred_ok: np.ndarray, gyro: np.ndarray, gyro
         x, y = _centred_norm(pred, ok_p), _centred_norm(gyro, ok_g)
     else:
         x, y = np.nan_to_num(pred), np.nan_to_num(gyro) @ R.T
-    lag, c, lag2, c2 = xcorr_peak(x, ok_p, y, ok_g, int(round(max_lag_s / dt_s)),
-                                  min_sep=max(1, int(round(L.XCORR_RIVAL_SEP_S / dt_s))))
+    lag, c, lag2, c2 = xcorr_peak(x, ok_p, y, ok_g, round(max_lag_s / dt_s),
+                                  min_sep=max(1, round(L.XCORR_RIVAL_SEP_S / dt_s)))
     d, d2 = center_s - lag * dt_s, center_s - lag2 * dt_s
     cands = [d] + ([d2] if c2 > c - L.XCORR_PLAUSIBLE else [])
     if c < L.MIN_XCORR:

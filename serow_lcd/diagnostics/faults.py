@@ -60,14 +60,14 @@ def delay(log: Log, role: str = "joints", seconds: float = 0.03) -> Log:
     """A stream's stamps late by ``seconds`` (a sample stamped t was taken at t - seconds)."""
     out = copy.deepcopy(log)
     s = out.streams()[role]
-    s.t_ns = s.t_ns + int(round(seconds * 1e9))
+    s.t_ns = s.t_ns + round(seconds * 1e9)
     return out
 
 
 def decimate_imu(log: Log, rate_hz: float = 10.0) -> Log:
     """The base IMU at a lower rate (every k-th sample)."""
     out = copy.deepcopy(log)
-    k = max(1, int(round(log.base_imu.rate_hz() / rate_hz)))
+    k = max(1, round(log.base_imu.rate_hz() / rate_hz))
     out.base_imu = log.base_imu.take(slice(None, None, k))
     return out
 

@@ -52,7 +52,7 @@ def check_ft_sign(rep: CheckReport, g: Grid, st: Stance, robot, topics: dict) ->
         mean = f_sole[m].mean(axis=0)
         u = mean / max(np.linalg.norm(mean), 1e-12)
         ang = float(np.degrees(np.arccos(np.clip(u[2], -1.0, 1.0))))
-        vals = dict(angle_from_sole_z_deg=ang, mean_force_sole_n=mean.tolist(), loaded_s=float(m.sum() * g.dt_s))
+        vals = {"angle_from_sole_z_deg": ang, "mean_force_sole_n": mean.tolist(), "loaded_s": float(m.sum() * g.dt_s)}
         direction = f"({u[0]:+.2f}, {u[1]:+.2f}, {u[2]:+.2f})"
         if ang > 180.0 - L.FT_FRAME_ERROR_DEG:
             rep.add("ft.sign", ERROR, f"ft/{foot}",
@@ -109,7 +109,7 @@ def check_swap(rep: CheckReport, g: Grid, st: Stance, up_b: np.ndarray, up_ok: n
                 f"{L.SWING_HEIGHT_M * 100:.0f} cm up: feet swap not checked")
         return False
     agree, dur, k = best
-    vals = dict(agreement=agree, single_support_s=dur, ft_lag_s=k * g.dt_s)
+    vals = {"agreement": agree, "single_support_s": dur, "ft_lag_s": k * g.dt_s}
     if agree < L.FT_SWAP_AGREE_ERROR:
         rep.add("ft.feet", ERROR, "ft",
                 f"ft/{a} ({topics.get(f'ft/{a}', '')}) carries the load while the {a} foot is the higher (swing) "
@@ -139,8 +139,8 @@ def check_mass(rep: CheckReport, g: Grid, st: Stance, f_sole: dict, up_b: np.nda
         return
     meas = float(np.mean(F[use]))
     ratio = meas / robot.weight_n
-    vals = dict(force_n=meas, model_weight_n=robot.weight_n, model_mass_kg=robot.mass_kg,
-                measured_mass_kg=meas / 9.81, ratio=ratio, source=src)
+    vals = {"force_n": meas, "model_weight_n": robot.weight_n, "model_mass_kg": robot.mass_kg,
+                "measured_mass_kg": meas / 9.81, "ratio": ratio, "source": src}
     off = ratio - 1.0
     msg = (f"vertical F/T force {meas:.0f} N ({src}) is {meas / 9.81:.1f} kg against the model's "
            f"{robot.mass_kg:.1f} kg ({off:+.0%})")

@@ -42,7 +42,7 @@ class Grid:
 
     def n(self, seconds: float) -> int:
         """A window of ``seconds`` in grid samples (at least 1)."""
-        return max(1, int(round(seconds / self.dt_s)))
+        return max(1, round(seconds / self.dt_s))
 
 
 def grid_rate_hz(joint_rate_hz: float, duration_s: float) -> float:
@@ -81,7 +81,7 @@ def build_grid(log: Log, robot, q_scale: float = 1.0, accel_scale: float = 1.0, 
         return None
     span_s = (int(tj[-1]) - int(tj[0])) * 1e-9
     rate = grid_rate_hz(1e9 / med, span_s)
-    dt_ns = int(round(1e9 / rate))
+    dt_ns = round(1e9 / rate)
     t = np.arange(int(tj[0]), int(tj[-1]) + 1, dt_ns, dtype=np.int64)
     q_all, _cols = joints_in_robot_order(log, robot, q_scale)
     q, valid_q = resample(tj, q_all[order], t, L.GAP_FACTOR)
@@ -118,5 +118,5 @@ def build_grid(log: Log, robot, q_scale: float = 1.0, accel_scale: float = 1.0, 
 def shift_rotations(t_ns: np.ndarray, R: np.ndarray, d_s: float) -> np.ndarray:
     """Rotations (M,3,3) on the grid ``t_ns`` delayed by ``d_s``: the value at t is R(t - d_s) (held at the
     ends)."""
-    q, _ = resample_quats(t_ns, so3.Rs_to_quats(R), t_ns - int(round(d_s * 1e9)), np.inf)
+    q, _ = resample_quats(t_ns, so3.Rs_to_quats(R), t_ns - round(d_s * 1e9), np.inf)
     return so3.quats_to_Rs(q)

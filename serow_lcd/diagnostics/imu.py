@@ -25,15 +25,15 @@ def check_accel_units(rep: CheckReport, imu: ImuStream, name: str) -> float:
         return 1.0
     d = np.diff(imu.t_ns)
     period = float(np.median(d[d > 0])) * 1e-9 if (d > 0).any() else 0.01
-    n = max(1, int(round(L.STILL_WINDOW_S / period)))
+    n = max(1, round(L.STILL_WINDOW_S / period))
     still = moving_rel_std(imu.accel, n) < L.STILL_ACCEL_REL_STD
     if still.sum() * period >= L.STILL_MIN_S:
         a, src = float(np.median(np.linalg.norm(imu.accel[still], axis=1))), f"{still.sum() * period:.1f} s still"
     else:
-        long = box(imu.accel, max(1, int(round(4 * L.STILL_WINDOW_S / period))))
+        long = box(imu.accel, max(1, round(4 * L.STILL_WINDOW_S / period)))
         a, src = float(np.median(np.linalg.norm(long, axis=1))), "the whole run (no still period)"
     ratio = a / L.GRAVITY_M_S2
-    vals = dict(accel_norm=a, ratio_to_g=ratio, source=src)
+    vals = {"accel_norm": a, "ratio_to_g": ratio, "source": src}
     if L.ACCEL_IN_G_RANGE[0] <= a <= L.ACCEL_IN_G_RANGE[1]:
         rep.add("imu.accel_units", ERROR, "base_imu",
                 f"{name}: field 'linear_acceleration' is {a:.3f} in norm at rest ({src}): in g, not m/s^2 "
@@ -148,9 +148,9 @@ def _unit(v):
 def report_mount(rep: CheckReport, mt: Mount, cfg, name: str) -> None:
     R_new = np.asarray(cfg.R_frame_imu, dtype=float) @ mt.R_err
     R_txt = "[" + ", ".join("[" + ", ".join(f"{x:.4f}" for x in row) + "]" for row in R_new) + "]"
-    vals = dict(angle_deg=mt.angle_deg, axis=mt.axis.tolist(), gravity_tilt_deg=mt.tilt_deg,
-                R_err=mt.R_err.tolist(), R_frame_imu_measured=R_new.tolist(), gyro_used=mt.gyro_used,
-                source=mt.source, sigma_deg=mt.sigma_deg)
+    vals = {"angle_deg": mt.angle_deg, "axis": mt.axis.tolist(), "gravity_tilt_deg": mt.tilt_deg,
+                "R_err": mt.R_err.tolist(), "R_frame_imu_measured": R_new.tolist(), "gyro_used": mt.gyro_used,
+                "source": mt.source, "sigma_deg": mt.sigma_deg}
     how = "gravity and gyro against kinematics" if mt.gyro_used else \
         "gravity only (too little roll/pitch rate to see a rotation about the vertical)"
     sig = mt.sigma_deg if np.isfinite(mt.sigma_deg) else 0.0
@@ -178,7 +178,7 @@ def check_gyro_scale(rep: CheckReport, w_pred, w_meas, m, R_err, name: str) -> f
         return 1.0
     k = float(np.sum(a * b) / den)
     r = float(np.sum(a * b) / np.sqrt(den * np.sum(b * b)))
-    vals = dict(scale=k, correlation=r)
+    vals = {"scale": k, "correlation": r}
     if L.DEG_SCALE_RANGE[0] <= k <= L.DEG_SCALE_RANGE[1]:
         rep.add("imu.gyro_units", ERROR, "base_imu", f"{name}: field 'angular_velocity' is {k:.1f} times the "
                 "kinematic rates: in deg/s, not rad/s", **vals)

@@ -90,7 +90,7 @@ def _velocity(rep, js, cols, scale, topic) -> None:
         return
     dt = max(float(np.median(d)) * 1e-9, 1.0 / L.GRID_MAX_RATE_HZ)
     t = np.arange(int(js.t_ns[0]), int(js.t_ns[-1]), int(dt * 1e9), dtype=np.int64)
-    h = max(1, int(round(0.5 * L.MOCAP_VEL_SPAN_S / dt)))
+    h = max(1, round(0.5 * L.MOCAP_VEL_SPAN_S / dt))
     if len(t) <= 2 * h + 1:
         return
     q, ok = resample(js.t_ns, js.q[:, cols] * scale, t, L.GAP_FACTOR)

@@ -37,7 +37,7 @@ def check_mocap_units(rep: CheckReport, g: Grid, st: Stance, name: str, lag_n: i
         a, b = v_k[m], v_m[m]
         s = float(np.sum(a * b) / np.sum(a * a))
         r = float(np.sum(a * b) / np.sqrt(np.sum(a * a) * np.sum(b * b)))
-        vals = dict(scale=s, correlation=r, base_height=float(z), speed_p95=v95)
+        vals = {"scale": s, "correlation": r, "base_height": float(z), "speed_p95": v95}
         for lo, hi, unit in _UNITS:
             if lo <= s <= hi:
                 rep.add("mocap.units", ERROR, "mocap",
@@ -52,7 +52,7 @@ def check_mocap_units(rep: CheckReport, g: Grid, st: Stance, name: str, lag_n: i
             rep.add("mocap.units", INFO, "mocap", f"{name}: base motion matches the leg kinematics (scale {s:.3f}, "
                     f"correlation {r:.2f})", **vals)
         return 1.0
-    vals = dict(base_height=float(z), speed_p95=v95)
+    vals = {"base_height": float(z), "speed_p95": v95}
     if z > L.MOCAP_MAX_HEIGHT_M or v95 > L.MOCAP_MAX_SPEED_M_S:
         rep.add("mocap.units", ERROR, "mocap",
                 f"{name}: base height {z:.1f} and speed {v95:.1f} per second: no humanoid; positions are not in "

@@ -23,7 +23,7 @@ class Stance:
     single: np.ndarray       # (M,) one foot carries >= SINGLE_SUPPORT_SHARE of the total
     still: np.ndarray        # (M,) the IMU is still (accelerometer std small over STILL_WINDOW_S)
 
-    def swap(self) -> "Stance":
+    def swap(self) -> Stance:
         """The same with the two feet's F/T exchanged (for a log whose F/T topics are swapped)."""
         if len(self.feet) != 2:
             return self
