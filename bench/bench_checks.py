@@ -21,7 +21,8 @@ from serow_lcd.robot import Robot
 
 CASES = [  # (name, fault, finding id, value key, unit)
     ("none", lambda log: log, None, None, ""),
-    ("IMU mount rotated 90 deg about x", lambda log: F.imu_mount(log, (np.pi / 2, 0, 0)), "imu.mount", "angle_deg", "deg"),
+    ("IMU mount rotated 90 deg about x", lambda log: F.imu_mount(log, (np.pi / 2, 0, 0)), "imu.mount",
+     "angle_deg", "deg"),
     ("IMU mount rotated 90 deg about the vertical", lambda log: F.imu_mount(log, (0, 0, np.pi / 2)), "imu.mount",
      "angle_deg", "deg"),
     ("IMU mount rotated 5 deg about y", lambda log: F.imu_mount(log, (0, np.radians(5), 0)), "imu.mount",

@@ -22,7 +22,8 @@ def sole_from_ft(g: Grid, robot, foot: str) -> np.ndarray:
     up to _MAX_FK evenly spread samples and held between them."""
     fc = robot.config.feet[foot]
     model = robot.model
-    same = model.frames[model.getFrameId(fc.sole_frame)].parentJoint == model.frames[model.getFrameId(fc.ft_frame)].parentJoint
+    parent = [model.frames[model.getFrameId(f)].parentJoint for f in (fc.sole_frame, fc.ft_frame)]
+    same = parent[0] == parent[1]
     idx = np.array([0]) if same else np.unique(np.linspace(0, len(g) - 1, min(_MAX_FK, len(g))).astype(int))
     Rs = []
     for k in idx:
@@ -117,12 +118,10 @@ def check_swap(rep: CheckReport, g: Grid, st: Stance, up_b: np.ndarray, up_ok: n
                 f"swapped", **vals)
         return True
     on = f" (F/T on the IMU's clock, {k * g.dt_s * 1e3:+.0f} ms from the joints')" if k else ""
-    if agree < L.FT_SWAP_AGREE_WARN:
-        rep.add("ft.feet", WARNING, "ft", f"the loaded F/T is the kinematically lower foot in only {agree:.0%} of "
-                f"{dur:.1f} s of single support{on} (uneven ground, stairs, or F/T and feet mismatched)", **vals)
-    else:
-        rep.add("ft.feet", INFO, "ft", f"the loaded F/T is the lower foot in {agree:.0%} of {dur:.1f} s of single "
-                f"support{on}", **vals)
+    level, tail = (WARNING, " (uneven ground, stairs, or F/T and feet mismatched)") \
+        if agree < L.FT_SWAP_AGREE_WARN else (INFO, "")
+    rep.add("ft.feet", level, "ft", f"the loaded F/T is the kinematically lower foot in {agree:.0%} of {dur:.1f} s "
+            f"of single support{on}{tail}", **vals)
     return False
 
 

@@ -180,12 +180,11 @@ def check_gyro_scale(rep: CheckReport, w_pred, w_meas, m, R_err, name: str) -> f
     r = float(np.sum(a * b) / np.sqrt(den * np.sum(b * b)))
     vals = {"scale": k, "correlation": r}
     if L.DEG_SCALE_RANGE[0] <= k <= L.DEG_SCALE_RANGE[1]:
-        rep.add("imu.gyro_units", ERROR, "base_imu", f"{name}: field 'angular_velocity' is {k:.1f} times the "
-                "kinematic rates: in deg/s, not rad/s", **vals)
+        level, what = ERROR, f"is {k:.1f} times the kinematic rates: in deg/s, not rad/s"
     elif abs(k - 1.0) > L.GYRO_SCALE_WARN:
-        rep.add("imu.gyro_units", WARNING, "base_imu", f"{name}: field 'angular_velocity' is {k:.2f} times the "
-                f"kinematic rates (correlation {r:.2f}): scale, units or a foot that slides", **vals)
+        level = WARNING
+        what = f"is {k:.2f} times the kinematic rates (correlation {r:.2f}): scale, units or a foot that slides"
     else:
-        rep.add("imu.gyro_units", INFO, "base_imu", f"{name}: gyro matches the kinematic rates (scale {k:.3f}, "
-                f"correlation {r:.2f})", **vals)
+        level, what = INFO, f"matches the kinematic rates (scale {k:.3f}, correlation {r:.2f})"
+    rep.add("imu.gyro_units", level, "base_imu", f"{name}: field 'angular_velocity' {what}", **vals)
     return k

@@ -45,21 +45,22 @@ def check_mocap_units(rep: CheckReport, g: Grid, st: Stance, name: str, lag_n: i
                         f"{unit}, not metres", **vals)
                 return 1.0 / s
         if abs(s - 1.0) > L.MOCAP_SCALE_WARN:
-            rep.add("mocap.units", WARNING, "mocap",
-                    f"{name}: the base moves {s:.2f} times as far as the leg kinematics say (correlation {r:.2f}): "
-                    "units, another body than the base, or feet that slide", **vals)
+            level = WARNING
+            what = (f"the base moves {s:.2f} times as far as the leg kinematics say (correlation {r:.2f}): units, "
+                    "another body than the base, or feet that slide")
         else:
-            rep.add("mocap.units", INFO, "mocap", f"{name}: base motion matches the leg kinematics (scale {s:.3f}, "
-                    f"correlation {r:.2f})", **vals)
+            level, what = INFO, f"base motion matches the leg kinematics (scale {s:.3f}, correlation {r:.2f})"
+        rep.add("mocap.units", level, "mocap", f"{name}: {what}", **vals)
         return 1.0
     vals = {"base_height": float(z), "speed_p95": v95}
     if z > L.MOCAP_MAX_HEIGHT_M or v95 > L.MOCAP_MAX_SPEED_M_S:
-        rep.add("mocap.units", ERROR, "mocap",
-                f"{name}: base height {z:.1f} and speed {v95:.1f} per second: no humanoid; positions are not in "
-                "metres (millimetres?)", **vals)
+        level = ERROR
+        what = f"base height {z:.1f} and speed {v95:.1f} per second: no humanoid; positions are not in metres"
     else:
-        rep.add("mocap.units", INFO, "mocap", f"{name}: too little base motion to compare with the kinematics; "
-                f"height {z:.2f} m and speed {v95:.2f} m/s are plausible", **vals)
+        level = INFO
+        what = (f"too little base motion to compare with the kinematics; height {z:.2f} m and speed {v95:.2f} m/s "
+                "are plausible")
+    rep.add("mocap.units", level, "mocap", f"{name}: {what}", **vals)
     return 1.0
 
 
