@@ -59,8 +59,7 @@ MOUNT_ERROR_DEG = 10.0         # a gravity tilt of 10 deg leaks 1.7 m/s^2 into t
 ACCEL_SCALE_WARN = 0.05        # |a| at rest off 1 g by more than this fraction: calibration or scale
 ACCEL_IN_G_RANGE = (0.5, 2.0)  # |a| at rest in this range of *units* (not m/s^2): the accelerometer is in g
 GYRO_SCALE_WARN = 0.2          # gyro against kinematic rates: scale off 1 by more than this fraction
-DEG_PER_RAD = 57.29577951308232
-DEG_SCALE_RANGE = (40.0, 80.0)  # a scale in this range against rad: the values are in degrees
+DEG_SCALE_RANGE = (40.0, 80.0)  # a scale in this range against rad (57.3 = 180/pi): the values are in degrees
 MOCAP_VERTICAL_WARN_DEG = 5.0  # the mocap's vertical against the flat-sole kinematics'
 
 # ----------------------------------------------------------------------------------------------------- F/T
