@@ -146,3 +146,13 @@ def test_short_synthetic_logs_pass(robot):
     for scenario in ("sway", "step"):
         rep = check_log(synthetic_log(robot, scenario, duration_s=2.0, seed=4), robot)
         assert rep.ok and not rep.warnings, rep.summary()
+
+
+def test_without_mocap_the_flat_soles_give_the_vertical(log, robot):
+    bare = F.delay(log, "joints", 0.0)
+    bare.mocap, bare.ground_truth = None, None
+    assert check_log(bare, robot).ok
+    rep = check_log(F.imu_mount(bare, (np.pi / 2, 0.0, 0.0)), robot)
+    _only_errors(rep, "imu.mount")
+    assert "flat stance soles" in rep.errors[0].message
+    _only_errors(check_log(F.ft_swap(bare), robot), "ft.feet")
