@@ -90,9 +90,9 @@ def _consistency(rep: CheckReport, log: Log, rob, topics: dict, q_scale: float, 
                 "too few samples with a standing foot")
         return
     off, mt = _joints_clock(rep, g, st, grav, rob.config, topics)
-    # F/T: feet (on the joints' or the IMU's clock), sign, weight
+    # F/T: feet (the F/T on the joints' clock, or on the IMU's: the candidate joint offsets), sign, weight
     up_b, up_ok, _how = up_in_base(g, grav["R"])
-    lags = [0] + [round(d / g.dt_s) for d in off.candidates]  # F/T on the joints' or the IMU's clock
+    lags = [0] + [round(d / g.dt_s) for d in off.candidates]
     if check_swap(rep, g, st, up_b, up_ok, topics, lags):
         a, b = feet
         g.force[a], g.force[b] = g.force[b], g.force[a]
@@ -117,7 +117,7 @@ def _gravity(rep: CheckReport, g, st, mocap_name: str) -> dict | None:
     if m_up.sum() < 10:
         return None
     return {"pred": up_pred, "meas": u_meas, "m": m_up, "R": gravity_rotation(up_pred, u_meas, m_up),
-                "source": f"{g_src}, vertical from {v_src}"}
+            "source": f"{g_src}, vertical from {v_src}"}
 
 
 def _joints_clock(rep: CheckReport, g, st, grav: dict, cfg, topics: dict):
@@ -131,9 +131,9 @@ def _joints_clock(rep: CheckReport, g, st, grav: dict, cfg, topics: dict):
     # the stance from the F/T as logged, and with the feet's F/T exchanged: the one whose stance legs
     # predict the gyro better wins (the feet check below says whether the topics are swapped)
     spans = [g.n(s) for s in L.DIFF_SPANS_S]
-    off, w_k, m_k, gy, m_gy = max((best_span(lambda n, s=s: kinematic_rates(g, s, n), lambda n: filtered_gyro(g, n),
-                                             spans, g.dt_s, max_lag) for s in (st, st.swap())),
-                                  key=lambda r: r[0].corr)
+    tried = [best_span(lambda n, h=h: kinematic_rates(g, h, n), lambda n: filtered_gyro(g, n), spans, g.dt_s,
+                       max_lag) for h in (st, st.swap())]
+    off, w_k, m_k, gy, m_gy = max(tried, key=lambda r: r[0].corr)
 
     def mount_for(d_s: float):
         gy_al, m_al = shift(t_s, gy, m_gy, d_s)
@@ -160,7 +160,8 @@ def _mocap(rep: CheckReport, g, st, off, mt, name: str) -> None:
     t_s = (g.t_ns - g.t_ns[0]) * 1e-9
     max_lag = min(L.MAX_OFFSET_S, 0.25 * t_s[-1])
     R_bi = shift_rotations(g.t_ns, g.R_bi, -off.offset_s) if off.measured else g.R_bi
-    off_m, w_m, ok_m, gy_m, m_gym = best_span(lambda n: mocap_rates(g, n), lambda n: gyro_in_base(g, n, R_bi, mt.R_err),
+    off_m, w_m, ok_m, gy_m, m_gym = best_span(lambda n: mocap_rates(g, n),
+                                              lambda n: gyro_in_base(g, n, R_bi, mt.R_err),
                                               [g.n(s) for s in L.MOCAP_DIFF_SPANS_S], g.dt_s, max_lag)
     eye = np.eye(3)
     off_m, _R = resolve(off_m, w_m, ok_m, gy_m, m_gym, g.dt_s, lambda _d: eye)
