@@ -31,15 +31,20 @@ COMMANDS = [
                       "--json"]),
 ]
 _NUM = re.compile(r"-?\d+\.?\d*(?:[eE][-+]?\d+)?")
+# what differs run by run on the same code: wall-clock timings
+_TIMING_KEYS = re.compile(r"timings_s|realtime_factor|wall_s|elapsed|rtf")
+_TIMING_LINE = re.compile(r"real-time factor|real time|realtime|wall")
 
 
 def _run(pythonpath: Path, args: list, out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, PYTHONPATH=str(pythonpath), MPLBACKEND="Agg")
-    r = subprocess.run([sys.executable, "-m", "serow_lcd", *args], capture_output=True, text=True, env=env)
+    # cwd: the output folder, so that `python -m` finds the package through PYTHONPATH, not the current folder
+    r = subprocess.run([sys.executable, "-m", "serow_lcd", *args], capture_output=True, text=True, env=env, cwd=out)
     # the terminal output, without machine paths and timings that differ run by run
     text = r.stdout.replace(str(out), "OUT").replace(str(ROOT), "ROOT") + (f"\n[exit {r.returncode}] " + r.stderr[-300:]
                                                                            if r.returncode else "")
+    text = "\n".join(line for line in text.splitlines() if not _TIMING_LINE.search(line))
     (out / "stdout.txt").write_text(text)
 
 
@@ -61,11 +66,17 @@ def _compare(a: Path, b: Path) -> str:
         return "bytes differ"
     if a.suffix == ".json":
         try:
-            ka, kb = set(_flat(json.loads(ta))), set(_flat(json.loads(tb)))
-            if ka != kb:
-                return f"keys differ: -{sorted(ka - kb)[:4]} +{sorted(kb - ka)[:4]}"
+            fa, fb = _flat(json.loads(ta)), _flat(json.loads(tb))
         except json.JSONDecodeError:
-            pass
+            fa = fb = None
+        if fa is not None:
+            fa = {k: v for k, v in fa.items() if not _TIMING_KEYS.search(k)}
+            fb = {k: v for k, v in fb.items() if not _TIMING_KEYS.search(k)}
+            if set(fa) != set(fb):
+                return f"keys differ: -{sorted(set(fa) - set(fb))[:4]} +{sorted(set(fb) - set(fa))[:4]}"
+            if fa == fb:
+                return "identical but for timings"
+            ta, tb = json.dumps(fa, sort_keys=True), json.dumps(fb, sort_keys=True)
     na, nb = _numbers(ta), _numbers(tb)
     if len(na) != len(nb):
         return f"text differs ({len(na)} / {len(nb)} numbers)"

@@ -13,7 +13,7 @@ import sys
 from ..errors import SerowError
 
 # packages that register commands, in help order; a package whose cli module is missing is skipped
-_COMMAND_MODULES = ["serow_lcd.cli.info", "serow_lcd.cli.sim", "serow_lcd.cli.contact",
+_COMMAND_MODULES = ["serow_lcd.cli.info", "serow_lcd.cli.check", "serow_lcd.cli.sim", "serow_lcd.cli.contact",
                     "serow_lcd.cli.run", "serow_lcd.cli.evaluation"]
 
 

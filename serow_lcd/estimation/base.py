@@ -25,11 +25,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ConfigError, LogError, SerowError
-from ..options import reject_unknown_options
-from ..log import ImuStream, Log, PoseStream
 from ..geometry import so3
+from ..log import ImuStream, Log, PoseStream
+from ..options import reject_unknown_options
 from .models import WEIGHTINGS
-
 
 
 class EstimationError(SerowError):

@@ -36,6 +36,7 @@ from filterpy.kalman import update as kf_update
 
 from ..errors import ConfigError, LogError
 from ..geometry import so3
+from ..geometry.frames import GRAVITY_W
 from .base import (
     EstimationError,
     Estimator,
@@ -48,8 +49,20 @@ from .base import (
     iter_samples,
     register_estimator,
 )
-from ..geometry.frames import GRAVITY_W
-from .models import BA, BG, NB, TH, P, V, LegKinematics, NoiseParams, base_outputs, contact_random_walk_var, contact_scale, initial_imu_state
+from .models import (
+    BA,
+    BG,
+    NB,
+    TH,
+    LegKinematics,
+    NoiseParams,
+    P,
+    V,
+    base_outputs,
+    contact_random_walk_var,
+    contact_scale,
+    initial_imu_state,
+)
 
 _I3, _I15 = np.eye(3), np.eye(NB)  # copied, never written
 

@@ -62,8 +62,20 @@ from .base import (
     initial_state,
     register_estimator,
 )
-from .models import NB, LegKinematics, NoiseParams, base_outputs, contact_random_walk_var, initial_imu_state
-from .preintegration import ImuSegments, gtsam_error_text, preintegration_params, select_keyframes
+from .models import (
+    NB,
+    LegKinematics,
+    NoiseParams,
+    base_outputs,
+    contact_random_walk_var,
+    initial_imu_state,
+)
+from .preintegration import (
+    ImuSegments,
+    gtsam_error_text,
+    preintegration_params,
+    select_keyframes,
+)
 
 ROBUST_KERNELS = ("huber", "cauchy", "none")
 # default thresholds of the kernels, in whitened units (the usual 95 %-efficiency constants)

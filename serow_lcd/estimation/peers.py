@@ -44,7 +44,12 @@ from .base import (
     register_estimator,
 )
 from .models import NB, LegKinematics, NoiseParams, base_outputs, initial_imu_state
-from .preintegration import ImuSegments, gtsam_error_text, preintegration_params, select_keyframes
+from .preintegration import (
+    ImuSegments,
+    gtsam_error_text,
+    preintegration_params,
+    select_keyframes,
+)
 
 P_ACTIVE = 0.5  # binary contact threshold on P(stable)
 

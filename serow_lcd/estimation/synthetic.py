@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry import so3
+from ..geometry.frames import GRAVITY_W
 from ..log import (
     LABEL_NO_CONTACT,
     LABEL_SLIP,
@@ -26,8 +28,6 @@ from ..log import (
     PoseStream,
     WrenchStream,
 )
-from ..geometry import so3
-from ..geometry.frames import GRAVITY_W
 
 SCENARIOS = ("sway", "step", "slip")
 

@@ -18,7 +18,15 @@ import numpy as np
 
 from ..errors import LogError
 from ..geometry.so3 import rotate_by_quats_xyzw
-from ..log import BaseStateStream, ImuStream, JointStream, LabelStream, Log, PoseStream, WrenchStream
+from ..log import (
+    BaseStateStream,
+    ImuStream,
+    JointStream,
+    LabelStream,
+    Log,
+    PoseStream,
+    WrenchStream,
+)
 from . import msgtypes
 from .msgtypes import xyz as _vec
 

@@ -63,10 +63,10 @@ def plot(directory, out=None) -> PlotResult:
     import matplotlib.pyplot as plt
 
     from ..contact import get_source
-    from .common import load_robot
+    from ..evaluation.metrics import error_series
     from ..io import read_log
     from ..io.trajectory import read_tum
-    from ..evaluation.metrics import error_series
+    from .common import load_robot
 
     man = load_manifest(directory)
     out = Path(out or directory)

@@ -18,14 +18,16 @@ from pathlib import Path
 import numpy as np
 
 from ..contact import get_source
+from ..diagnostics import preflight
 from ..errors import ConfigError, LogError
+from ..estimation.base import COV_COLUMNS, Trajectory, get_estimator, prepare_inputs
 from ..evaluation.metrics import evaluate
 from ..io import read_log
 from ..io.trajectory import write_trajectory_bag, write_tum
 from ..log import Log
 from ..results import Result, atomic_write_text
-from ..estimation.base import COV_COLUMNS, Trajectory, get_estimator, prepare_inputs
 from .common import load_robot
+
 
 @dataclass
 class RunResult(Result):
@@ -46,6 +48,7 @@ class RunResult(Result):
     files: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)  # the log's warnings (optional topics skipped...)
+    checks: dict | None = None  # the input checks' report (serow_lcd.diagnostics.CheckReport.to_dict())
     _trajectory: Trajectory | None = None
 
     @property
@@ -74,6 +77,10 @@ class RunResult(Result):
             ]
             w = max(len(a) for a, _ in rows)
             lines += [f"  {a:<{w}}  {b}" for a, b in rows]
+        c = (self.checks or {}).get("counts") or {}
+        if c.get("warning") or c.get("error"):
+            lines.append(f"input checks: {c.get('error', 0)} error(s), {c.get('warning', 0)} warning(s) "
+                         f"(serow-lcd check {self.log} --robot {self.robot} lists them)")
         if self.files:
             lines.append("wrote " + ", ".join(sorted(Path(v).name for v in self.files.values())) +
                          f" in {Path(next(iter(self.files.values()))).parent}")
@@ -145,17 +152,21 @@ def score(traj: Trajectory, log: Log, realtime_factor: float = float("nan")) -> 
 
 
 def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "prob", out=None, robot="talos",
-        model: str | None = None, p_scale: float = 1.0, estimator_options: dict | None = None) -> RunResult:
+        model: str | None = None, p_scale: float = 1.0, estimator_options: dict | None = None,
+        strict: bool = False, checks: bool = True) -> RunResult:
     """Run ``estimator`` on ``log`` (a path or a :class:`Log`) with the contact source ``contact``:
     :func:`load_log`, :func:`contact_probabilities`, :func:`estimate`, :func:`score`, :func:`write_outputs`.
 
     ``weighting``: ``prob`` (the probability scales the contact covariances) or ``binary`` (it only gates at
     0.5). ``model``: the LCD model for ``lcd``/``lcd-reduced``. ``p_scale`` multiplies every probability
     (an experiment: a probability-aware estimator must react to it). ``out``: a directory for the outputs
-    (module docstring), or None to write nothing."""
+    (module docstring), or None to write nothing. The log's input checks (``serow-lcd check``) run first:
+    a failed one (an error; with ``strict`` a warning too) stops the run unless ``checks=False``; the report
+    is kept in ``result.checks`` and run.json either way."""
     rob = load_robot(robot)
     log, log_name = load_log(log, rob)
     est = make_estimator(rob, estimator, weighting, estimator_options)  # bad settings fail before any work
+    report = preflight(log, rob, strict=strict, enforce=checks, source=log_name)
     t_start = time.perf_counter()
     probs = contact_probabilities(log, rob, contact, model=model, p_scale=p_scale)
     t_contact = time.perf_counter()
@@ -168,7 +179,7 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
     metrics = score(traj, log, realtime_factor=rtf)
     res = RunResult(log=log_name, estimator=estimator, contact=contact, weighting=weighting, robot=rob.config.name,
                     model=model, duration_s=duration, n_poses=len(traj), timings_s=timings, realtime_factor=rtf,
-                    metrics=metrics, info=dict(traj.info, p_scale=p_scale),
+                    metrics=metrics, info=dict(traj.info, p_scale=p_scale), checks=report.to_dict(),
                     warnings=list(log.meta.get("warnings", [])), _trajectory=traj)
     if out is not None:
         res.files = write_outputs(res, traj, Path(out))

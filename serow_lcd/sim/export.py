@@ -25,10 +25,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LogError
-from ..log import LABEL_NAMES, Log, interp_to
-from ..results import Result, atomic_write_text
 from ..geometry.frames import GRAVITY_M_S2
 from ..geometry.so3 import quats_xyzw_to_Rs
+from ..log import LABEL_NAMES, Log, interp_to
+from ..results import Result, atomic_write_text
 from ..robot import Robot
 
 
