@@ -1,4 +1,4 @@
-"""The one error type the CLI turns into a one-line message and a non-zero exit."""
+"""The one error type the CLI turns into a one-line message and a non-zero exit, and the one warning type."""
 
 
 class SerowError(Exception):
@@ -11,3 +11,11 @@ class LogError(SerowError):
 
 class ConfigError(SerowError):
     """A robot, scenario or model configuration that cannot be used."""
+
+
+class OutputError(SerowError):
+    """An output path that cannot be written (exists as the wrong kind, unwritable, read-only file system)."""
+
+
+class SerowWarning(UserWarning):
+    """Something the user should know that does not stop the command (the CLI prints ``warning: ...``)."""

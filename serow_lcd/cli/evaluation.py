@@ -31,8 +31,7 @@ def _compare(args) -> int:
     res = compare(args.logs, estimators=_csv(args.estimators), contacts=_csv(args.contacts), out=args.out,
                   weighting=args.weighting, robot=args.robot, model=args.model, jobs=args.jobs)
     print(res.to_json() if args.json else res.summary())
-    failed = [r for r in res.rows if r["error"]]
-    return 1 if failed and len(failed) == len(res.rows) else 0
+    return 0
 
 
 def _plot(args) -> int:

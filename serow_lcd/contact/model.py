@@ -24,7 +24,7 @@ import numpy as np
 from scipy.special import expit as _expit
 
 from ..errors import ConfigError
-from ..results import atomic_write_bytes, atomic_write_text
+from ..results import atomic_write_bytes, dumps_json, output_files
 from .features import (
     KNOWN_FEATURES,
     RobotUnits,
@@ -227,20 +227,27 @@ class LcdModel:
         return hashlib.sha256(self.weights_bytes()).hexdigest()
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Write ``<stem>.npz`` and ``<stem>.json`` atomically; returns the metadata path."""
-        p = Path(path)
-        if p.suffix in (".json", ".npz"):
-            p = p.with_suffix("")
-        jpath, wpath = p.with_name(p.name + ".json"), p.with_name(p.name + ".npz")
+        """Write ``<stem>.npz`` and ``<stem>.json`` as one unit (:func:`serow_lcd.results.output_files`: both
+        new or both old, never a mix); returns the metadata path."""
+        jpath, wpath = model_files(path)
         data = self.weights_bytes()
-        atomic_write_bytes(wpath, data)
         meta = dict(self.meta)
         meta.update(format=MODEL_FORMAT, format_version=MODEL_FORMAT_VERSION, weights_file=wpath.name,
                     weights_sha256=hashlib.sha256(data).hexdigest())
-        meta.setdefault("name", p.name)
-        atomic_write_text(jpath, json.dumps(meta, indent=2) + "\n")
+        meta.setdefault("name", jpath.stem)
+        with output_files([jpath, wpath]) as (jstage, wstage):
+            atomic_write_bytes(wstage, data)
+            atomic_write_bytes(jstage, (dumps_json(meta) + "\n").encode())
         self.meta, self.path = meta, str(jpath)
         return jpath
+
+
+def model_files(path: str | os.PathLike) -> tuple[Path, Path]:
+    """``(<stem>.json, <stem>.npz)`` of a model path given as ``<stem>``, ``<stem>.json`` or ``<stem>.npz``."""
+    p = Path(path)
+    if p.suffix in (".json", ".npz"):
+        p = p.with_suffix("")
+    return p.with_name(p.name + ".json"), p.with_name(p.name + ".npz")
 
 
 def load_model(name_or_path: str | os.PathLike | None = None, expect_features=None) -> LcdModel:

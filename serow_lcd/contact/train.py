@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SerowError
-from ..results import Result
+from ..results import Result, check_output
 from .features import (
     FEATURES,
     check_features,
@@ -247,8 +247,10 @@ def train_lcd(files, out, features=None, seed: int = 0, epochs: int | None = Non
     the robot of every file (a name with fixed constants or a :class:`Robot`); by default it comes from the
     file name. ``init`` (a model name, path or :class:`LcdModel`) fine-tunes that model instead of training
     from scratch (per-robot calibration from a short labelled walk)."""
-    from .model import load_model
+    from .model import load_model, model_files
 
+    for p in model_files(out):
+        check_output(p, kind="file")
     init_model = init if isinstance(init, LcdModel) or init is None else load_model(init)
     X, y, info, segments = load_training_files(files, robot)
     model, facts = fit_lcd(X, y, features, seed=seed, epochs=epochs, batch_size=batch_size, lr=lr,

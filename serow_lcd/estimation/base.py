@@ -166,7 +166,11 @@ def prepare_inputs(log: Log, robot, contact=None) -> EstimatorInputs:
         raise LogError("base_imu stamps are not strictly increasing")
     if np.any(np.diff(js.t_ns) <= 0):
         raise LogError("joints stamps are not strictly increasing")
-    idx = robot.joint_index(js.names)
+    where = f"{log.meta.get('source', 'log')}: topic {robot.config.topics.get('joint_states', 'joint_states')}"
+    try:
+        idx = robot.joint_index(js.names)
+    except ConfigError as e:
+        raise LogError(f"{where}: {e}") from None
     missing = set(range(robot.nj)) - set(idx.tolist())
     q_j = np.tile(robot.reference_joints(), (len(js), 1))
     q_j[:, idx] = js.q
@@ -175,7 +179,7 @@ def prepare_inputs(log: Log, robot, contact=None) -> EstimatorInputs:
         need = set(robot.kinematic_joint_indices().tolist())
         lacking = sorted(robot.joint_names[i] for i in missing & need)
         if lacking:
-            raise LogError(f"joints stream lacks joint(s) the kinematics need: {', '.join(lacking)}")
+            raise LogError(f"{where}: field 'name' lacks joint(s) the kinematics need: {', '.join(lacking)}")
     _check_finite(js.q, "joints field 'q'", js.t_ns)
     feet = list(robot.feet)
     p = {}

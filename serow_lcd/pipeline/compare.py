@@ -3,7 +3,8 @@
 Each combination runs through :func:`serow_lcd.pipeline.run.run` (the same function ``serow-lcd run``
 calls) into ``DIR/runs/<log stem>/<estimator>__<contact>/``. The table (Markdown, CSV and JSON) holds the
 metrics per combination and log, then the mean and spread (standard deviation) over logs.
-``DIR/compare.json`` is also the manifest ``serow-lcd plot`` reads.
+``DIR/compare.json`` is also the manifest ``serow-lcd plot`` reads. ``DIR`` is one unit
+(:func:`serow_lcd.results.output_dir`): checked before any work, written into a staging folder, swapped in whole.
 """
 from __future__ import annotations
 
@@ -12,14 +13,17 @@ import io
 import json
 import math
 import os
+import warnings
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError, LogError, SerowError
-from ..results import Result, atomic_write_text
+from ..errors import ConfigError, LogError, SerowError, SerowWarning
+from ..results import Result, atomic_write_text, check_output, output_dir, write_json
+
+COMPARE_MARKER = "compare.json"
 
 # (column, label, getter from metrics.json)
 COLUMNS = [
@@ -65,14 +69,11 @@ def _run_one(task: dict) -> dict:
            "dir": task["dir"], "error": None}
     try:
         res = run(task["log"], estimator=task["estimator"], contact=task["contact"], weighting=task["weighting"],
-                  out=task["dir"], robot=task["robot"], model=task["model"])
+                  out=task["stage_dir"], robot=task["robot"], model=task["model"], require_metrics=True)
         m = res.metrics
-        if m is None:
-            row["error"] = f"{task['log']}: no mocap or ground truth to score against"
-        else:
-            for key, _label, get in COLUMNS:
-                row[key] = float(get(m))
-            row["distance_m"] = float(m["distance_m"])
+        for key, _label, get in COLUMNS:
+            row[key] = float(get(m))
+        row["distance_m"] = float(m["distance_m"])
     except SerowError as e:
         row["error"] = str(e)
     return row
@@ -88,6 +89,11 @@ def compare(logs, estimators=("ekf",), contacts=("lcd", "schmitt", "threshold", 
     logs = [str(Path(p)) for p in logs]
     if not logs:
         raise ConfigError("compare: give at least one log")
+    if not estimators or not contacts:
+        raise ConfigError("compare: give at least one estimator (--estimators) and one contact source (--contacts)")
+    if jobs is not None and jobs < 1:
+        raise ConfigError(f"compare: --jobs must be at least 1, got {jobs}")
+    check_output(out, marker=COMPARE_MARKER)
     for p in logs:
         if not Path(p).exists():
             raise LogError(f"{p}: no such log")
@@ -98,27 +104,36 @@ def compare(logs, estimators=("ekf",), contacts=("lcd", "schmitt", "threshold", 
             raise ConfigError(f"unknown contact source '{c}' (known: {', '.join(CONTACT_SOURCES)})")
     stems = _unique_stems(logs)
     out = Path(out)
-    tasks = [{"log": p, "stem": stems[p], "estimator": e, "contact": c, "weighting": weighting, "robot": robot,
-              "model": model, "dir": str(out / "runs" / stems[p] / f"{e}__{c}")}
-             for p in logs for e in estimators for c in contacts]
-    jobs = jobs or min(len(tasks), os.cpu_count() or 1)
-    rows = []
-    from tqdm import tqdm
+    with output_dir(out, marker=COMPARE_MARKER) as stage:
+        tasks = [{"log": p, "stem": stems[p], "estimator": e, "contact": c, "weighting": weighting, "robot": robot,
+                  "model": model, "dir": str(out / "runs" / stems[p] / f"{e}__{c}"),
+                  "stage_dir": str(stage / "runs" / stems[p] / f"{e}__{c}")}
+                 for p in logs for e in estimators for c in contacts]
+        jobs = jobs or min(len(tasks), os.cpu_count() or 1)
+        rows = []
+        from tqdm import tqdm
 
-    bar = tqdm(total=len(tasks), desc="compare", unit="run", disable=not progress)
-    if jobs <= 1:
-        for t in tasks:
-            rows.append(_run_one(t))
-            bar.update()
-    else:
-        with ProcessPoolExecutor(max_workers=jobs) as ex:
-            for row in ex.map(_run_one, tasks):
-                rows.append(row)
+        bar = tqdm(total=len(tasks), desc="compare", unit="run", disable=not progress)
+        if jobs <= 1:
+            for t in tasks:
+                rows.append(_run_one(t))
                 bar.update()
-    bar.close()
-    res = CompareResult(out=str(out), logs=logs, estimators=list(estimators), contacts=list(contacts),
-                        weighting=weighting, robot=robot, model=model, rows=rows, summary_rows=_aggregate(rows, estimators, contacts))
-    res.files = write_tables(res, out)
+        else:
+            with ProcessPoolExecutor(max_workers=jobs) as ex:
+                for row in ex.map(_run_one, tasks):
+                    rows.append(row)
+                    bar.update()
+        bar.close()
+        failed = [r for r in rows if r["error"]]
+        if failed and len(failed) == len(rows):
+            raise LogError(f"compare: all {len(rows)} runs failed; the first: {failed[0]['error']}")
+        if failed:
+            warnings.warn(f"compare: {len(failed)} of {len(rows)} runs failed (their errors are in the table); "
+                          f"the first: {failed[0]['error']}", SerowWarning, stacklevel=2)
+        res = CompareResult(out=str(out), logs=logs, estimators=list(estimators), contacts=list(contacts),
+                            weighting=weighting, robot=robot, model=model, rows=rows,
+                            summary_rows=_aggregate(rows, estimators, contacts))
+        res.files = write_tables(res, stage, final=out)
     return res
 
 
@@ -181,28 +196,53 @@ def markdown_table(res: CompareResult) -> str:
     return "\n".join(lines)
 
 
-def write_tables(res: CompareResult, out: Path) -> dict:
+def write_tables(res: CompareResult, out: Path, final: Path | None = None) -> dict:
+    """Write the tables into ``out``; the paths returned (and recorded) are under ``final`` (default ``out``)."""
+    out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    files = {"markdown": str(out / "compare.md"), "csv": str(out / "compare.csv"), "json": str(out / "compare.json")}
-    atomic_write_text(files["markdown"], markdown_table(res) + "\n")
+    names = {"markdown": "compare.md", "csv": "compare.csv", "json": COMPARE_MARKER}
+    files = {k: str(Path(final if final is not None else out) / n) for k, n in names.items()}
+    atomic_write_text(out / names["markdown"], markdown_table(res) + "\n")
     buf = io.StringIO()
     keys = ["log", "estimator", "contact"] + [k for k, _l, _g in COLUMNS] + ["distance_m", "error"]
     w = csv.DictWriter(buf, fieldnames=keys, extrasaction="ignore")
     w.writeheader()
     for r in res.rows:
         w.writerow(r)
-    atomic_write_text(files["csv"], buf.getvalue())
+    atomic_write_text(out / names["csv"], buf.getvalue())
     res.files = files
-    atomic_write_text(files["json"], json.dumps(res.to_dict(), indent=2) + "\n")
+    write_json(out / names["json"], res.to_dict())
     return files
 
 
 def load_manifest(directory) -> dict:
     """The ``compare.json`` of a compare output directory (for ``serow-lcd plot``)."""
-    p = Path(directory) / "compare.json"
+    p = Path(directory) / COMPARE_MARKER
     if not p.is_file():
         raise LogError(f"{directory}: not a compare output directory (no compare.json); run serow-lcd compare first")
     try:
-        return json.loads(p.read_text())
-    except ValueError as e:
-        raise LogError(f"{p}: corrupt JSON: {e}") from None
+        man = json.loads(p.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise LogError(f"{p}: corrupt JSON: {_first_line(e)}") from None
+    if not isinstance(man, dict):
+        raise LogError(f"{p}: not a compare manifest (a JSON object with 'logs' and 'rows')")
+    if not isinstance(man.get("logs"), list) or not all(isinstance(x, str) for x in man["logs"]):
+        raise LogError(f"{p}: field 'logs' must be a list of log paths")
+    if not isinstance(man.get("rows"), list):
+        raise LogError(f"{p}: field 'rows' must be a list")
+    for i, r in enumerate(man["rows"]):
+        if not isinstance(r, dict):
+            raise LogError(f"{p}: rows[{i}] is not an object")
+        for key in ("log", "log_stem", "estimator", "contact", "dir"):
+            if not isinstance(r.get(key), str):
+                raise LogError(f"{p}: rows[{i}] field '{key}' is missing or not a string")
+        if r.get("error") is not None and not isinstance(r["error"], str):
+            raise LogError(f"{p}: rows[{i}] field 'error' must be null or a string")
+    for key in ("robot", "model"):
+        if man.get(key) is not None and not isinstance(man[key], str):
+            raise LogError(f"{p}: field '{key}' must be a string")
+    return man
+
+
+def _first_line(e) -> str:
+    return (str(e).splitlines() or [type(e).__name__])[0]

@@ -5,7 +5,10 @@ Per log:
   over time, one line per estimator x contact combination (initial-pose alignment, as the RMSE);
 - ``contact_<log>.png``: per foot, the vertical ankle force (N) with the stable-contact probability of each
   contact source over it, and the ground-truth stable / unstable spans shaded;
-- ``topview_<log>.png``: each estimated trajectory against mocap, seen from above (x, y in m).
+- ``topview_<log>.png``: each estimated trajectory against mocap, seen from above (x, y in m);
+
+and ``plot.json`` (this result). The output folder is one unit (:func:`serow_lcd.results.output_dir`): plotting
+into the compare folder itself swaps in a copy of it with the new figures (the earlier figures dropped).
 """
 from __future__ import annotations
 
@@ -16,8 +19,11 @@ import numpy as np
 
 from ..errors import LogError
 from ..log import PoseStream
-from ..results import Result, atomic_write_bytes
-from .compare import load_manifest
+from ..results import Result, atomic_write_bytes, check_output, output_dir, write_json
+from .compare import COMPARE_MARKER, load_manifest
+
+PLOT_MARKER = "plot.json"
+FIGURE_PREFIXES = ("base_error_", "contact_", "topview_")
 
 FIG_DPI = 100
 SIZE_ERRORS = (14, 9)     # inches at FIG_DPI: 1400 x 900 px
@@ -35,13 +41,14 @@ class PlotResult(Result):
         return "\n".join(["figures:"] + [f"  {f}" for f in self.figures])
 
 
-def _save(fig, path: Path, record: dict) -> str:
+def _save(fig, path: Path, record: dict, stage: Path) -> str:
+    """Write the figure into the staging folder ``stage``; returns (and records) its final ``path``."""
     import io
 
     record[str(path)] = [len(ax.get_lines()) for ax in fig.get_axes()]
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=FIG_DPI)
-    atomic_write_bytes(path, buf.getvalue())
+    atomic_write_bytes(stage / path.name, buf.getvalue())
     return str(path)
 
 
@@ -60,17 +67,36 @@ def plot(directory, out=None) -> PlotResult:
     import matplotlib
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    from ..contact import get_source
     from .common import load_robot
-    from ..io import read_log
-    from ..io.trajectory import read_tum
-    from ..evaluation.metrics import error_series
 
     man = load_manifest(directory)
     out = Path(out or directory)
-    robot = load_robot(man.get("robot", "talos"))
+    in_place = Path(out).resolve() == Path(directory).resolve()
+    marker = COMPARE_MARKER if in_place else PLOT_MARKER
+    check_output(out, marker=marker)
+    robot = load_robot(man.get("robot") or "talos")
+    with output_dir(out, marker=marker, clone=in_place) as stage:
+        for old in stage.glob("*.png"):
+            if old.name.startswith(FIGURE_PREFIXES):
+                old.unlink()  # an earlier plot's figures (a log may have left the comparison)
+        figures, lines = _figures(man, out, stage, robot)
+        if not figures:
+            raise LogError(f"{directory}: nothing to plot (no successful runs)")
+        res = PlotResult(out=str(out), figures=figures, lines_per_axes=lines)
+        write_json(stage / PLOT_MARKER, res.to_dict())
+    return res
+
+
+def _figures(man: dict, out: Path, stage: Path, robot) -> tuple[list, dict]:
+    """Every figure of the manifest ``man``, written into ``stage``; ``(final paths, lines per axes)``."""
+    import matplotlib.pyplot as plt
+
+    from ..contact import get_source
+    from ..evaluation.metrics import error_series
+    from ..io import read_log
+    from ..io.trajectory import read_tum
+
     figures, lines = [], {}
     for log_path in man["logs"]:
         rows = [r for r in man["rows"] if r["log"] == log_path]
@@ -105,7 +131,7 @@ def plot(directory, out=None) -> PlotResult:
             axes[0, 0].legend(fontsize=8, loc="best")
             fig.suptitle(f"{stem}: base error against {'mocap' if log.mocap is not None else 'ground truth'}")
             fig.tight_layout()
-            figures.append(_save(fig, out / f"base_error_{stem}.png", lines))
+            figures.append(_save(fig, out / f"base_error_{stem}.png", lines, stage))
             plt.close(fig)
 
         # ---- contact probability over the vertical force, ground-truth spans shaded
@@ -147,7 +173,7 @@ def plot(directory, out=None) -> PlotResult:
         # one legend for both feet, below the plots, so that it hides no data
         fig.legend(*legend, loc="lower center", ncol=min(len(legend[0]), 7), fontsize=9, frameon=False)
         fig.tight_layout(rect=(0, 0.05, 1, 1))
-        figures.append(_save(fig, out / f"contact_{stem}.png", lines))
+        figures.append(_save(fig, out / f"contact_{stem}.png", lines, stage))
         plt.close(fig)
 
         # ---- top view
@@ -165,8 +191,6 @@ def plot(directory, out=None) -> PlotResult:
             ax.legend(fontsize=8)
             ax.set_title(f"{stem}: base trajectory, top view")
             fig.tight_layout()
-            figures.append(_save(fig, out / f"topview_{stem}.png", lines))
+            figures.append(_save(fig, out / f"topview_{stem}.png", lines, stage))
             plt.close(fig)
-    if not figures:
-        raise LogError(f"{directory}: nothing to plot (no successful runs)")
-    return PlotResult(out=str(out), figures=figures, lines_per_axes=lines)
+    return figures, lines

@@ -5,23 +5,32 @@ Writes into ``out`` (every file atomically): ``trajectory.tum`` (TUM text), ``tr
 ``/estimate/base_odom`` nav_msgs/Odometry), ``covariance.csv`` (the covariance diagonal per step, columns
 ``t_ns`` and :data:`serow_lcd.estimation.base.COV_COLUMNS`), ``metrics.json`` (the :class:`Metrics` against
 the log's mocap, else its ground truth, plus the run's settings and timings) and ``run.json`` (this result).
+``out`` is one unit (:func:`serow_lcd.results.output_dir`): checked before any work, written into a hidden
+staging folder and swapped in whole, so it never mixes files of two runs.
+
+A reference (mocap, else ground truth) that does not overlap the base IMU and joint streams (another clock)
+is left out with one warning: the estimate starts standing still and there are no metrics. With
+``require_metrics=True`` (``compare``) that is a one-line error before any estimation instead.
 """
 from __future__ import annotations
 
+import dataclasses
 import io
-import json
-import os
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError, LogError
-from ..log import Log
-from ..results import Result, atomic_write_text
+from ..errors import ConfigError, LogError, SerowError, SerowWarning
 from ..estimation.base import COV_COLUMNS, Trajectory, get_estimator, prepare_inputs
+from ..log import Log
+from ..results import Result, atomic_write_text, check_output, output_dir, write_json
 from .common import load_robot
+
+RUN_MARKER = "run.json"  # the file that makes a folder a run output (an existing --out must hold it)
+
 
 @dataclass
 class RunResult(Result):
@@ -41,6 +50,7 @@ class RunResult(Result):
     metrics: dict | None
     files: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
+    warnings: list = field(default_factory=list)
     _trajectory: Trajectory | None = None
 
     @property
@@ -85,17 +95,47 @@ def _covariance_csv(traj: Trajectory) -> str:
     return "\n".join(out) + "\n"
 
 
+def _reference(log: Log, rob, log_name: str, require: bool, notes: list):
+    """``(log, reference, name)``: the stream to score against (mocap, else ground truth) when it overlaps the
+    span of the base IMU and joints; a stream that does not (another clock) is dropped from the log with a
+    warning in ``notes`` (mocap also sets the initial pose), or is a LogError when ``require``."""
+    a = max(int(log.base_imu.t_ns[0]), int(log.joints.t_ns[0])) if len(log.base_imu) and len(log.joints) else 0
+    b = min(int(log.base_imu.t_ns[-1]), int(log.joints.t_ns[-1])) if len(log.base_imu) and len(log.joints) else -1
+    found = []
+    for name in ("mocap", "ground_truth"):
+        s = getattr(log, name)
+        if s is None or not len(s):
+            continue
+        inside = np.count_nonzero((s.t_ns >= a) & (s.t_ns <= b))
+        if inside >= 2:
+            return log, s, name
+        topic = rob.config.topics.get(name) or name
+        found.append(f"topic {topic} ({name}) spans {s.t_ns[0] * 1e-9:.3f} to {s.t_ns[-1] * 1e-9:.3f} s")
+        log = dataclasses.replace(log, **{name: None})
+    why = (f"{log_name}: " + "; ".join(found) + f", outside the base IMU and joints ({a * 1e-9:.3f} to "
+           f"{b * 1e-9:.3f} s): another clock?") if found else f"{log_name}: no mocap or ground truth"
+    if require:
+        raise LogError(why + "; nothing to score against")
+    if found:
+        notes.append(why + " Running without it: no initial pose from mocap, no metrics")
+    return log, None, ""
+
+
 def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "prob", out=None, robot="talos",
-        model: str | None = None, p_scale: float = 1.0, estimator_options: dict | None = None) -> RunResult:
+        model: str | None = None, p_scale: float = 1.0, estimator_options: dict | None = None,
+        require_metrics: bool = False) -> RunResult:
     """Run ``estimator`` on ``log`` (a path or a :class:`Log`) with the contact source ``contact``.
 
     ``weighting``: ``prob`` (the probability scales the contact covariances) or ``binary`` (it only gates at
     0.5). ``model``: the LCD model for ``lcd``/``lcd-reduced``. ``p_scale`` multiplies every probability
     (an experiment: a probability-aware estimator must react to it). ``out``: a directory for the outputs
-    (module docstring), or None to write nothing."""
+    (module docstring), or None to write nothing. ``require_metrics``: a log with no reference to score
+    against is an error (before any work) instead of a warning."""
     from ..contact import get_source
     from ..evaluation.metrics import evaluate
 
+    if out is not None:
+        check_output(out, marker=RUN_MARKER)
     rob = load_robot(robot)
     log_name = str(log) if not isinstance(log, Log) else str(log.meta.get("source", "<log>"))
     if not isinstance(log, Log):
@@ -104,10 +144,14 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
         path = Path(log)
         if not path.exists():
             raise LogError(f"{path}: no such log")
-        log = read_log(path, config=rob.config)
+        log = read_log(path, config=rob.config, robot=rob)
     if not (0.0 < p_scale <= 1.0):
         raise ConfigError(f"p_scale must be in (0, 1], got {p_scale}")
     cls = get_estimator(estimator)
+    notes = []
+    log, ref, ref_name = _reference(log, rob, log_name, require_metrics, notes)
+    for note in notes:
+        warnings.warn(note, SerowWarning, stacklevel=2)
     t_start = time.perf_counter()
     source = get_source(contact, rob, model=model)
     probs = source.batch(log)
@@ -121,37 +165,40 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
     timings = {"contact_s": t_contact - t_start, "estimate_s": t_end - t_contact, "total_s": t_end - t_start}
     duration = inputs.duration_s
     rtf = duration / timings["total_s"] if timings["total_s"] > 0 else float("inf")
-    ref, ref_name = (log.mocap, "mocap") if log.mocap is not None and len(log.mocap) else \
-        ((log.ground_truth, "ground_truth") if log.ground_truth is not None and len(log.ground_truth) else (None, ""))
     metrics = None
     if ref is not None:
-        metrics = evaluate(traj, ref, realtime_factor=rtf, reference_name=ref_name).to_dict()
+        try:
+            metrics = evaluate(traj, ref, realtime_factor=rtf, reference_name=ref_name).to_dict()
+        except SerowError as e:
+            if require_metrics:
+                raise LogError(f"{log_name}: {e}") from None
+            notes.append(f"{log_name}: {e}; no metrics")
+            warnings.warn(notes[-1], SerowWarning, stacklevel=2)
     res = RunResult(log=log_name, estimator=estimator, contact=contact, weighting=weighting, robot=rob.config.name,
                     model=model, duration_s=duration, n_poses=len(traj), timings_s=timings, realtime_factor=rtf,
-                    metrics=metrics, info=dict(traj.info, p_scale=p_scale), _trajectory=traj)
+                    metrics=metrics, info=dict(traj.info, p_scale=p_scale), warnings=notes, _trajectory=traj)
     if out is not None:
         res.files = write_outputs(res, traj, Path(out))
     return res
 
 
 def write_outputs(res: RunResult, traj: Trajectory, out: Path) -> dict:
-    """Write the run's files into ``out`` (see the module docstring); returns ``{kind: path}``."""
+    """Write the run's files into ``out`` as one unit (see the module docstring); returns ``{kind: path}``."""
     from ..io.trajectory import write_trajectory_bag, write_tum
 
-    out.mkdir(parents=True, exist_ok=True)
-    if not os.access(out, os.W_OK):
-        raise LogError(f"{out}: output directory is not writable")
-    files = {"tum": str(out / "trajectory.tum"), "bag": str(out / "trajectory.bag"),
-             "covariance": str(out / "covariance.csv"), "run": str(out / "run.json")}
-    write_tum(files["tum"], traj.t_ns, traj.p_wb, traj.quat_wb)
-    write_trajectory_bag(files["bag"], traj.t_ns, traj.p_wb, traj.quat_wb, traj.v_wb, traj.cov_diag)
-    atomic_write_text(files["covariance"], _covariance_csv(traj))
+    names = {"tum": "trajectory.tum", "bag": "trajectory.bag", "covariance": "covariance.csv", "run": "run.json"}
     if res.metrics is not None:
-        files["metrics"] = str(out / "metrics.json")
-        m = dict(res.metrics)
-        m.update({"estimator": res.estimator, "contact": res.contact, "weighting": res.weighting,
-                  "robot": res.robot, "model": res.model, "log": res.log, "timings_s": res.timings_s})
-        atomic_write_text(files["metrics"], json.dumps(m, indent=2) + "\n")
-    res.files = files
-    atomic_write_text(files["run"], res.to_json() + "\n")
+        names["metrics"] = "metrics.json"
+    files = {k: str(Path(out) / n) for k, n in names.items()}
+    with output_dir(out, marker=RUN_MARKER) as stage:
+        write_tum(stage / names["tum"], traj.t_ns, traj.p_wb, traj.quat_wb)
+        write_trajectory_bag(stage / names["bag"], traj.t_ns, traj.p_wb, traj.quat_wb, traj.v_wb, traj.cov_diag)
+        atomic_write_text(stage / names["covariance"], _covariance_csv(traj))
+        if res.metrics is not None:
+            m = dict(res.metrics)
+            m.update({"estimator": res.estimator, "contact": res.contact, "weighting": res.weighting,
+                      "robot": res.robot, "model": res.model, "log": res.log, "timings_s": res.timings_s})
+            write_json(stage / names["metrics"], m)
+        res.files = files
+        write_json(stage / names["run"], res.to_dict())
     return files

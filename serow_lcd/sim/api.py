@@ -30,7 +30,7 @@ from ..log import (
     PoseStream,
     WrenchStream,
 )
-from ..results import Result
+from ..results import Result, check_output, output_path
 from ..robot import Robot
 from .labels import LabelThresholds, contact_labels
 from .scenario import FrictionMap, Patch, Scenario, command_schedule, load_scenario
@@ -135,6 +135,7 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
     ``.mcap``, or a ROS2 directory) when given. If the robot falls the simulation stops there, the log ends
     at the fall and ``fell`` is true. ``keep_truth`` keeps noise-free sensor signals in ``result.truth``."""
     t_wall0 = time.perf_counter()
+    out_kind = _out_kind(out) if out is not None else None
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     try:
         duration_s = float(duration_s)
@@ -145,6 +146,8 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
     if int(seed) != seed or seed < 0:
         raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
     seed = int(seed)
+    if out is not None:
+        check_output(out, kind=out_kind, marker=ROS2_BAG_MARKER)
     th = thresholds or LabelThresholds()
     rb = Robot(robot)
     ss = np.random.SeedSequence(seed)
@@ -386,7 +389,8 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
     if out is not None:
         from ..io import write_log
 
-        write_log(log, out, config=robot, compression=compression)
+        with output_path(out, kind=out_kind, marker=ROS2_BAG_MARKER) as staged:
+            write_log(log, staged, config=robot, compression=compression)
         out_s = str(out)
     wall = time.perf_counter() - t_wall0
     truth = None
@@ -404,6 +408,20 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
                           realtime_factor=sim_dur / wall if wall > 0 else 0.0, step_duration_s=step_T,
                           label_shares=label_shares, shares_by_floor=shares_by_floor, slip_samples_by_floor=slip_by_floor,
                           n_patches=len(fmap.patches), _log=log, _truth=truth)
+
+
+ROS2_BAG_MARKER = "metadata.yaml"  # an existing sqlite3 bag directory --out replaces holds it
+
+
+def _out_kind(out) -> str:
+    """``file`` for a ``.bag`` / ``.mcap`` output, ``dir`` for a ROS2 sqlite3 bag directory (no suffix)."""
+    suffix = Path(out).suffix.lower()
+    if suffix in (".bag", ".mcap"):
+        return "file"
+    if suffix:
+        raise ConfigError(f"--out {out}: a log is a .bag (ROS1) or .mcap (ROS2) file or a directory name "
+                          f"without a suffix (ROS2 sqlite3), not '{suffix}'")
+    return "dir"
 
 
 def _ankle_compliance(walker: Walker, pd: JointPD, rec: dict, i_s: int, weight_n: float) -> None:

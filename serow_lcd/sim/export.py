@@ -24,11 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import LogError
-from ..log import LABEL_NAMES, Log, interp_to
-from ..results import Result, atomic_write_text
+from ..errors import ConfigError, LogError
 from ..geometry.frames import GRAVITY_M_S2
 from ..geometry.so3 import quats_xyzw_to_Rs
+from ..log import LABEL_NAMES, Log, interp_to
+from ..results import Result, check_output, output_dir, write_json
 from ..robot import Robot
 
 
@@ -107,26 +107,34 @@ def lcd_features(log: Log, foot: str, robot: Robot, decimation: int = 5, gravity
 
 def export_lcd(logs, out_dir, robot: str = "talos", gravity: str = "remove", decimation: int = 5) -> ExportResult:
     """Write ``<out_dir>/<log stem>_<foot>.csv`` for every log (paths or Log objects) and foot, plus
-    ``manifest.json`` describing the processing."""
-    import json
+    ``manifest.json`` describing the processing. ``out_dir`` is one unit (:func:`serow_lcd.results.output_dir`)."""
+    out = Path(out_dir)
+    check_output(out, marker=EXPORT_MARKER)
+    stems = [f"log{i}" if isinstance(lg, Log) else Path(lg).name.split(".")[0] for i, lg in enumerate(logs)]
+    for lg, stem in zip(logs, stems):
+        if stems.count(stem) > 1:
+            raise ConfigError(f"{lg}: another log has the same name '{stem}', their CSVs would overwrite each other")
+    rb = Robot(robot)
+    with output_dir(out, marker=EXPORT_MARKER) as stage:
+        return _export(logs, stems, out, stage, rb, robot, gravity, decimation)
 
+
+EXPORT_MARKER = "manifest.json"
+
+
+def _export(logs, stems, out: Path, stage: Path, rb: Robot, robot, gravity: str, decimation: int) -> ExportResult:
+    """:func:`export_lcd`'s files, written into the staging folder ``stage`` (recorded under ``out``)."""
     from ..io import read_log
     from ..io.lcd_csv import write_lcd_csv
 
-    rb = Robot(robot)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     files, all_y = [], []
-    for i, lg in enumerate(logs):
-        if isinstance(lg, Log):
-            log, stem = lg, f"log{i}"
-        else:
-            log, stem = read_log(lg, config=robot), Path(lg).name.split(".")[0]
+    for lg, stem in zip(logs, stems):
+        log = lg if isinstance(lg, Log) else read_log(lg, config=robot)
         rate = log.labels[next(iter(log.labels))].rate_hz() if log.labels else 0.0
         for foot in rb.feet:
             X, y = lcd_features(log, foot, rb, decimation, gravity, source=str(lg) if not isinstance(lg, Log) else stem)
             path = out / f"{stem}_{foot}.csv"
-            write_lcd_csv(path, X, y)
+            write_lcd_csv(stage / path.name, X, y)
             n = max(len(y), 1)
             shares = {name: float(np.count_nonzero(y == k)) / n for k, name in LABEL_NAMES.items()}
             files.append({"file": str(path), "log": stem, "foot": foot, "rows": len(y), "shares": shares,
@@ -140,5 +148,5 @@ def export_lcd(logs, out_dir, robot: str = "talos", gravity: str = "remove", dec
     manifest = res.to_dict()
     manifest["columns"] = ["Fx", "Fy", "Fz", "Tx", "Ty", "Tz", "ax", "ay", "az", "wx", "wy", "wz", "label"]
     manifest["processing"] = (__doc__ or "").strip()
-    atomic_write_text(out / "manifest.json", json.dumps(manifest, indent=2))
+    write_json(stage / EXPORT_MARKER, manifest)
     return res
