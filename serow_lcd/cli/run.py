@@ -1,6 +1,8 @@
 """``serow-lcd run``: one estimator over one log (thin wrapper over :func:`serow_lcd.pipeline.run.run`)."""
 from __future__ import annotations
 
+import math
+
 from ..errors import ConfigError
 from ..estimation.base import ESTIMATOR_MODULES
 from ..estimation.models import WEIGHTINGS
@@ -59,8 +61,8 @@ def _run(args) -> int:
 
     opts = None
     if args.kin_update_hz is not None:
-        if args.kin_update_hz < 0:
-            raise ConfigError(f"--kin-update-hz must be >= 0 (0: every joint sample), got {args.kin_update_hz:g}")
+        if not (args.kin_update_hz >= 0 and math.isfinite(args.kin_update_hz)):
+            raise ConfigError(f"--kin-update-hz must be a rate >= 0 (0: every joint sample), got {args.kin_update_hz:g}")
         opts = {"kin_update_hz": args.kin_update_hz if args.kin_update_hz > 0 else None}
         if args.estimator != "ekf":
             raise ConfigError(f"--kin-update-hz applies to --estimator ekf, not {args.estimator}")
@@ -75,8 +77,8 @@ def _run(args) -> int:
         if args.estimator not in backends:
             raise ConfigError(f"--{flag.replace('_', '-')} applies to --estimator {' or '.join(backends)}, "
                               f"not {args.estimator}")
-        if isinstance(value, float) and not value > 0:
-            raise ConfigError(f"--{flag.replace('_', '-')} must be positive, got {value:g}")
+        if isinstance(value, float) and not (value > 0 and math.isfinite(value)):
+            raise ConfigError(f"--{flag.replace('_', '-')} must be a positive number, got {value:g}")
         opts = dict(opts or {}, **{option: value})
     res = run(args.log, estimator=args.estimator, contact=args.contact, weighting=args.weighting, out=args.out,
               robot=args.robot, model=args.model, estimator_options=opts)

@@ -91,6 +91,10 @@ def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=None, seed: int = 0, ep
     lr = (FINE_TUNE_LR if init is not None else 1e-3) if lr is None else float(lr)
     if epochs < 1 or not (np.isfinite(lr) and lr > 0):
         raise SerowError(f"training needs epochs >= 1 and a positive learning rate, got {epochs} and {lr}")
+    if window < 1:
+        raise SerowError(f"training needs a window >= 1 sample, got {window}")
+    if int(seed) != seed or seed < 0:
+        raise SerowError(f"training needs a seed >= 0 (an integer), got {seed}")
     Xall = feature_matrix(X_units, features)
     outliers_on = outliers_on or ("features" if is_raw(features) else "channels")
     if outliers_on not in ("features", "channels"):

@@ -346,7 +346,7 @@ def read_bag(path, config="talos", robot=None) -> Log:
     joints = JointStream(t_ns=joints.t_ns, names=names, q=joints.q, v=joints.v, tau=joints.tau)
     feet = list(cfg.feet)
     meta = dict(meta)
-    meta.setdefault("source", str(path))
+    meta["source"] = str(path)  # the file read (a copy of a log carries its original's source)
     return Log(
         base_imu=streams["base_imu"], joints=joints,
         ft={f: streams[f"ft/{f}"] for f in feet},

@@ -113,7 +113,7 @@ def compare(logs, estimators=("ekf",), contacts=("lcd", "schmitt", "threshold", 
         rows = []
         from tqdm import tqdm
 
-        bar = tqdm(total=len(tasks), desc="compare", unit="run", disable=not progress)
+        bar = tqdm(total=len(tasks), desc="compare", unit="run", disable=None if progress else True)  # None: no bar off a terminal
         if jobs <= 1:
             for t in tasks:
                 rows.append(_run_one(t))

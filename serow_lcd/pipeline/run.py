@@ -14,6 +14,7 @@ is left out with one warning: the estimate starts standing still and there are n
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import io
 import time
@@ -95,6 +96,17 @@ def _covariance_csv(traj: Trajectory) -> str:
     return "\n".join(out) + "\n"
 
 
+@contextlib.contextmanager
+def _about(log_name: str):
+    """Errors about the log's content (contact source, inputs, estimator) name the log file."""
+    try:
+        yield
+    except SerowError as e:
+        if log_name not in str(e):
+            e.args = (f"{log_name}: {e}",)
+        raise
+
+
 def _reference(log: Log, rob, log_name: str, require: bool, notes: list):
     """``(log, reference, name)``: the stream to score against (mocap, else ground truth) when it overlaps the
     span of the base IMU and joints; a stream that does not (another clock) is dropped from the log with a
@@ -106,8 +118,11 @@ def _reference(log: Log, rob, log_name: str, require: bool, notes: list):
         s = getattr(log, name)
         if s is None or not len(s):
             continue
-        inside = np.count_nonzero((s.t_ns >= a) & (s.t_ns <= b))
-        if inside >= 2:
+        if np.count_nonzero((s.t_ns >= a) & (s.t_ns <= b)) >= 2:
+            if found:
+                notes.append(f"{log_name}: {found[0]}, outside the base IMU and joints ({a * 1e-9:.3f} to "
+                             f"{b * 1e-9:.3f} s): another clock? Running without it: the estimate starts "
+                             f"standing still, the metrics are against the {name}")
             return log, s, name
         topic = rob.config.topics.get(name) or name
         found.append(f"topic {topic} ({name}) spans {s.t_ns[0] * 1e-9:.3f} to {s.t_ns[-1] * 1e-9:.3f} s")
@@ -115,9 +130,9 @@ def _reference(log: Log, rob, log_name: str, require: bool, notes: list):
     why = (f"{log_name}: " + "; ".join(found) + f", outside the base IMU and joints ({a * 1e-9:.3f} to "
            f"{b * 1e-9:.3f} s): another clock?") if found else f"{log_name}: no mocap or ground truth"
     if require:
-        raise LogError(why + "; nothing to score against")
+        raise LogError(why + " Nothing to score against")
     if found:
-        notes.append(why + " Running without it: no initial pose from mocap, no metrics")
+        notes.append(why + " Running without it: the estimate starts standing still, no metrics")
     return log, None, ""
 
 
@@ -154,13 +169,16 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
         warnings.warn(note, SerowWarning, stacklevel=2)
     t_start = time.perf_counter()
     source = get_source(contact, rob, model=model)
-    probs = source.batch(log)
+    with _about(log_name):
+        probs = source.batch(log)
     if p_scale != 1.0:
         probs.p_stable = {k: v * p_scale for k, v in probs.p_stable.items()}
     t_contact = time.perf_counter()
-    inputs = prepare_inputs(log, rob, probs)
+    with _about(log_name):
+        inputs = prepare_inputs(log, rob, probs)
     est = cls(rob, weighting=weighting, **(estimator_options or {}))
-    traj = est.run(inputs)
+    with _about(log_name):
+        traj = est.run(inputs)
     t_end = time.perf_counter()
     timings = {"contact_s": t_contact - t_start, "estimate_s": t_end - t_contact, "total_s": t_end - t_start}
     duration = inputs.duration_s

@@ -205,7 +205,7 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
         from tqdm import tqdm
 
         bar = tqdm(total=n_ticks // 100, file=sys.stderr, desc=f"simulate {sc.name} {duration_s:g} s",
-                   bar_format="{l_bar}{bar}| [{elapsed}<{remaining}]")
+                   bar_format="{l_bar}{bar}| [{elapsed}<{remaining}]", disable=None)  # None: off a terminal, no bar
     try:
         for tick in range(n_ticks):
             t = tick * PHYSICS_DT_S
