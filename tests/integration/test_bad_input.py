@@ -451,8 +451,11 @@ def test_closed_stdout_is_quiet(corpus):
 def _ro_mount_works() -> bool:
     if not shutil.which("unshare"):
         return False
-    r = subprocess.run(["unshare", "-rm", "sh", "-c", "mount -t tmpfs -o ro none /mnt 2>/dev/null || "
-                        "mount -t tmpfs -o ro none /tmp"], capture_output=True)
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        r = subprocess.run(["unshare", "-rm", "sh", "-c", 'mount -t tmpfs -o ro none "$1"', "sh", d],
+                           check=False, capture_output=True)
     return r.returncode == 0
 
 
@@ -465,7 +468,7 @@ def test_read_only_file_system(corpus, tmp_path):
     for args in (["run", corpus["good"], "--out", ro / "o"], ["compare", corpus["good"], "--out", ro / "o"],
                  ["simulate", "--scenario", "flat", "--duration", "0.2", "--seed", "1", "--out", ro / "w.bag"]):
         r = subprocess.run(["unshare", "-rm", "sh", "-c", script, "sh", str(ro), sys.executable, "-m", "serow_lcd",
-                            *map(str, args)], capture_output=True, text=True, timeout=300,
+                            *map(str, args)], check=False, capture_output=True, text=True, timeout=300,
                            env=dict(os.environ, PYTHONPATH=_package_root()))
         lines = r.stderr.strip().splitlines()
         assert r.returncode == 2 and len(lines) == 1, r.stderr
