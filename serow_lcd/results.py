@@ -252,12 +252,18 @@ def _swap_in(parent: Path, stage: Path, names: list[str]) -> None:
     _remove(done)
 
 
-def check_output(path, kind: str = "dir", marker=None, what: str = "--out") -> Path:
+def check_output(path, kind: str = "dir", marker=None, what: str = "--out", inputs=()) -> Path:
     """Vet an output path before any work; returns it absolute. ``kind``: ``dir`` or ``file``. ``marker``: a
     file name (or names) an existing non-empty folder must hold to be replaced (the command's own manifest,
-    e.g. ``run.json``), so that ``--out`` onto an unrelated folder is an error, not a deletion. Also finishes
-    or rolls back a swap a killed run left there. Raises :class:`OutputError` (one line)."""
+    e.g. ``run.json``), so that ``--out`` onto an unrelated folder is an error, not a deletion; ``inputs``:
+    paths the command reads, which must not lie inside the output (it is replaced whole). Also finishes or
+    rolls back a swap a killed run left there. Raises :class:`OutputError` (one line)."""
     p = _target(path, kind, what)
+    for inp in inputs:
+        q = Path(os.path.realpath(os.fspath(inp)))
+        if q == p or p in q.parents:
+            raise OutputError(f"{what} {path}: holds the input {inp}, which replacing the output would delete; "
+                              f"give another {'directory' if kind == 'dir' else 'file'}")
     if _exists(p):
         if kind == "dir" and not p.is_dir():
             raise OutputError(f"{what} {path}: exists and is not a directory")

@@ -19,6 +19,7 @@ import numpy as np
 from ..errors import LogError
 from ..geometry.so3 import rotate_by_quats_xyzw
 from ..log import BaseStateStream, ImuStream, JointStream, LabelStream, Log, PoseStream, WrenchStream
+from ..results import dumps_json
 
 T_IMU = "sensor_msgs/msg/Imu"
 T_JOINTS = "sensor_msgs/msg/JointState"
@@ -444,7 +445,6 @@ def write_bag(log: Log, path, config="talos", compression: str | None = None) ->
     ``compression``: ``None``, ``"lz4"`` or ``"bz2"``: ROS1 chunk compression, which every ROS1 reader
     opens. It is ignored for ROS2 storages (their compression modes are not read by every tool)."""
     import heapq
-    import json
 
     from rosbags.typesys import Stores, get_typestore
 
@@ -477,7 +477,7 @@ def write_bag(log: Log, path, config="talos", compression: str | None = None) ->
                     conns[topic] = w.add_connection(topic, msgtype, typestore=ts)
             mconn = w.add_connection(META_TOPIC, T_META, typestore=ts)
             t0 = log.time_span_ns()[0]
-            meta_msg = ts.types[T_META](data=json.dumps(log.meta, default=str))
+            meta_msg = ts.types[T_META](data=dumps_json(log.meta, indent=None, default=str))
             ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
             w.write(mconn, int(t0), ser(meta_msg, T_META))
             # merge streams by stamp so the bag is in time order

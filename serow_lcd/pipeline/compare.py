@@ -93,7 +93,7 @@ def compare(logs, estimators=("ekf",), contacts=("lcd", "schmitt", "threshold", 
         raise ConfigError("compare: give at least one estimator (--estimators) and one contact source (--contacts)")
     if jobs is not None and jobs < 1:
         raise ConfigError(f"compare: --jobs must be at least 1, got {jobs}")
-    check_output(out, marker=COMPARE_MARKER)
+    check_output(out, marker=COMPARE_MARKER, inputs=logs)
     for p in logs:
         if not Path(p).exists():
             raise LogError(f"{p}: no such log")

@@ -74,7 +74,7 @@ def plot(directory, out=None) -> PlotResult:
     out = Path(out or directory)
     in_place = Path(out).resolve() == Path(directory).resolve()
     marker = COMPARE_MARKER if in_place else PLOT_MARKER
-    check_output(out, marker=marker)
+    check_output(out, marker=marker, inputs=[] if in_place else [directory])
     robot = load_robot(man.get("robot") or "talos")
     with output_dir(out, marker=marker, clone=in_place) as stage:
         for old in stage.glob("*.png"):

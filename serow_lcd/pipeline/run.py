@@ -150,7 +150,7 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
     from ..evaluation.metrics import evaluate
 
     if out is not None:
-        check_output(out, marker=RUN_MARKER)
+        check_output(out, marker=RUN_MARKER, inputs=[] if isinstance(log, Log) else [log])
     rob = load_robot(robot)
     log_name = str(log) if not isinstance(log, Log) else str(log.meta.get("source", "<log>"))
     if not isinstance(log, Log):

@@ -109,7 +109,7 @@ def export_lcd(logs, out_dir, robot: str = "talos", gravity: str = "remove", dec
     """Write ``<out_dir>/<log stem>_<foot>.csv`` for every log (paths or Log objects) and foot, plus
     ``manifest.json`` describing the processing. ``out_dir`` is one unit (:func:`serow_lcd.results.output_dir`)."""
     out = Path(out_dir)
-    check_output(out, marker=EXPORT_MARKER)
+    check_output(out, marker=EXPORT_MARKER, inputs=[lg for lg in logs if not isinstance(lg, Log)])
     stems = [f"log{i}" if isinstance(lg, Log) else Path(lg).name.split(".")[0] for i, lg in enumerate(logs)]
     for lg, stem in zip(logs, stems):
         if stems.count(stem) > 1:

@@ -117,6 +117,11 @@ def corpus(tmp_path_factory):
     paths["dir_bag"] = d / "dir.bag"
     paths["dir_bag"].mkdir()
     (d / "mdir.json").mkdir()
+    paths["held"] = d / "held"  # an earlier run's folder the user has put a log into
+    paths["held"].mkdir()
+    (paths["held"] / "run.json").write_text("{}")
+    paths["held_log"] = paths["held"] / "walk.bag"
+    shutil.copy(paths["good"], paths["held_log"])
     # LCD CSVs (robot from the ATLAS_ name prefix)
     rows = ATLAS_CSV.read_text().splitlines()[:400]
     paths["csv"] = d / "ATLAS_ok.csv"
@@ -272,6 +277,9 @@ CASES = [
     C("run-out-under-file", "run {good} --out {a_file}/o", "{a_file}"),
     C("run-out-unrelated", "run {good} --out {unrelated}", "{unrelated}", "run.json"),
     C("run-out-root", "run {good} --out /", "--out"),
+    C("run-out-holds-log", "run {held_log} --out {held}", "{held}", "holds the input"),
+    C("compare-out-holds-log", "compare {held_log} --out {held}", "{held}", "holds the input"),
+    C("export-out-holds-log", "export-lcd {held_log} --out {held}", "{held}", "holds the input"),
     C("compare-out-file", "compare {good} --out {a_file}", "{a_file}"),
     C("compare-out-unrelated", "compare {good} --out {unrelated}", "{unrelated}", "compare.json"),
     C("plot-out-file", "plot {cmp_gone} --out {a_file}", "{a_file}"),
