@@ -167,6 +167,9 @@ def prepare_inputs(log: Log, robot, contact=None) -> EstimatorInputs:
     if np.any(np.diff(js.t_ns) <= 0):
         raise LogError("joints stamps are not strictly increasing")
     where = f"{log.meta.get('source', 'log')}: topic {robot.config.topics.get('joint_states', 'joint_states')}"
+    if js.t_ns[0] > imu.t_ns[-1] or js.t_ns[-1] < imu.t_ns[0]:
+        raise LogError(f"{where} spans {js.t_ns[0] * 1e-9:.3f} to {js.t_ns[-1] * 1e-9:.3f} s, the base IMU "
+                       f"{imu.t_ns[0] * 1e-9:.3f} to {imu.t_ns[-1] * 1e-9:.3f} s: no overlap (another clock?)")
     try:
         idx = robot.joint_index(js.names)
     except ConfigError as e:

@@ -129,6 +129,22 @@ def _range(src, where, v, lo, hi) -> tuple:
     return (x, x)
 
 
+def _map(src, where, v) -> dict:
+    if v is None:
+        return {}
+    if not isinstance(v, dict):
+        raise ConfigError(f"{src}: {where} must be a mapping, got {v!r}")
+    return v
+
+
+def _list(src, where, v) -> list:
+    if v is None:
+        return []
+    if not isinstance(v, (list, tuple)):
+        raise ConfigError(f"{src}: {where} must be a list, got {v!r}")
+    return list(v)
+
+
 _KNOWN_TOP = {"name", "description", "floor", "gait"}
 _KNOWN_FLOOR = {"default_mu", "grid", "patches", "footstep_patches"}
 _KNOWN_GAIT = {"step_duration_s", "double_support_ratio", "commands", "random"}
@@ -138,8 +154,8 @@ def parse_scenario(raw: dict, src: str = "<scenario>") -> Scenario:
     for k in raw:
         if k not in _KNOWN_TOP:
             raise ConfigError(f"{src}: unknown field '{k}' (known: {', '.join(sorted(_KNOWN_TOP))})")
-    floor = raw.get("floor") or {}
-    gait = raw.get("gait") or {}
+    floor = _map(src, "floor", raw.get("floor"))
+    gait = _map(src, "gait", raw.get("gait"))
     for k in floor:
         if k not in _KNOWN_FLOOR:
             raise ConfigError(f"{src}: unknown field 'floor.{k}' (known: {', '.join(sorted(_KNOWN_FLOOR))})")
@@ -149,24 +165,25 @@ def parse_scenario(raw: dict, src: str = "<scenario>") -> Scenario:
     default_mu = _num(src, "floor.default_mu", floor.get("default_mu", 1.0), 0.001, MU_MAX)
     grid = None
     if floor.get("grid") is not None:
-        g = floor["grid"]
-        vals = [_num(src, "floor.grid.mu_values", v, 0.001, MU_MAX) for v in g.get("mu_values", [])]
+        g = _map(src, "floor.grid", floor["grid"])
+        vals = [_num(src, "floor.grid.mu_values", v, 0.001, MU_MAX) for v in _list(src, "floor.grid.mu_values", g.get("mu_values"))]
         if not vals:
             raise ConfigError(f"{src}: floor.grid.mu_values must list at least one friction coefficient")
-        w = [_num(src, "floor.grid.weights", v, 0.0) for v in g.get("weights", [1.0] * len(vals))]
+        w = [_num(src, "floor.grid.weights", v, 0.0) for v in _list(src, "floor.grid.weights", g.get("weights", [1.0] * len(vals)))]
         if len(w) != len(vals) or sum(w) <= 0:
             raise ConfigError(f"{src}: floor.grid.weights must have one positive weight per mu value")
         grid = GridSpec(cell_m=_num(src, "floor.grid.cell_m", g.get("cell_m", 0.8), 0.1, 100.0), mu_values=vals,
                         weights=w, clear_radius_m=_num(src, "floor.grid.clear_radius_m", g.get("clear_radius_m", 1.0), 0.0))
     patches = []
-    for i, pt in enumerate(floor.get("patches") or []):
+    for i, pt in enumerate(_list(src, "floor.patches", floor.get("patches"))):
+        pt = _map(src, f"floor.patches[{i}]", pt)
         x = _range(src, f"floor.patches[{i}].x", pt.get("x"), -1e4, 1e4)
         y = _range(src, f"floor.patches[{i}].y", pt.get("y"), -1e4, 1e4)
         patches.append(Patch(cx=0.5 * (x[0] + x[1]), cy=0.5 * (y[0] + y[1]), hx=0.5 * (x[1] - x[0]), hy=0.5 * (y[1] - y[0]),
                              mu=_num(src, f"floor.patches[{i}].mu", pt.get("mu"), 0.001, MU_MAX)))
     fp = None
     if floor.get("footstep_patches") is not None:
-        f = floor["footstep_patches"]
+        f = _map(src, "floor.footstep_patches", floor["footstep_patches"])
         size = f.get("size_m", [0.4, 0.3])
         if not isinstance(size, (list, tuple)) or len(size) != 2:
             raise ConfigError(f"{src}: floor.footstep_patches.size_m must be [length, width]")
@@ -179,7 +196,7 @@ def parse_scenario(raw: dict, src: str = "<scenario>") -> Scenario:
     commands = None
     if gait.get("commands") is not None:
         commands = []
-        for i, c in enumerate(gait["commands"]):
+        for i, c in enumerate(_list(src, "gait.commands", gait["commands"])):
             if not isinstance(c, dict):
                 raise ConfigError(f"{src}: gait.commands[{i}] must be a mapping")
             commands.append((_num(src, f"gait.commands[{i}].duration_s", c.get("duration_s"), 0.0, 1e6),
@@ -229,7 +246,7 @@ def command_schedule(sc: Scenario, duration_s: float, rng: np.random.Generator) 
     r = sc.random or {}
     seg = _range(sc.source, "gait.random.segment_s", r.get("segment_s", [4.0, 9.0]), 0.5, 1e4)
     weights = dict(DEFAULT_MODE_WEIGHTS)
-    for k, v in (r.get("modes") or {}).items():
+    for k, v in _map(sc.source, "gait.random.modes", r.get("modes")).items():
         if k not in _MODES:
             raise ConfigError(f"{sc.source}: gait.random.modes: unknown mode '{k}' (known: {', '.join(_MODES)})")
         weights[k] = _num(sc.source, f"gait.random.modes.{k}", v, 0.0)

@@ -27,7 +27,6 @@ import pytest
 from serow_lcd.cli import main
 
 ROOT = Path(__file__).resolve().parents[2]
-BUNDLED = ROOT / "data" / "talos_mixed_friction_20s.bag"
 ATLAS_CSV = ROOT / "data" / "lcd" / "ATLAS_21k_02ground.csv"
 CROP_S = 1.5
 
@@ -47,13 +46,13 @@ def _poke(a: np.ndarray, index, value) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def corpus(tmp_path_factory):
+def corpus(tmp_path_factory, bundled_log):
     """``{name: path}`` of every input the cases use (``D`` the folder holding them)."""
-    from serow_lcd.io import read_log, write_log
+    from serow_lcd.io import write_log
     from serow_lcd.robot import RobotConfig
 
     d = tmp_path_factory.mktemp("corpus")
-    full = read_log(BUNDLED)
+    full = bundled_log
     t0 = full.time_span_ns()[0]
     log = full.between(t0, t0 + int(CROP_S * 1e9))
     cfg = RobotConfig.load("talos")

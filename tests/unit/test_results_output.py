@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 
 from serow_lcd.errors import OutputError
-from serow_lcd.results import Result, check_output, dumps_json, output_dir, output_files, output_path
+from serow_lcd.results import (
+    Result,
+    check_output,
+    dumps_json,
+    output_dir,
+    output_files,
+    output_path,
+)
 
 
 def _no_constants(text):
