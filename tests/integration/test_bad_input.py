@@ -494,3 +494,25 @@ def test_internal_error_is_one_line_and_debug_shows_the_traceback(corpus, capsys
     assert rc == 1 and len(err.strip().splitlines()) == 1 and "'serow-lcd run'" in err and "--debug" in err
     assert main([*argv, "--debug"]) == 1
     assert "Traceback" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("sig, code", [(2, 130), (15, 143)], ids=["SIGINT", "SIGTERM"])
+def test_interrupt_while_writing_keeps_the_old_output(corpus, tmp_path, sig, code):
+    """Ctrl-C (or SIGTERM) once the new output is being staged: exit 130 (143), one line, the earlier output as
+    it was, nothing left beside it."""
+    import signal
+    import time
+
+    out = tmp_path / "o"
+    assert main(["run", str(corpus["short"]), "--contact", "threshold", "--out", str(out)]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    p = _cli("run", corpus["good"], "--contact", "truth", "--out", out)
+    while p.poll() is None and not [e for e in tmp_path.iterdir() if ".serow-tmp-" in e.name and "probe" not in e.name]:
+        time.sleep(0.0005)
+    p.send_signal(signal.Signals(sig))
+    rc, err = p.wait(timeout=120), p.stderr.read().decode()
+    if rc == 0:
+        pytest.skip("the run finished before the signal arrived")
+    assert rc == code and "Traceback" not in err, err
+    assert {q.name: q.read_bytes() for q in out.iterdir()} == before
+    assert [q.name for q in tmp_path.iterdir()] == ["o"]
