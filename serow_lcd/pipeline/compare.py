@@ -69,7 +69,8 @@ def _run_one(task: dict) -> dict:
            "dir": task["dir"], "error": None}
     try:
         res = run(task["log"], estimator=task["estimator"], contact=task["contact"], weighting=task["weighting"],
-                  out=task["stage_dir"], robot=task["robot"], model=task["model"], require_metrics=True)
+                  out=task["stage_dir"], robot=task["robot"], model=task["model"], require_metrics=True,
+                  record_out=task["dir"])
         m = res.metrics
         for key, _label, get in COLUMNS:
             row[key] = float(get(m))

@@ -138,14 +138,15 @@ def _reference(log: Log, rob, log_name: str, require: bool, notes: list):
 
 def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "prob", out=None, robot="talos",
         model: str | None = None, p_scale: float = 1.0, estimator_options: dict | None = None,
-        require_metrics: bool = False) -> RunResult:
+        require_metrics: bool = False, record_out=None) -> RunResult:
     """Run ``estimator`` on ``log`` (a path or a :class:`Log`) with the contact source ``contact``.
 
     ``weighting``: ``prob`` (the probability scales the contact covariances) or ``binary`` (it only gates at
     0.5). ``model``: the LCD model for ``lcd``/``lcd-reduced``. ``p_scale`` multiplies every probability
     (an experiment: a probability-aware estimator must react to it). ``out``: a directory for the outputs
     (module docstring), or None to write nothing. ``require_metrics``: a log with no reference to score
-    against is an error (before any work) instead of a warning."""
+    against is an error (before any work) instead of a warning. ``record_out``: the folder to name in
+    ``run.json`` and ``result.files`` instead of ``out`` (for a caller that stages ``out`` itself, as compare)."""
     from ..contact import get_source
     from ..evaluation.metrics import evaluate
 
@@ -196,18 +197,19 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
                     model=model, duration_s=duration, n_poses=len(traj), timings_s=timings, realtime_factor=rtf,
                     metrics=metrics, info=dict(traj.info, p_scale=p_scale), warnings=notes, _trajectory=traj)
     if out is not None:
-        res.files = write_outputs(res, traj, Path(out))
+        res.files = write_outputs(res, traj, Path(out), record_out=record_out)
     return res
 
 
-def write_outputs(res: RunResult, traj: Trajectory, out: Path) -> dict:
-    """Write the run's files into ``out`` as one unit (see the module docstring); returns ``{kind: path}``."""
+def write_outputs(res: RunResult, traj: Trajectory, out: Path, record_out=None) -> dict:
+    """Write the run's files into ``out`` as one unit (see the module docstring); returns ``{kind: path}``
+    (under ``record_out`` when given)."""
     from ..io.trajectory import write_trajectory_bag, write_tum
 
     names = {"tum": "trajectory.tum", "bag": "trajectory.bag", "covariance": "covariance.csv", "run": "run.json"}
     if res.metrics is not None:
         names["metrics"] = "metrics.json"
-    files = {k: str(Path(out) / n) for k, n in names.items()}
+    files = {k: str(Path(record_out or out) / n) for k, n in names.items()}
     with output_dir(out, marker=RUN_MARKER) as stage:
         write_tum(stage / names["tum"], traj.t_ns, traj.p_wb, traj.quat_wb)
         write_trajectory_bag(stage / names["bag"], traj.t_ns, traj.p_wb, traj.quat_wb, traj.v_wb, traj.cov_diag)

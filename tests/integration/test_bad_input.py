@@ -516,3 +516,20 @@ def test_interrupt_while_writing_keeps_the_old_output(corpus, tmp_path, sig, cod
     assert rc == code and "Traceback" not in err, err
     assert {q.name: q.read_bytes() for q in out.iterdir()} == before
     assert [q.name for q in tmp_path.iterdir()] == ["o"]
+
+
+def test_staged_outputs_record_their_final_paths(corpus, tmp_path, capsys):
+    """compare stages its folder: compare.json and every run.json in it name the final paths; plot into the
+    compare folder adds its figures and plot.json to it as one unit."""
+    out = tmp_path / "c"
+    assert main(["compare", str(corpus["good"]), "--contacts", "threshold", "--jobs", "1", "--out", str(out)]) == 0
+    (row,) = _strict_json(out / "compare.json")["rows"]
+    assert row["dir"] == str(out / "runs" / "good" / "ekf__threshold")
+    run = _strict_json(Path(row["dir"]) / "run.json")
+    assert all(Path(f).parent == Path(row["dir"]) for f in run["files"].values()), run["files"]
+    assert main(["plot", str(out)]) == 0
+    capsys.readouterr()
+    names = {p.name for p in out.iterdir()}
+    assert {"compare.json", "plot.json", "runs", "contact_good.png"} <= names
+    assert all(Path(f).parent == out for f in _strict_json(out / "plot.json")["figures"])
+    assert [p.name for p in tmp_path.iterdir()] == ["c"]
