@@ -146,23 +146,24 @@ def _key_paths(tree, prefix=()):
 _values = st.sampled_from([..., None, -1, 0, 1e9, float("nan"), "x", [], {}, [1, 2, 3], {"a": 1}])
 
 
-def _config_text(name: str, kind: str) -> tuple[dict, list]:
+def _altered_config(kind: str, name: str, data, value, work: Path) -> Path:
+    """A shipped robot config or scenario with one key (drawn from ``data``) dropped or set to ``value``."""
     from serow_lcd.robot import CONFIG_DIR
 
     root = CONFIG_DIR if kind == "robot" else CONFIG_DIR.parent / "scenarios"
     tree = yaml.safe_load((root / f"{name}.yaml").read_text())
-    return tree, _key_paths(tree)
+    path = data.draw(st.sampled_from(_key_paths(tree)))
+    out = work / f"{kind}.yaml"
+    out.write_text(yaml.safe_dump(_mutate(tree, path, value)))
+    return out
 
 
 @settings(max_examples=10, **SETTINGS)
 @given(data=st.data(), value=_values)
 def test_altered_robot_config(base, capsys, data, value):
-    tree, paths = _config_text("talos", "robot")
-    path = data.draw(st.sampled_from(paths))
     with tempfile.TemporaryDirectory() as w:
         work = Path(w)
-        cfg = work / "robot.yaml"
-        cfg.write_text(yaml.safe_dump(_mutate(tree, path, value)))
+        cfg = _altered_config("robot", "talos", data, value, work)
         bag = work / "b.bag"
         bag.write_bytes(base["bytes"])
         out = work / "o"
@@ -173,12 +174,9 @@ def test_altered_robot_config(base, capsys, data, value):
 @settings(max_examples=10, **SETTINGS)
 @given(data=st.data(), value=_values, name=st.sampled_from(["mixed-friction", "flat", "ice"]))
 def test_altered_scenario(capsys, data, value, name):
-    tree, paths = _config_text(name, "scenario")
-    path = data.draw(st.sampled_from(paths))
     with tempfile.TemporaryDirectory() as w:
         work = Path(w)
-        sc = work / "sc.yaml"
-        sc.write_text(yaml.safe_dump(_mutate(tree, path, value)))
+        sc = _altered_config("scenario", name, data, value, work)
         out = work / "w.bag"
         rc = _check(["simulate", "--scenario", sc, "--duration", "0.1", "--seed", "1", "--out", out,
                      "--no-progress"], capsys, work, None)
