@@ -105,26 +105,13 @@ def compare(logs, estimators=("ekf",), contacts=("lcd", "schmitt", "threshold", 
             raise ConfigError(f"unknown contact source '{c}' (known: {', '.join(CONTACT_SOURCES)})")
     stems = _unique_stems(logs)
     out = Path(out)
+    tasks = [{"log": p, "stem": stems[p], "estimator": e, "contact": c, "weighting": weighting, "robot": robot,
+              "model": model, "dir": str(out / "runs" / stems[p] / f"{e}__{c}")}
+             for p in logs for e in estimators for c in contacts]
     with output_dir(out, marker=COMPARE_MARKER) as stage:
-        tasks = [{"log": p, "stem": stems[p], "estimator": e, "contact": c, "weighting": weighting, "robot": robot,
-                  "model": model, "dir": str(out / "runs" / stems[p] / f"{e}__{c}"),
-                  "stage_dir": str(stage / "runs" / stems[p] / f"{e}__{c}")}
-                 for p in logs for e in estimators for c in contacts]
-        jobs = jobs or min(len(tasks), os.cpu_count() or 1)
-        rows = []
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(tasks), desc="compare", unit="run", disable=None if progress else True)  # None: no bar off a terminal
-        if jobs <= 1:
-            for t in tasks:
-                rows.append(_run_one(t))
-                bar.update()
-        else:
-            with ProcessPoolExecutor(max_workers=jobs) as ex:
-                for row in ex.map(_run_one, tasks):
-                    rows.append(row)
-                    bar.update()
-        bar.close()
+        for t in tasks:  # each run writes into the staging folder and records its final folder
+            t["stage_dir"] = str(stage / Path(t["dir"]).relative_to(out))
+        rows = _run_tasks(tasks, jobs or min(len(tasks), os.cpu_count() or 1), progress)
         failed = [r for r in rows if r["error"]]
         if failed and len(failed) == len(rows):
             raise LogError(f"compare: all {len(rows)} runs failed; the first: {failed[0]['error']}")
@@ -136,6 +123,24 @@ def compare(logs, estimators=("ekf",), contacts=("lcd", "schmitt", "threshold", 
                             summary_rows=_aggregate(rows, estimators, contacts))
         res.files = write_tables(res, stage, final=out)
     return res
+
+
+def _run_tasks(tasks: list, jobs: int, progress: bool) -> list:
+    rows = []
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(tasks), desc="compare", unit="run", disable=None if progress else True)  # None: no bar off a terminal
+    if jobs <= 1:
+        for t in tasks:
+            rows.append(_run_one(t))
+            bar.update()
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as ex:
+            for row in ex.map(_run_one, tasks):
+                rows.append(row)
+                bar.update()
+    bar.close()
+    return rows
 
 
 def _unique_stems(logs) -> dict:

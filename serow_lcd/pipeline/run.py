@@ -109,31 +109,29 @@ def _about(log_name: str):
 
 def _reference(log: Log, rob, log_name: str, require: bool, notes: list):
     """``(log, reference, name)``: the stream to score against (mocap, else ground truth) when it overlaps the
-    span of the base IMU and joints; a stream that does not (another clock) is dropped from the log with a
-    warning in ``notes`` (mocap also sets the initial pose), or is a LogError when ``require``."""
+    span of the base IMU and joints. One that does not (another clock) is dropped from the log (mocap also
+    sets the initial pose) with a warning in ``notes``; no reference at all is a LogError when ``require``."""
     a = max(int(log.base_imu.t_ns[0]), int(log.joints.t_ns[0])) if len(log.base_imu) and len(log.joints) else 0
     b = min(int(log.base_imu.t_ns[-1]), int(log.joints.t_ns[-1])) if len(log.base_imu) and len(log.joints) else -1
-    found = []
+    dropped, ref, ref_name = [], None, ""
     for name in ("mocap", "ground_truth"):
         s = getattr(log, name)
         if s is None or not len(s):
             continue
         if np.count_nonzero((s.t_ns >= a) & (s.t_ns <= b)) >= 2:
-            if found:
-                notes.append(f"{log_name}: {found[0]}, outside the base IMU and joints ({a * 1e-9:.3f} to "
-                             f"{b * 1e-9:.3f} s): another clock? Running without it: the estimate starts "
-                             f"standing still, the metrics are against the {name}")
-            return log, s, name
-        topic = rob.config.topics.get(name) or name
-        found.append(f"topic {topic} ({name}) spans {s.t_ns[0] * 1e-9:.3f} to {s.t_ns[-1] * 1e-9:.3f} s")
+            ref, ref_name = s, name
+            break
+        dropped.append(f"topic {rob.config.topics.get(name) or name} ({name}) spans {s.t_ns[0] * 1e-9:.3f} to "
+                       f"{s.t_ns[-1] * 1e-9:.3f} s")
         log = dataclasses.replace(log, **{name: None})
-    why = (f"{log_name}: " + "; ".join(found) + f", outside the base IMU and joints ({a * 1e-9:.3f} to "
-           f"{b * 1e-9:.3f} s): another clock?") if found else f"{log_name}: no mocap or ground truth"
-    if require:
-        raise LogError(why + " Nothing to score against")
-    if found:
-        notes.append(why + " Running without it: the estimate starts standing still, no metrics")
-    return log, None, ""
+    why = (f"{log_name}: {'; '.join(dropped)}, outside the base IMU and joints ({a * 1e-9:.3f} to "
+           f"{b * 1e-9:.3f} s): another clock?" if dropped else f"{log_name}: no mocap or ground truth")
+    if ref is None and require:
+        raise LogError(f"{why} Nothing to score against")
+    if dropped:
+        notes.append(f"{why} Running without it: the estimate starts standing still, "
+                     + (f"the metrics are against the {ref_name}" if ref is not None else "no metrics"))
+    return log, ref, ref_name
 
 
 def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "prob", out=None, robot="talos",
