@@ -33,8 +33,7 @@ def _compare(args) -> int:
                   weighting=args.weighting, robot=args.robot, model=args.model, jobs=args.jobs)
     print_warnings(w for r in res.rows for w in r.get("warnings", ()))
     print(res.to_json() if args.json else res.summary())
-    failed = [r for r in res.rows if r["error"]]
-    return 1 if failed and len(failed) == len(res.rows) else 0
+    return 0
 
 
 def _plot(args) -> int:

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SerowError
-from ..results import Result
+from ..results import Result, check_output
 from .features import (
     FEATURES,
     check_features,
@@ -91,6 +91,10 @@ def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=None, seed: int = 0, ep
     lr = (FINE_TUNE_LR if init is not None else 1e-3) if lr is None else float(lr)
     if epochs < 1 or not (np.isfinite(lr) and lr > 0):
         raise SerowError(f"training needs epochs >= 1 and a positive learning rate, got {epochs} and {lr}")
+    if window < 1:
+        raise SerowError(f"training needs a window >= 1 sample, got {window}")
+    if int(seed) != seed or seed < 0:
+        raise SerowError(f"training needs a seed >= 0 (an integer), got {seed}")
     Xall = feature_matrix(X_units, features)
     outliers_on = outliers_on or ("features" if is_raw(features) else "channels")
     if outliers_on not in ("features", "channels"):
@@ -247,8 +251,10 @@ def train_lcd(files, out, features=None, seed: int = 0, epochs: int | None = Non
     the robot of every file (a name with fixed constants or a :class:`Robot`); by default it comes from the
     file name. ``init`` (a model name, path or :class:`LcdModel`) fine-tunes that model instead of training
     from scratch (per-robot calibration from a short labelled walk)."""
-    from .model import load_model
+    from .model import load_model, model_files
 
+    for p in model_files(out):
+        check_output(p, kind="file")
     init_model = init if isinstance(init, LcdModel) or init is None else load_model(init)
     X, y, info, segments = load_training_files(files, robot)
     model, facts = fit_lcd(X, y, features, seed=seed, epochs=epochs, batch_size=batch_size, lr=lr,

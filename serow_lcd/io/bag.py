@@ -29,6 +29,7 @@ from ..log import (
 )
 from . import msgtypes
 from .msgtypes import xyz as _vec
+from ..results import dumps_json
 
 T_IMU = "sensor_msgs/msg/Imu"
 T_JOINTS = "sensor_msgs/msg/JointState"
@@ -357,7 +358,7 @@ def read_bag(path, config="talos", robot=None) -> Log:
     joints = JointStream(t_ns=joints.t_ns, names=names, q=joints.q, v=joints.v, tau=joints.tau)
     feet = list(cfg.feet)
     meta = dict(meta)
-    meta.setdefault("source", str(path))
+    meta["source"] = str(path)  # the file read (a copy of a log carries its original's source)
     meta.pop("warnings", None)  # the warnings of this read only, not of the read before a write
     if warnings:
         meta["warnings"] = warnings
@@ -458,7 +459,6 @@ def write_bag(log: Log, path, config="talos", compression: str | None = None) ->
     ``compression``: ``None``, ``"lz4"`` or ``"bz2"``: ROS1 chunk compression, which every ROS1 reader
     opens. It is ignored for ROS2 storages (their compression modes are not read by every tool)."""
     import heapq
-    import json
 
     from rosbags.typesys import Stores, get_typestore
 
@@ -491,7 +491,7 @@ def write_bag(log: Log, path, config="talos", compression: str | None = None) ->
                     conns[topic] = w.add_connection(topic, msgtype, typestore=ts)
             mconn = w.add_connection(META_TOPIC, T_META, typestore=ts)
             t0 = log.time_span_ns()[0]
-            meta_msg = ts.types[T_META](data=json.dumps(log.meta, default=str))
+            meta_msg = ts.types[T_META](data=dumps_json(log.meta, indent=None, default=str))
             ser = ts.serialize_ros1 if ros1 else ts.serialize_cdr
             w.write(mconn, int(t0), ser(meta_msg, T_META))
             # merge streams by stamp so the bag is in time order

@@ -5,12 +5,18 @@ Writes into ``out`` (every file atomically): ``trajectory.tum`` (TUM text), ``tr
 ``/estimate/base_odom`` nav_msgs/Odometry), ``covariance.csv`` (the covariance diagonal per step, columns
 ``t_ns`` and :data:`serow_lcd.estimation.base.COV_COLUMNS`), ``metrics.json`` (the :class:`Metrics` against
 the log's mocap, else its ground truth, plus the run's settings and timings) and ``run.json`` (this result).
+``out`` is one unit (:func:`serow_lcd.results.output_dir`): checked before any work, written into a hidden
+staging folder and swapped in whole, so it never mixes files of two runs.
+
+A reference (mocap, else ground truth) that does not overlap the base IMU and joint streams (another clock)
+is left out with one warning: the estimate starts standing still and there are no metrics. With
+``require_metrics=True`` (``compare``) that is a one-line error before any estimation instead.
 """
 from __future__ import annotations
 
+import contextlib
+import dataclasses
 import io
-import json
-import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,15 +25,16 @@ import numpy as np
 
 from ..contact import get_source
 from ..diagnostics import preflight
-from ..errors import ConfigError, LogError
+from ..errors import ConfigError, LogError, SerowError
 from ..estimation.base import COV_COLUMNS, Trajectory, get_estimator, prepare_inputs
 from ..evaluation.metrics import evaluate
 from ..io import read_log
 from ..io.trajectory import write_trajectory_bag, write_tum
 from ..log import Log
-from ..results import Result, atomic_write_text
+from ..results import Result, atomic_write_text, check_output, output_dir, write_json
 from .common import load_robot
 
+RUN_MARKER = "run.json"  # the file that makes a folder a run output (an existing --out must hold it)
 
 @dataclass
 class RunResult(Result):
@@ -97,6 +104,54 @@ def _covariance_csv(traj: Trajectory) -> str:
     return "\n".join(out) + "\n"
 
 
+def _covariance_csv(traj: Trajectory) -> str:
+    buf = io.StringIO()
+    k = traj.cov_diag.shape[1]
+    buf.write("t_ns," + ",".join(COV_COLUMNS[:k]) + "\n")
+    np.savetxt(buf, traj.cov_diag, delimiter=",", fmt="%.6e")
+    body = buf.getvalue().splitlines()
+    out = [body[0]] + [f"{int(t)},{row}" for t, row in zip(traj.t_ns, body[1:])]
+    return "\n".join(out) + "\n"
+
+
+@contextlib.contextmanager
+def _about(log_name: str):
+    """Errors about the log's content (contact source, inputs, estimator) name the log file."""
+    try:
+        yield
+    except SerowError as e:
+        if log_name not in str(e):
+            e.args = (f"{log_name}: {e}",)
+        raise
+
+
+def _reference(log: Log, rob, log_name: str, require: bool, notes: list):
+    """``(log, reference, name)``: the stream to score against (mocap, else ground truth) when it overlaps the
+    span of the base IMU and joints. One that does not (another clock) is dropped from the log (mocap also
+    sets the initial pose) with a warning in ``notes``; no reference at all is a LogError when ``require``."""
+    a = max(int(log.base_imu.t_ns[0]), int(log.joints.t_ns[0])) if len(log.base_imu) and len(log.joints) else 0
+    b = min(int(log.base_imu.t_ns[-1]), int(log.joints.t_ns[-1])) if len(log.base_imu) and len(log.joints) else -1
+    dropped, ref, ref_name = [], None, ""
+    for name in ("mocap", "ground_truth"):
+        s = getattr(log, name)
+        if s is None or not len(s):
+            continue
+        if np.count_nonzero((s.t_ns >= a) & (s.t_ns <= b)) >= 2:
+            ref, ref_name = s, name
+            break
+        dropped.append(f"topic {rob.config.topics.get(name) or name} ({name}) spans {s.t_ns[0] * 1e-9:.3f} to "
+                       f"{s.t_ns[-1] * 1e-9:.3f} s")
+        log = dataclasses.replace(log, **{name: None})
+    why = (f"{log_name}: {'; '.join(dropped)}, outside the base IMU and joints ({a * 1e-9:.3f} to "
+           f"{b * 1e-9:.3f} s): another clock?" if dropped else f"{log_name}: no mocap or ground truth")
+    if ref is None and require:
+        raise LogError(f"{why} Nothing to score against")
+    if dropped:
+        notes.append(f"{why} Running without it: the estimate starts standing still, "
+                     + (f"the metrics are against the {ref_name}" if ref is not None else "no metrics"))
+    return log, ref, ref_name
+
+
 def load_log(log, robot) -> tuple[Log, str]:
     """The :class:`Log` and its name from a path (read with the robot's topic map) or a Log (passed through)."""
     if isinstance(log, Log):
@@ -104,7 +159,8 @@ def load_log(log, robot) -> tuple[Log, str]:
     path = Path(log)
     if not path.exists():
         raise LogError(f"{path}: no such log")
-    return read_log(path, config=load_robot(robot).config), str(log)
+    rob = load_robot(robot)
+    return read_log(path, config=rob.config, robot=rob), str(log)
 
 
 def reference(log: Log) -> tuple:
@@ -153,55 +209,75 @@ def score(traj: Trajectory, log: Log, realtime_factor: float = float("nan")) -> 
 
 def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "prob", out=None, robot="talos",
         model: str | None = None, p_scale: float = 1.0, estimator_options: dict | None = None,
-        strict: bool = False, checks: bool = True) -> RunResult:
+        strict: bool = False, checks: bool = True, require_metrics: bool = False, record_out=None) -> RunResult:
     """Run ``estimator`` on ``log`` (a path or a :class:`Log`) with the contact source ``contact``:
-    :func:`load_log`, :func:`contact_probabilities`, :func:`estimate`, :func:`score`, :func:`write_outputs`.
+    :func:`load_log`, the input checks, :func:`contact_probabilities`, the estimator, the metrics,
+    :func:`write_outputs`.
 
     ``weighting``: ``prob`` (the probability scales the contact covariances) or ``binary`` (it only gates at
     0.5). ``model``: the LCD model for ``lcd``/``lcd-reduced``. ``p_scale`` multiplies every probability
     (an experiment: a probability-aware estimator must react to it). ``out``: a directory for the outputs
     (module docstring), or None to write nothing. The log's input checks (``serow-lcd check``) run first:
     a failed one (an error; with ``strict`` a warning too) stops the run unless ``checks=False``; the report
-    is kept in ``result.checks`` and run.json either way."""
+    is kept in ``result.checks`` and run.json either way. ``require_metrics``: a log with no reference to score
+    against is an error (before any work) instead of a warning. ``record_out``: the folder to name in
+    ``run.json`` and ``result.files`` instead of ``out`` (for a caller that stages ``out`` itself, as compare).
+    Warnings (optional topics skipped, a reference on another clock) are in ``result.warnings``; the CLI
+    prints each once."""
+    if out is not None:
+        check_output(out, marker=RUN_MARKER, inputs=[] if isinstance(log, Log) else [log])
     rob = load_robot(robot)
     log, log_name = load_log(log, rob)
     est = make_estimator(rob, estimator, weighting, estimator_options)  # bad settings fail before any work
+    if not (0.0 < p_scale <= 1.0):
+        raise ConfigError(f"p_scale must be in (0, 1], got {p_scale}")
+    notes = list(log.meta.get("warnings", []))
+    log, ref, ref_name = _reference(log, rob, log_name, require_metrics, notes)
     report = preflight(log, rob, strict=strict, enforce=checks, source=log_name)
     t_start = time.perf_counter()
-    probs = contact_probabilities(log, rob, contact, model=model, p_scale=p_scale)
+    with _about(log_name):
+        probs = contact_probabilities(log, rob, contact, model=model, p_scale=p_scale)
     t_contact = time.perf_counter()
-    inputs = prepare_inputs(log, rob, probs)
-    traj = est.run(inputs)
+    with _about(log_name):
+        inputs = prepare_inputs(log, rob, probs)
+        traj = est.run(inputs)
     t_end = time.perf_counter()
     timings = {"contact_s": t_contact - t_start, "estimate_s": t_end - t_contact, "total_s": t_end - t_start}
     duration = inputs.duration_s
     rtf = duration / timings["total_s"] if timings["total_s"] > 0 else float("inf")
-    metrics = score(traj, log, realtime_factor=rtf)
+    metrics = None
+    if ref is not None:
+        try:
+            metrics = evaluate(traj, ref, realtime_factor=rtf, reference_name=ref_name).to_dict()
+        except SerowError as e:
+            if require_metrics:
+                raise LogError(f"{log_name}: {e}") from None
+            notes.append(f"{log_name}: {e}; no metrics")
     res = RunResult(log=log_name, estimator=estimator, contact=contact, weighting=weighting, robot=rob.config.name,
                     model=model, duration_s=duration, n_poses=len(traj), timings_s=timings, realtime_factor=rtf,
                     metrics=metrics, info=dict(traj.info, p_scale=p_scale), checks=report.to_dict(),
-                    warnings=list(log.meta.get("warnings", [])), _trajectory=traj)
+                    warnings=notes, _trajectory=traj)
     if out is not None:
-        res.files = write_outputs(res, traj, Path(out))
+        res.files = write_outputs(res, traj, Path(out), record_out=record_out)
     return res
 
 
-def write_outputs(res: RunResult, traj: Trajectory, out: Path) -> dict:
-    """Write the run's files into ``out`` (see the module docstring); returns ``{kind: path}``."""
-    out.mkdir(parents=True, exist_ok=True)
-    if not os.access(out, os.W_OK):
-        raise LogError(f"{out}: output directory is not writable")
-    files = {"tum": str(out / "trajectory.tum"), "bag": str(out / "trajectory.bag"),
-             "covariance": str(out / "covariance.csv"), "run": str(out / "run.json")}
-    write_tum(files["tum"], traj.t_ns, traj.p_wb, traj.quat_wb)
-    write_trajectory_bag(files["bag"], traj.t_ns, traj.p_wb, traj.quat_wb, traj.v_wb, traj.cov_diag)
-    atomic_write_text(files["covariance"], _covariance_csv(traj))
+def write_outputs(res: RunResult, traj: Trajectory, out: Path, record_out=None) -> dict:
+    """Write the run's files into ``out`` as one unit (see the module docstring); returns ``{kind: path}``
+    (under ``record_out`` when given)."""
+    names = {"tum": "trajectory.tum", "bag": "trajectory.bag", "covariance": "covariance.csv", "run": "run.json"}
     if res.metrics is not None:
-        files["metrics"] = str(out / "metrics.json")
-        m = dict(res.metrics)
-        m.update({"estimator": res.estimator, "contact": res.contact, "weighting": res.weighting,
-                  "robot": res.robot, "model": res.model, "log": res.log, "timings_s": res.timings_s})
-        atomic_write_text(files["metrics"], json.dumps(m, indent=2) + "\n")
-    res.files = files
-    atomic_write_text(files["run"], res.to_json() + "\n")
+        names["metrics"] = "metrics.json"
+    files = {k: str(Path(record_out or out) / n) for k, n in names.items()}
+    with output_dir(out, marker=RUN_MARKER) as stage:
+        write_tum(stage / names["tum"], traj.t_ns, traj.p_wb, traj.quat_wb)
+        write_trajectory_bag(stage / names["bag"], traj.t_ns, traj.p_wb, traj.quat_wb, traj.v_wb, traj.cov_diag)
+        atomic_write_text(stage / names["covariance"], _covariance_csv(traj))
+        if res.metrics is not None:
+            m = dict(res.metrics)
+            m.update({"estimator": res.estimator, "contact": res.contact, "weighting": res.weighting,
+                      "robot": res.robot, "model": res.model, "log": res.log, "timings_s": res.timings_s})
+            write_json(stage / names["metrics"], m)
+        res.files = files
+        write_json(stage / names["run"], res.to_dict())
     return files

@@ -30,7 +30,7 @@ from ..log import (
     PoseStream,
     WrenchStream,
 )
-from ..results import Result
+from ..results import Result, check_output, output_path
 from ..robot import Robot
 from .labels import LabelThresholds, contact_labels
 from .scenario import FrictionMap, Patch, Scenario, command_schedule, load_scenario
@@ -136,8 +136,11 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
     ``.mcap``, or a ROS2 directory) when given. If the robot falls the simulation stops there, the log ends
     at the fall and ``fell`` is true. ``keep_truth`` keeps noise-free sensor signals in ``result.truth``."""
     t_wall0 = time.perf_counter()
+    out_kind = _out_kind(out) if out is not None else None
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     duration_s, seed = _checked_duration(duration_s), _checked_seed(seed)
+    if out is not None:
+        check_output(out, kind=out_kind, marker=ROS2_BAG_MARKER)
     th = thresholds or LabelThresholds()
     rb = Robot(robot)
     # one child stream each for the floor, the gait, the paper's sensor noise and the real-sensor effects (a
@@ -194,7 +197,8 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
     if out is not None:
         from ..io import write_log
 
-        write_log(log, out, config=robot, compression=compression)
+        with output_path(out, kind=out_kind, marker=ROS2_BAG_MARKER) as staged:
+            write_log(log, staged, config=robot, compression=compression)
         out_s = str(out)
     wall = time.perf_counter() - t_wall0
     return SimulateResult(scenario=sc.name, seed=seed, requested_duration_s=duration_s, duration_s=sim_dur, out=out_s,
@@ -403,7 +407,7 @@ def _run(world: World, ctrl: _Controller, rec: _Recorder, name: str, duration_s:
         from tqdm import tqdm
 
         bar = tqdm(total=n_ticks // 100, file=sys.stderr, desc=f"simulate {name} {duration_s:g} s",
-                   bar_format="{l_bar}{bar}| [{elapsed}<{remaining}]")
+                   bar_format="{l_bar}{bar}| [{elapsed}<{remaining}]", disable=None)  # None: off a terminal, no bar
     try:
         for tick_sim in range(n_ticks):
             t_sim, tick = tick_sim * PHYSICS_DT_S, tick_sim - skip  # walker time; log tick (< 0 while settling)
@@ -502,6 +506,21 @@ def _label_figures(labels: dict, rec: _Recorder) -> dict:
     disp = float(np.linalg.norm(xy[-1] - xy[0])) if len(xy) > 1 else 0.0
     return dict(label_shares=label_shares, shares_by_floor=shares_by_floor, slip_samples_by_floor=slip_by_floor,
                 distance_m=dist, displacement_m=disp)
+
+
+
+ROS2_BAG_MARKER = "metadata.yaml"  # an existing sqlite3 bag directory --out replaces holds it
+
+
+def _out_kind(out) -> str:
+    """``file`` for a ``.bag`` / ``.mcap`` output, ``dir`` for a ROS2 sqlite3 bag directory (no suffix)."""
+    suffix = Path(out).suffix.lower()
+    if suffix in (".bag", ".mcap"):
+        return "file"
+    if suffix:
+        raise ConfigError(f"--out {out}: a log is a .bag (ROS1) or .mcap (ROS2) file or a directory name "
+                          f"without a suffix (ROS2 sqlite3), not '{suffix}'")
+    return "dir"
 
 
 def _ankle_compliance(walker: Walker, pd: JointPD, rec: _Recorder, weight_n: float) -> None:

@@ -64,7 +64,7 @@ def test_plain_mcap_bag_with_bool_labels_transform_truth_and_covariance_mocap(wa
     assert back.mocap.equals(walk.mocap) and np.array_equal(back.ground_truth.p_wb, walk.ground_truth.p_wb)
     for foot, lab in walk.labels.items():  # Bool: true (in contact) is stable; false is no contact
         assert np.array_equal(back.labels[foot].label == 0, lab.label == 0)
-    m, _printed, err = _run(capfd, plain, tmp_path / "plain")
+    m, _printed, err = _run(capfd, plain, tmp_path / "plain-out")
     assert m["reference"] == "mocap" and err == ""
     # the truth source only asks whether the label is 0: the same run as on our own bag of these streams
     _same_accuracy(m, _run(capfd, write_log(walk, tmp_path / "ours.mcap"), tmp_path / "ours")[0])
