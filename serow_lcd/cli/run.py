@@ -31,6 +31,8 @@ def register(sub) -> None:
     p.add_argument("--robust", default=None, choices=["huber", "cauchy", "none"],
                    help="graph, graph-fixed-lag: robust kernel of the contact factors (default huber)")
     p.add_argument("--robust-k", type=float, default=None, help="graph, graph-fixed-lag: robust kernel width")
+    p.add_argument("--delta", default="", metavar="D[,D...]",
+                   help="more RPE spacings, a number and a unit, s or m (e.g. 2s,0.5m); 1s and 1m are always reported")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_run)
 
@@ -79,6 +81,7 @@ def _run(args) -> int:
             raise ConfigError(f"--{flag.replace('_', '-')} must be positive, got {value:g}")
         opts = dict(opts or {}, **{option: value})
     res = run(args.log, estimator=args.estimator, contact=args.contact, weighting=args.weighting, out=args.out,
-              robot=args.robot, model=args.model, estimator_options=opts)
+              robot=args.robot, model=args.model, estimator_options=opts,
+              deltas=["1s", "1m", *[d.strip() for d in args.delta.split(",") if d.strip()]])
     print(res.to_json() if args.json else res.summary())
     return 0

@@ -168,6 +168,14 @@ def rpy(R: np.ndarray) -> np.ndarray:
     return np.stack([roll, pitch, yaw], axis=-1)
 
 
+def rotation_angles(R: np.ndarray) -> np.ndarray:
+    """Rotation angle (rad, in [0, pi]) of each matrix of ``R`` (N,3,3): ``atan2(|vee(R - R^T)|, tr R - 1)``,
+    accurate for small and large angles alike."""
+    R = np.asarray(R, dtype=float)
+    w = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], axis=-1)
+    return np.arctan2(np.linalg.norm(w, axis=-1), R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2] - 1.0)
+
+
 def Rs_to_quats_xyzw(R: np.ndarray) -> np.ndarray:
     """Vectorised :func:`R_to_quat_xyzw`: (N,3,3) -> (N,4) xyzw with w >= 0."""
     R = np.asarray(R, dtype=float).reshape(-1, 3, 3)

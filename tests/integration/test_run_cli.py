@@ -25,7 +25,9 @@ def test_run_writes_every_output_and_metrics_match_evo(bag, tmp_path, capsys):
     rc = main(["run", str(bag), "--estimator", "ekf", "--contact", "truth", "--out", str(out)])
     printed = capsys.readouterr().out
     assert rc == 0
-    assert "position RMSE x / y / z [m]" in printed and "real-time factor" in printed
+    assert "ATE initial [m] (position + yaw over the first 1 s)" in printed and "real-time factor" in printed
+    assert "x / y / z RMSE [m]" in printed and "RPE 1 s / 1 m [m]" in printed
+    assert "against mocap" in printed and "against ground truth" in printed
     for name in ("trajectory.tum", "trajectory.bag", "covariance.csv", "metrics.json", "run.json"):
         assert (out / name).is_file(), name
     m = json.loads((out / "metrics.json").read_text())
@@ -33,9 +35,14 @@ def test_run_writes_every_output_and_metrics_match_evo(bag, tmp_path, capsys):
                 "realtime_factor"):
         assert key in m
     assert set(m["position_rmse_m"]) == {"x", "y", "z"} and set(m["orientation_rmse_deg"]) == {"roll", "pitch", "yaw"}
-    assert set(m["ate_m"]) == {"initial", "se3"} and m["realtime_factor"] > 0
-    assert m["ate_m"]["initial"] < 0.005 and m["contact"] == "truth"
-    # the TUM file is what evo reads; evo's APE after origin alignment gives the same ATE against the mocap
+    assert set(m["ate_m"]) == {"initial", "4dof", "se3"} and m["realtime_factor"] > 0
+    assert m["ate_m"]["initial"] < 0.005 and m["contact"] == "truth" and set(m["rpe_m"]) == {"1s", "1m"}
+    # scored against the mocap and, beside it, the exact ground truth
+    gt = m["against_ground_truth"]
+    assert m["reference"] == "mocap" and gt["reference"] == "ground_truth" and gt["n_poses"] > m["n_poses"]
+    assert f"{len(read_tum(out / 'trajectory.tum')[0])} estimated poses" in printed
+    assert f"scored at {m['n_poses']} mocap poses" in printed
+    # the TUM file is what evo reads; evo's APE after SE(3) alignment gives the same ATE against the mocap
     from evo.core import metrics as em
     from evo.core import sync
     from evo.tools import file_interface
@@ -50,14 +57,16 @@ def test_run_writes_every_output_and_metrics_match_evo(bag, tmp_path, capsys):
     write_tum(ref_path, log.mocap.t_ns, log.mocap.p_wb, log.mocap.quat_wb)
     ref = file_interface.read_tum_trajectory_file(str(ref_path))
     ref, est = sync.associate_trajectories(ref, est, max_diff=0.001)
-    est.align_origin(ref)
+    est.align(ref)
     ape = em.APE(em.PoseRelation.translation_part)
     ape.process_data((ref, est))
-    assert m["ate_m"]["initial"] == pytest.approx(ape.get_statistic(em.StatisticsType.rmse), rel=1e-3)
+    assert m["ate_m"]["se3"] == pytest.approx(ape.get_statistic(em.StatisticsType.rmse), rel=1e-3)
     # the bag and the TUM file hold the same trajectory; the covariance has one row per pose
     t, p, q = read_tum(out / "trajectory.tum")
     tb, pb, qb = read_trajectory_bag(out / "trajectory.bag")
     assert np.array_equal(t, tb) and np.allclose(p, pb, atol=1e-8) and np.allclose(q, qb, atol=1e-8)
+    header = (out / "covariance.csv").read_text().splitlines()[0].split(",")
+    assert header[:2] == ["t_ns", "var_theta_x_rad2"] and "var_v_z_m2_per_s2" in header
     cov = np.loadtxt(out / "covariance.csv", delimiter=",", skiprows=1)
     assert cov.shape == (len(t), 16) and np.array_equal(cov[:, 0].astype(np.int64), t)
     assert np.all(cov[:, 1:] > 0)
