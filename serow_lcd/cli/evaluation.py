@@ -1,6 +1,8 @@
 """``serow-lcd compare`` and ``serow-lcd plot``."""
 from __future__ import annotations
 
+from ..errors import ConfigError
+
 
 def _csv(s: str) -> list:
     return [x.strip() for x in s.split(",") if x.strip()]
@@ -19,9 +21,16 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_compare)
 
-    q = sub.add_parser("plot", help="PNG figures (base error, contact probability, top view) of a compare directory")
+    q = sub.add_parser("plot", help="figures (base error, contact probability, top view) of a compare directory")
     q.add_argument("dir", help="a directory written by serow-lcd compare")
-    q.add_argument("--out", default=None, help="where to write the PNGs (default: DIR)")
+    q.add_argument("--out", default=None, help="where to write the figures (default: DIR)")
+    q.add_argument("--format", default="png", help="comma-separated: png, pdf, svg (default: png)")
+    q.add_argument("--window", default=None, metavar="T0:T1",
+                   help="only the seconds T0 to T1 from the start of each log (e.g. 10:20, 10: to the end)")
+    q.add_argument("--zoom", type=float, default=4.0, metavar="SECONDS",
+                   help="length of the extra *_zoom figures on the seconds with the most slip (default 4; 0: none)")
+    q.add_argument("--reference", default="auto", choices=["auto", "mocap", "ground_truth"],
+                   help="what the base error is measured against (default: mocap, else ground truth)")
     q.set_defaults(func=_plot)
 
 
@@ -38,6 +47,9 @@ def _compare(args) -> int:
 def _plot(args) -> int:
     from ..pipeline.plots import plot
 
-    res = plot(args.dir, out=args.out)
+    if args.zoom < 0:
+        raise ConfigError(f"--zoom must be >= 0 seconds (0: no zoom figures), got {args.zoom:g}")
+    res = plot(args.dir, out=args.out, formats=args.format, window=args.window, zoom_s=args.zoom,
+               reference=args.reference)
     print(res.summary())
     return 0

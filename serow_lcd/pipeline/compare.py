@@ -1,9 +1,11 @@
 """``serow-lcd compare``: every estimator x contact-source combination on every log, in one table.
 
 Each combination runs through :func:`serow_lcd.pipeline.run.run` (the same function ``serow-lcd run``
-calls) into ``DIR/runs/<log stem>/<estimator>__<contact>/``. The table (Markdown, CSV and JSON) holds the
-metrics per combination and log, then the mean and spread (standard deviation) over logs.
-``DIR/compare.json`` is also the manifest ``serow-lcd plot`` reads.
+calls) into ``DIR/runs/<log name>/<estimator>__<contact>/`` (the log name is its file stem, with its parent
+folders when two logs share a stem). A log given twice (same resolved path or same content) runs once. The
+tables (``compare.md``, ``compare.csv``, ``compare.json``) hold the metrics per combination and log; with
+several logs, ``compare.md`` leads with the mean ± std (min–max) over logs. ``DIR/compare.json`` is also
+the manifest ``serow-lcd plot`` reads.
 """
 from __future__ import annotations
 
@@ -21,20 +23,46 @@ import numpy as np
 from ..errors import ConfigError, LogError, SerowError
 from ..results import Result, atomic_write_text
 
-# (column, label, getter from metrics.json)
+
+def _get(*path):
+    """A getter of ``metrics.json`` values by key path (None where the path is missing)."""
+    def get(m):
+        for k in path:
+            if not isinstance(m, dict) or m.get(k) is None:
+                return None
+            m = m[k]
+        return m
+    return get
+
+
+_GT = "against_ground_truth"
+# (column, label, getter from metrics.json, decimals); labels are the names of run's summary and docs/metrics.md
 COLUMNS = [
-    ("pos_rmse_m", "pos RMSE [m]", lambda m: math.sqrt(sum(v * v for v in m["position_rmse_m"].values()))),
-    ("x_rmse_m", "x [m]", lambda m: m["position_rmse_m"]["x"]),
-    ("y_rmse_m", "y [m]", lambda m: m["position_rmse_m"]["y"]),
-    ("z_rmse_m", "z [m]", lambda m: m["position_rmse_m"]["z"]),
-    ("roll_rmse_deg", "roll [deg]", lambda m: m["orientation_rmse_deg"]["roll"]),
-    ("pitch_rmse_deg", "pitch [deg]", lambda m: m["orientation_rmse_deg"]["pitch"]),
-    ("yaw_rmse_deg", "yaw [deg]", lambda m: m["orientation_rmse_deg"]["yaw"]),
-    ("ate_se3_m", "ATE SE3 [m]", lambda m: m["ate_m"]["se3"]),
-    ("rpe_1s_m", "RPE 1 s [m]", lambda m: m["rpe_1s_m"]),
-    ("drift_pct", "drift [%]", lambda m: m["drift_pct"]),
-    ("realtime_factor", "x real time", lambda m: m["realtime_factor"]),
+    ("ate_initial_m", "ATE initial [m]", _get("ate_m", "initial"), 4),
+    ("x_rmse_m", "x [m]", _get("position_rmse_m", "x"), 4),
+    ("y_rmse_m", "y [m]", _get("position_rmse_m", "y"), 4),
+    ("z_rmse_m", "z [m]", _get("position_rmse_m", "z"), 4),
+    ("roll_rmse_deg", "roll [deg]", _get("orientation_rmse_deg", "roll"), 3),
+    ("pitch_rmse_deg", "pitch [deg]", _get("orientation_rmse_deg", "pitch"), 3),
+    ("yaw_rmse_deg", "yaw [deg]", _get("orientation_rmse_deg", "yaw"), 3),
+    ("ate_4dof_m", "ATE 4-DoF [m]", _get("ate_m", "4dof"), 4),
+    ("ate_se3_m", "ATE SE(3) [m]", _get("ate_m", "se3"), 4),
+    ("rpe_1s_m", "RPE 1 s [m]", _get("rpe_1s_m"), 4),
+    ("rpe_1m_m", "RPE 1 m [m]", _get("rpe_1m_m"), 4),
+    ("drift_pct", "drift [%]", _get("drift_pct"), 2),
+    ("gt_ate_initial_m", "GT ATE initial [m]", _get(_GT, "ate_m", "initial"), 4),
+    ("gt_ate_se3_m", "GT ATE SE(3) [m]", _get(_GT, "ate_m", "se3"), 4),
+    ("gt_roll_rmse_deg", "GT roll [deg]", _get(_GT, "orientation_rmse_deg", "roll"), 3),
+    ("gt_pitch_rmse_deg", "GT pitch [deg]", _get(_GT, "orientation_rmse_deg", "pitch"), 3),
+    ("gt_yaw_rmse_deg", "GT yaw [deg]", _get(_GT, "orientation_rmse_deg", "yaw"), 3),
+    ("realtime_factor", "x real time", _get("realtime_factor"), 1),
 ]
+_DECIMALS = {k: d for k, _l, _g, d in COLUMNS}
+CAPTION = ("ATE: APE translation RMSE after the initial alignment (position + yaw over the first 1 s; roll and "
+           "pitch never fitted), or after a least-squares 4-DoF (position + yaw) or SE(3) fit of all positions; "
+           "x, y, z, roll, pitch, yaw: RMSE per axis after the initial alignment; RPE: translation RMSE over all "
+           "pose pairs 1 s or 1 m apart; drift: final position error / distance walked; GT: against the log's "
+           "exact ground truth instead of its mocap (simulated logs). Definitions: docs/metrics.md.")
 
 
 @dataclass
@@ -47,11 +75,18 @@ class CompareResult(Result):
     robot: str = "talos"
     model: str | None = None
     rows: list = field(default_factory=list)       # one per log x estimator x contact
-    summary_rows: list = field(default_factory=list)  # one per estimator x contact: mean and std over logs
+    summary_rows: list = field(default_factory=list)  # one per estimator x contact: mean, std, min, max over logs
+    skipped: list = field(default_factory=list)    # repeated logs: {"log", "same_as", "why"}
     files: dict = field(default_factory=dict)
 
     def summary(self) -> str:
-        return markdown_table(self)
+        lines = [markdown_table(self), ""]
+        lines += [f"skipped {s['log']}: {s['why']} as {s['same_as']}" for s in self.skipped]
+        if self.files:
+            d = Path(self.out)
+            lines.append(f"wrote {', '.join(Path(f).name for f in self.files.values())} and runs/ "
+                         f"(one folder per log and combination) in {d}")
+        return "\n".join(lines)
 
 
 def _run_one(task: dict) -> dict:
@@ -70,9 +105,11 @@ def _run_one(task: dict) -> dict:
         if m is None:
             row["error"] = f"{task['log']}: no mocap or ground truth to score against"
         else:
-            for key, _label, get in COLUMNS:
-                row[key] = float(get(m))
+            for key, _label, get, _d in COLUMNS:
+                v = get(m)
+                row[key] = None if v is None else float(v)
             row["distance_m"] = float(m["distance_m"])
+            row["reference"] = m.get("reference", "mocap")
     except SerowError as e:
         row["error"] = str(e)
     return row
@@ -91,6 +128,7 @@ def compare(logs, estimators=("ekf",), contacts=("lcd", "schmitt", "threshold", 
     for p in logs:
         if not Path(p).exists():
             raise LogError(f"{p}: no such log")
+    logs, skipped = dedupe_logs(logs)
     for e in estimators:
         get_estimator(e)  # a clear error for an unknown or unavailable estimator, before any work
     for c in contacts:
@@ -117,32 +155,81 @@ def compare(logs, estimators=("ekf",), contacts=("lcd", "schmitt", "threshold", 
                 bar.update()
     bar.close()
     res = CompareResult(out=str(out), logs=logs, estimators=list(estimators), contacts=list(contacts),
-                        weighting=weighting, robot=robot, model=model, rows=rows, summary_rows=_aggregate(rows, estimators, contacts))
+                        weighting=weighting, robot=robot, model=model, rows=rows,
+                        summary_rows=_aggregate(rows, estimators, contacts), skipped=skipped)
     res.files = write_tables(res, out)
     return res
 
 
-def _unique_stems(logs) -> dict:
-    stems, seen = {}, {}
+def _digest(path: Path) -> str:
+    """sha256 of a log's bytes (a ROS2 bag directory: of its files' names and bytes, in name order)."""
+    import hashlib
+
+    h = hashlib.sha256()
+    files = sorted(q for q in path.rglob("*") if q.is_file()) if path.is_dir() else [path]
+    for q in files:
+        if path.is_dir():
+            h.update(str(q.relative_to(path)).encode() + b"\0")
+        with open(q, "rb") as f:
+            for chunk in iter(lambda: f.read(1 << 20), b""):
+                h.update(chunk)
+    return h.hexdigest()
+
+
+def dedupe_logs(logs) -> tuple[list, list]:
+    """``(kept, skipped)``: each log once, by resolved path and by content (sha256); ``skipped`` lists
+    ``{"log", "same_as", "why"}`` for the repeats."""
+    kept, skipped, by_path, by_hash = [], [], {}, {}
     for p in logs:
-        s = Path(p).stem or Path(p).name
-        k = seen.get(s, 0)
-        seen[s] = k + 1
-        stems[p] = s if k == 0 else f"{s}-{k}"
+        rp = Path(p).resolve()
+        if rp in by_path:
+            skipped.append({"log": p, "same_as": by_path[rp], "why": "same file"})
+            continue
+        by_path[rp] = p
+        h = _digest(rp)
+        if h in by_hash:
+            skipped.append({"log": p, "same_as": by_hash[h], "why": "same content"})
+            continue
+        by_hash[h] = p
+        kept.append(p)
+    return kept, skipped
+
+
+def _unique_stems(logs) -> dict:
+    """A distinct short name per log: its file stem, with as many parent folders as it takes to tell two
+    logs of the same name apart (``a-walk``, ``b-walk``), else a counter."""
+    parts = {p: Path(p).resolve().with_suffix("").parts for p in logs}
+    stems = {}
+    for p in logs:
+        for n in range(1, len(parts[p]) + 1):
+            name = "-".join(parts[p][-n:]).lstrip("/").replace("/", "-") or "log"
+            if all(parts[q][-n:] != parts[p][-n:] for q in logs if q != p):
+                break
+        stems[p] = name
+    seen = {}
+    for p in logs:  # identical paths never reach here (dedupe_logs); a counter is the last resort
+        k = seen.get(stems[p], 0)
+        seen[stems[p]] = k + 1
+        if k:
+            stems[p] = f"{stems[p]}-{k}"
     return stems
 
 
 def _aggregate(rows, estimators, contacts) -> list:
+    """Per estimator x contact: the mean, std, min and max over the logs that ran (None where no log has
+    the column, e.g. the ground-truth columns of real logs)."""
     out = []
     for e in estimators:
         for c in contacts:
-            ok = [r for r in rows if r["estimator"] == e and r["contact"] == c and r["error"] is None]
-            agg = {"estimator": e, "contact": c, "n_logs": len(ok),
-                   "n_failed": sum(1 for r in rows if r["estimator"] == e and r["contact"] == c and r["error"])}
-            for key, _l, _g in COLUMNS:
-                vals = np.array([r[key] for r in ok], dtype=float)
-                agg[f"{key}_mean"] = float(vals.mean()) if len(vals) else float("nan")
-                agg[f"{key}_std"] = float(vals.std()) if len(vals) else float("nan")
+            mine = [r for r in rows if r["estimator"] == e and r["contact"] == c]
+            ok = [r for r in mine if r["error"] is None]
+            agg = {"estimator": e, "contact": c, "n_logs": len(ok), "n_failed": len(mine) - len(ok)}
+            for key, _l, _g, _d in COLUMNS:
+                vals = np.array([r[key] for r in ok if r.get(key) is not None], dtype=float)
+                vals = vals[np.isfinite(vals)]
+                stats = (vals.mean(), vals.std(), vals.min(), vals.max()) if len(vals) else (None,) * 4
+                for name, v in zip(("mean", "std", "min", "max"), stats):
+                    agg[f"{key}_{name}"] = None if v is None else float(v)
             out.append(agg)
     return out
 
@@ -150,35 +237,46 @@ def _aggregate(rows, estimators, contacts) -> list:
 def _fmt(v, key) -> str:
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "-"
-    if key == "realtime_factor":
-        return f"{v:.1f}"
-    if key.endswith("_deg") or key == "drift_pct":
-        return f"{v:.3f}"
-    return f"{v:.4f}"
+    return f"{v:.{_DECIMALS.get(key, 4)}f}"
+
+
+def _columns(rows) -> list:
+    """The columns some successful row has a value for (no ground-truth columns for real logs)."""
+    return [(k, lab) for k, lab, _g, _d in COLUMNS if any(r.get(k) is not None for r in rows if r["error"] is None)]
 
 
 def markdown_table(res: CompareResult) -> str:
-    keys = [k for k, _l, _g in COLUMNS]
-    labels = [lab for _k, lab, _g in COLUMNS]
-    lines = [f"Mean ± std over {len(res.logs)} log(s), weighting {res.weighting}", "",
-             "| estimator | contact | " + " | ".join(labels) + " |",
-             "|---|---|" + "---:|" * len(keys)]
+    """The comparison as Markdown: with one log a single table (the README's headline table takes it as is);
+    with several, the mean ± std (min–max) over logs per combination, then one row per log."""
+    cols = _columns(res.rows) or [(k, lab) for k, lab, _g, _d in COLUMNS[:1]]
+    head = "| estimator | contact | " + " | ".join(lab for _k, lab in cols) + " |"
+    rule = "|---|---|" + "---:|" * len(cols)
+    n = len(res.logs)
+    ref = next((r.get("reference") for r in res.rows if r.get("reference")), "mocap").replace("_", " ")
+    if n == 1:
+        lines = [f"{res.logs[0]}: against {ref}, weighting {res.weighting}", "", CAPTION, "", head, rule]
+        for r in res.rows:
+            lines.append(_row_cells(r, cols))
+        return "\n".join(lines)
+    lines = [f"Mean ± std (min–max) over {n} logs, against {ref}, weighting {res.weighting}", "", CAPTION, "",
+             head, rule]
     for a in res.summary_rows:
         cells = []
-        for k in keys:
-            m, s = a[f"{k}_mean"], a[f"{k}_std"]
-            cells.append(_fmt(m, k) if len(res.logs) == 1 or not math.isfinite(s) else f"{_fmt(m, k)} ± {_fmt(s, k)}")
+        for k, _lab in cols:
+            m, sd, lo, hi = (a[f"{k}_{s}"] for s in ("mean", "std", "min", "max"))
+            cells.append("-" if m is None else f"{_fmt(m, k)} ± {_fmt(sd, k)} ({_fmt(lo, k)}–{_fmt(hi, k)})")
         fail = f" ({a['n_failed']} failed)" if a["n_failed"] else ""
         lines.append(f"| {a['estimator']} | {a['contact']}{fail} | " + " | ".join(cells) + " |")
-    lines += ["", "Per log:", "", "| log | estimator | contact | " + " | ".join(labels) + " |",
-              "|---|---|---|" + "---:|" * len(keys)]
+    lines += ["", "Per log:", "", "| log " + head, "|---" + rule]
     for r in res.rows:
-        if r["error"]:
-            lines.append(f"| {r['log_stem']} | {r['estimator']} | {r['contact']} | error: {r['error']} |")
-        else:
-            lines.append(f"| {r['log_stem']} | {r['estimator']} | {r['contact']} | "
-                         + " | ".join(_fmt(r[k], k) for k in keys) + " |")
+        lines.append(f"| {r['log_stem']} " + _row_cells(r, cols))
     return "\n".join(lines)
+
+
+def _row_cells(r, cols) -> str:
+    if r["error"]:
+        return f"| {r['estimator']} | {r['contact']} | error: {r['error']} |"
+    return f"| {r['estimator']} | {r['contact']} | " + " | ".join(_fmt(r.get(k), k) for k, _l in cols) + " |"
 
 
 def write_tables(res: CompareResult, out: Path) -> dict:
@@ -186,7 +284,7 @@ def write_tables(res: CompareResult, out: Path) -> dict:
     files = {"markdown": str(out / "compare.md"), "csv": str(out / "compare.csv"), "json": str(out / "compare.json")}
     atomic_write_text(files["markdown"], markdown_table(res) + "\n")
     buf = io.StringIO()
-    keys = ["log", "estimator", "contact"] + [k for k, _l, _g in COLUMNS] + ["distance_m", "error"]
+    keys = ["log", "estimator", "contact"] + [k for k, _l, _g, _d in COLUMNS] + ["distance_m", "error"]
     w = csv.DictWriter(buf, fieldnames=keys, extrasaction="ignore")
     w.writeheader()
     for r in res.rows:
