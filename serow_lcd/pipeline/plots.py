@@ -13,8 +13,8 @@ Per log (``<log>`` its name in the compare), each in every format asked for (``p
 
 Every time plot shades the slip spans (red) and carries a strip per foot at its foot (no contact grey, slip
 red). What is drawn is for the eye only; every number stays computed on the raw data: error curves are means
-over bins (``DISPLAY_BIN_S``, ``ZOOM_BIN_S``), labels the majority label per bin, probabilities and forces the
-minimum and maximum per bin (no spike lost). ``window``: ``(t0_s, t1_s)`` from the start of the log.
+over bins (``DISPLAY_BIN_S``, ``ZOOM_BIN_S``), labels the majority label per bin (slip when a third of the bin
+slips), probabilities and forces the minimum and maximum per bin (no spike lost). ``window``: ``(t0_s, t1_s)`` from the start of the log.
 The figure functions return matplotlib ``Figure`` objects; :func:`plot` writes them.
 """
 from __future__ import annotations
@@ -40,6 +40,7 @@ DISPLAY_BIN_S = 0.1         # error curves of the whole log: 0.1 s means
 ZOOM_BIN_S = 0.02           # error curves of a zoom: 20 ms means
 BINS_PER_FIGURE = 1000      # labels, probabilities, forces: at most this many bins across a figure
 ZOOM_S = 4.0                # a zoom spans about four steps
+SLIP_SHARE = 1 / 3          # a display bin is drawn as slip when this share of its label samples slip
 STRIP = 0.04                # height of each foot's contact strip, in axes fraction
 LABEL_COLORS = {"stable": "tab:green", "no_contact": "0.55", "slip": "tab:red"}
 LABEL_TEXT = {"stable": "stable", "no_contact": "no contact", "slip": "slip"}
@@ -47,7 +48,7 @@ SOURCE_COLORS = {"lcd": "tab:blue", "lcd-reduced": "tab:cyan", "schmitt": "tab:o
                  "fcm": "tab:purple", "truth": "black"}
 ESTIMATOR_STYLES = {"ekf": "-", "graph": "--", "graph-fixed-lag": "-.", "gtsam-inekf": ":", "gtsam-fls": (0, (5, 1, 1, 1))}
 _MORE_COLORS = ("tab:brown", "tab:pink", "tab:olive", "tab:gray")
-_RC = {"font.size": 10, "axes.titlesize": 10, "legend.fontsize": 9, "svg.fonttype": "none", "pdf.fonttype": 42,
+_RC = {"font.size": 10, "axes.titlesize": 10, "legend.fontsize": 9, "svg.fonttype": "none",
        "svg.hashsalt": "serow-lcd", "path.simplify": True}
 
 
@@ -59,7 +60,12 @@ class PlotResult(Result):
     lines_per_axes: dict = field(default_factory=dict)  # figure file -> number of data lines on each axes
 
     def summary(self) -> str:
-        return "\n".join([f"wrote {len(self.figures)} figures in {self.out}:"] + [f"  {f}" for f in self.figures])
+        lines = []
+        for name, w in self.windows.items():
+            z = w["zoom"]
+            lines.append(f"{name}: {w['window'][0]:.1f}–{w['window'][1]:.1f} s"
+                         + (f", zoom on {z[0]:.1f}–{z[1]:.1f} s (most slip)" if z else ", no zoom"))
+        return "\n".join(lines + [f"wrote {len(self.figures)} figures in {self.out}:"] + [f"  {f}" for f in self.figures])
 
 
 @dataclass
@@ -149,8 +155,9 @@ def envelope(t: np.ndarray, y: np.ndarray, n_bins: int) -> tuple[np.ndarray, np.
 
 
 def label_spans(t_s: np.ndarray, label: np.ndarray, bin_s: float, t_end: float | None = None) -> dict:
-    """``{label name: [(a, b), ...]}`` in s: the runs of the majority label of consecutive ``bin_s`` bins
-    (``bin_s`` at most one sample period: the raw runs, each sample held until the next)."""
+    """``{label name: [(a, b), ...]}`` in s: the runs of the label of consecutive ``bin_s`` bins, slip when at
+    least ``SLIP_SHARE`` of a bin's samples slip (a rare, short slip must stay visible), else the majority
+    label (``bin_s`` at most one sample period: the raw runs, each sample held until the next)."""
     out = {name: [] for name in LABEL_NAMES.values()}
     if len(t_s) == 0:
         return out
@@ -161,7 +168,9 @@ def label_spans(t_s: np.ndarray, label: np.ndarray, bin_s: float, t_end: float |
     k = np.minimum(((t_s - t_s[0]) / bin_s).astype(np.int64), nb - 1)
     counts = np.zeros((nb, len(LABEL_NAMES)), dtype=np.int64)
     np.add.at(counts, (k, label.astype(np.int64)), 1)
-    mode = np.where(counts.sum(axis=1) > 0, np.argmax(counts, axis=1), -1)
+    n = counts.sum(axis=1)
+    mode = np.where(n > 0, np.argmax(counts, axis=1), -1)
+    mode[(n > 0) & (counts[:, 2] >= SLIP_SHARE * n)] = 2
     edges = t_s[0] + bin_s * np.arange(nb + 1)
     edges[-1] = min(edges[-1], t_end) if nb > 1 else t_end
     for code, name in LABEL_NAMES.items():
@@ -413,82 +422,118 @@ def fig_contact(data: PlotData, window=None, zoom: bool = False):
         leg.set_gid("legend")
         what = f"worst-slip {win[1] - win[0]:.0f} s" if zoom else "whole log" if window is None else "window"
         fig.suptitle(f"{data.name}: contact probability, {what} {win[0]:.1f}–{win[1]:.1f} s (labels: majority "
-                     f"per {1e3 * (win[1] - win[0]) / BINS_PER_FIGURE:.0f} ms bin)", fontsize=10)
+                     f"per {1e3 * (win[1] - win[0]) / BINS_PER_FIGURE:.0f} ms bin, slip from a third)", fontsize=10)
         fig.tight_layout(rect=(0, 0.05, 1, 1))
     return fig
 
 
+def _draw_paths(ax, data: PlotData, win, ref_xy, ref_t, slip, markers: bool = True) -> None:
+    """The reference (thick grey, red while a foot slips), start and end marks, and every run's path."""
+    if ref_xy is not None:
+        ax.plot(ref_xy[:, 0], ref_xy[:, 1], color="0.55", lw=4.0, alpha=0.6, solid_capstyle="round", zorder=1,
+                label=f"{data.reference_name.replace('_', ' ')} (reference)")
+        for k, (a, b) in enumerate(slip):
+            m = (ref_t >= a) & (ref_t <= b)
+            if np.count_nonzero(m) > 1:
+                ax.plot(ref_xy[m, 0], ref_xy[m, 1], color=LABEL_COLORS["slip"], lw=6.0, alpha=0.35, zorder=0,
+                        label="reference while a foot slips" if k == 0 else None, gid="slip")
+        if markers:
+            ax.plot(*ref_xy[0], "o", color="0.2", ms=6, zorder=4, label="start")
+        ax.plot(*ref_xy[-1], "s", color="0.2", ms=6, zorder=4, label="end")
+    for k, run in enumerate(data.runs):
+        t = data.seconds(run.trajectory.t_ns)
+        sel = (t >= win[0]) & (t <= win[1])
+        ax.plot(run.trajectory.p_wb[sel, 0], run.trajectory.p_wb[sel, 1], label=run.label, zorder=3,
+                **dict(_style(run, k), lw=1.2))
+    ax.grid(True, alpha=0.3)
+
+
+def _ends(data: PlotData, win) -> np.ndarray:
+    """Each run's last position (x, y) within the window."""
+    out = []
+    for run in data.runs:
+        t = data.seconds(run.trajectory.t_ns)
+        p = run.trajectory.p_wb[(t >= win[0]) & (t <= win[1]), :2]
+        if len(p):
+            out.append(p[-1])
+    return np.array(out).reshape(-1, 2)
+
+
 def fig_topview(data: PlotData, window=None):
-    """The reference path and each estimate from above (x, y in m), axes fitted to the path; the short
-    axis is stretched (and says so) when the path is much longer than wide."""
+    """The reference path and each estimate from above (x, y in m), axes fitted to the path (the short
+    axis stretched, and saying so, when the path is much longer than wide), and beside it the end of the
+    path magnified, where the estimates have drifted most."""
     import matplotlib.pyplot as plt
+    from matplotlib.patches import Rectangle
 
     win = _window(data, window)
     ref = data.reference
+    ref_xy = ref_t = None
+    slip = []
+    if ref is not None:
+        t = data.seconds(ref.t_ns)
+        sel = (t >= win[0]) & (t <= win[1])
+        ref_xy, ref_t = ref.p_wb[sel, :2], t[sel]
+        spans = foot_spans(data, (win[1] - win[0]) / BINS_PER_FIGURE)
+        slip = _clip(_union([s["slip"] for s in spans.values()]), win)
+    xy = ref_xy if ref_xy is not None and len(ref_xy) else np.vstack([r.trajectory.p_wb[:, :2] for r in data.runs])
+    if not len(xy):
+        raise ConfigError(f"{data.name}: no reference or estimate pose in {win[0]:g}–{win[1]:g} s")
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    # estimates widen the view by at most a quarter of the path's size; farther, they leave the frame
+    reach = 0.25 * float(np.max(hi - lo))
+    for run in data.runs:
+        t_e = data.seconds(run.trajectory.t_ns)
+        p = run.trajectory.p_wb[(t_e >= win[0]) & (t_e <= win[1]), :2]
+        if len(p):
+            lo = np.minimum(lo, np.maximum(p.min(axis=0), lo - reach))
+            hi = np.maximum(hi, np.minimum(p.max(axis=0), hi + reach))
+    ext = np.maximum(hi - lo, 1e-3)
+    short = int(np.argmin(ext))
+    stretch = float(f"{max(1.0, ext.max() / ext.min() / 4.0):.2g}")  # at most 4:1 on the page
+    margin = 0.04 * ext.max()
+    box = ext + 2 * margin
+    box[short] *= stretch
+    r = box[1] / box[0]
+    w_ax, h_ax = (8.0, max(8.0 * r, 2.6)) if r <= 1 else (max(7.0 / r, 2.6), 7.0)
+    z_in = float(np.clip(h_ax, 2.6, 4.0))
+    # the end of the path: a square around the reference's end holding every estimate's end
+    end = xy[-1]
+    ends = _ends(data, win)
+    half = float(np.clip(1.3 * np.max(np.abs(ends - end)) if len(ends) else 0.0, 0.02, 0.5 * ext.max()))
     with plt.rc_context(_RC):
-        if ref is not None:
-            t = data.seconds(ref.t_ns)
-            sel = (t >= win[0]) & (t <= win[1])
-            xy = ref.p_wb[sel, :2]
-        else:
-            xy = np.vstack([r.trajectory.p_wb[:, :2] for r in data.runs])
-        if not len(xy):
-            raise ConfigError(f"{data.name}: no reference or estimate pose in {win[0]:g}–{win[1]:g} s")
-        lo, hi = xy.min(axis=0), xy.max(axis=0)
-        # estimates widen the view by at most a quarter of the path's size; farther, they leave the frame
-        reach = 0.25 * float(np.max(hi - lo))
-        for run in data.runs:
-            t_e = data.seconds(run.trajectory.t_ns)
-            p = run.trajectory.p_wb[(t_e >= win[0]) & (t_e <= win[1]), :2]
-            if len(p):
-                lo = np.minimum(lo, np.maximum(p.min(axis=0), lo - reach))
-                hi = np.maximum(hi, np.minimum(p.max(axis=0), hi + reach))
-        ext = np.maximum(hi - lo, 1e-3)
-        short = int(np.argmin(ext))
-        stretch = float(f"{max(1.0, ext.max() / ext.min() / 4.0):.2g}")  # at most 4:1 on the page
-        margin = 0.04 * ext.max()
-        box = ext + 2 * margin
-        box[short] *= stretch
-        r = box[1] / box[0]
-        w_ax, h_ax = (8.0, max(8.0 * r, 2.2)) if r <= 1 else (max(7.0 / r, 2.2), 7.0)
-        fig, ax = plt.subplots(figsize=(w_ax + 3.2, h_ax + 1.3))
-        if ref is not None:
-            ax.plot(xy[:, 0], xy[:, 1], color="0.55", lw=4.0, alpha=0.6, solid_capstyle="round", zorder=1,
-                    label=f"{data.reference_name.replace('_', ' ')} (reference)")
-            spans = foot_spans(data, (win[1] - win[0]) / BINS_PER_FIGURE)
-            slip = _clip(_union([s["slip"] for s in spans.values()]), win)
-            ts = t[sel]
-            for k, (a, b) in enumerate(slip):
-                m = (ts >= a) & (ts <= b)
-                if np.count_nonzero(m) > 1:
-                    ax.plot(xy[m, 0], xy[m, 1], color=LABEL_COLORS["slip"], lw=6.0, alpha=0.35, zorder=0,
-                            label="reference while a foot slips" if k == 0 else None, gid="slip")
-            ax.plot(*xy[0], "o", color="0.2", ms=6, zorder=4, label="start")
-            ax.plot(*xy[-1], "s", color="0.2", ms=6, zorder=4, label="end")
-        for k, run in enumerate(data.runs):
-            t = data.seconds(run.trajectory.t_ns)
-            sel = (t >= win[0]) & (t <= win[1])
-            ax.plot(run.trajectory.p_wb[sel, 0], run.trajectory.p_wb[sel, 1], label=run.label, zorder=3,
-                    **dict(_style(run, k), lw=1.2))
+        fig = plt.figure(figsize=(w_ax + z_in + 3.4, h_ax + 1.3))
+        gs = fig.add_gridspec(1, 3, width_ratios=[w_ax, z_in, 2.4])
+        ax, axz = fig.add_subplot(gs[0, 0]), fig.add_subplot(gs[0, 1])
+        _draw_paths(ax, data, win, ref_xy, ref_t, slip)
+        _draw_paths(axz, data, win, ref_xy, ref_t, slip, markers=False)
         ax.set_xlim(lo[0] - margin, hi[0] + margin)
         ax.set_ylim(lo[1] - margin, hi[1] + margin)
         ax.set_aspect(stretch if short == 1 else 1.0 / stretch, adjustable="box")
-        names = "xy"
         ax.set_xlabel("x [m]" + (f" (stretched ×{stretch:g})" if stretch > 1 and short == 0 else ""))
         ax.set_ylabel("y [m]" + (f" (stretched ×{stretch:g})" if stretch > 1 and short == 1 else ""))
-        ax.grid(True, alpha=0.3)
-        leg = ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
-        leg.set_gid("legend")
-        note = f", {names[short]} axis stretched ×{stretch:g}" if stretch > 1 else ", equal axes"
+        ax.add_patch(Rectangle(end - half, 2 * half, 2 * half, fill=False, ec="0.2", lw=0.8, ls=":", zorder=5,
+                               gid="end_zoom"))
+        note = f", {'xy'[short]} axis stretched ×{stretch:g}" if stretch > 1 else ", equal axes"
         ax.set_title(f"{data.name}: base path from above, {win[0]:.1f}–{win[1]:.1f} s (no alignment{note})")
+        axz.set_xlim(end[0] - half, end[0] + half)
+        axz.set_ylim(end[1] - half, end[1] + half)
+        axz.set_aspect(1.0, adjustable="box")
+        axz.set_xlabel("x [m]")
+        axz.set_title(f"end of the path (dotted square), ±{half * 100:.0f} cm")
+        axl = fig.add_subplot(gs[0, 2])
+        axl.axis("off")
+        leg = axl.legend(*ax.get_legend_handles_labels(), loc="upper left", fontsize=8, frameon=False)
+        leg.set_gid("legend")
         fig.tight_layout()
     return fig
 
 
 # ---------------------------------------------------------------- files
 
-def save_figure(fig, stem: Path, formats=("png",), record: dict | None = None) -> list:
-    """Write ``fig`` as ``stem.<format>`` for each format (atomically); returns the paths."""
+def save_figure(fig, stem: Path, formats=("png",), record: dict | None = None, tight: bool = False) -> list:
+    """Write ``fig`` as ``stem.<format>`` for each format (atomically); returns the paths. ``tight``: crop
+    to the drawn content (a legend outside the axes)."""
     import matplotlib.pyplot as plt
 
     paths = []
@@ -497,7 +542,8 @@ def save_figure(fig, stem: Path, formats=("png",), record: dict | None = None) -
         buf = io.BytesIO()
         meta = {"Date": None} if fmt == "svg" else {"CreationDate": None} if fmt == "pdf" else {}
         with plt.rc_context(_RC):
-            fig.savefig(buf, format=fmt, dpi=FIG_DPI, metadata=meta, bbox_inches="tight", pad_inches=0.1)
+            fig.savefig(buf, format=fmt, dpi=FIG_DPI, metadata=meta, bbox_inches="tight" if tight else None,
+                        pad_inches=0.1)
         data = buf.getvalue()
         if fmt == "png":  # a 256-colour palette: the same picture in about a third of the bytes
             from PIL import Image
@@ -545,7 +591,7 @@ def plot(directory, out=None, formats=("png",), window=None, zoom_s: float = ZOO
         if data.runs:
             figs.append((f"topview_{data.name}", fig_topview(data, window)))
         for name, fig in figs:
-            res.figures += save_figure(fig, out / name, formats, res.lines_per_axes)
+            res.figures += save_figure(fig, out / name, formats, res.lines_per_axes, tight=name.startswith("topview"))
             plt.close(fig)
         res.windows[data.name] = {"window": list(win), "zoom": list(zoom) if zoom else None}
     if not res.figures:

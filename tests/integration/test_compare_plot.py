@@ -2,6 +2,7 @@
 objects (axes, legends, shaded spans, windows), never as pixels."""
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -50,19 +51,28 @@ def test_compare_tables(compared, capsys):
     assert slip["truth"]["gt_ate_initial_m"] < slip["threshold"]["gt_ate_initial_m"]
 
 
-def test_compare_one_log_and_content_duplicates(compared, tmp_path, capsys):
+@pytest.fixture(scope="module")
+def compared_one(compared, tmp_path_factory):
+    """One log and a byte copy of it under another name: one log compared."""
+    from serow_lcd.pipeline.compare import compare
+
     _out, logs = compared
-    copy = tmp_path / "copy.bag"
+    d = tmp_path_factory.mktemp("one")
+    copy = d / "copy.bag"
     shutil.copy(logs[1], copy)
-    out = tmp_path / "one"
-    assert main(["compare", logs[1], str(copy), "--contacts", "truth", "--jobs", "1", "--out", str(out)]) == 0
-    printed = capsys.readouterr().out
-    assert f"skipped {copy}: same content as {logs[1]}" in printed
-    assert f"wrote compare.md, compare.csv, compare.json and runs/ (one folder per log and combination) in {out}" \
-        in printed
-    md = (out / "compare.md").read_text()
+    res = compare([logs[1], str(copy)], contacts=("truth",), jobs=1, out=d / "out", progress=False)
+    return res, logs[1], copy
+
+
+def test_compare_one_log_and_content_duplicates(compared_one):
+    res, log, copy = compared_one
+    printed = res.summary()
+    assert res.logs == [log] and f"skipped {copy}: same content as {log}" in printed
+    assert (f"wrote compare.md, compare.csv, compare.json and runs/ (one folder per log and combination) in "
+            f"{res.out}") in printed
+    md = (Path(res.out) / "compare.md").read_text()
     # one log: no spread, no "mean"
-    assert md.startswith(f"{logs[1]}: against mocap") and "±" not in md and "Mean" not in md
+    assert md.startswith(f"{log}: against mocap") and "±" not in md and "Mean" not in md
     assert md.count("| ekf | truth |") == 1
 
 
@@ -157,19 +167,27 @@ def test_contact_and_topview_figures(plot_data):
         assert lim[0] <= xy[:, k].min() and lim[1] >= xy[:, k].max()
         assert lim[1] - lim[0] <= extent + 0.2 * max(np.ptp(xy, axis=0))  # fitted to the path
     assert "mocap (reference)" in _legend_texts(fig) and "no alignment" in ax.get_title()
+    # beside it, the end of the path magnified around the reference's last position
+    end_ax = fig.axes[1]
+    x_end, y_end = xy[-1]
+    assert end_ax.get_title().startswith("end of the path")
+    assert end_ax.get_xlim()[0] < x_end < end_ax.get_xlim()[1] and end_ax.get_ylim()[0] < y_end < end_ax.get_ylim()[1]
+    assert np.diff(end_ax.get_xlim())[0] < np.diff(ax.get_xlim())[0]
     plt.close(fig)
 
 
-def test_plot_command_writes_every_format(compared, tmp_path, capsys):
-    out, _ = compared
+def test_plot_command_writes_every_format(compared_one, tmp_path, capsys):
+    res, _log, _copy = compared_one
+    out = res.out
     figs = tmp_path / "figs"
-    assert main(["plot", str(out), "--out", str(figs), "--format", "png,pdf,svg", "--zoom", "1",
+    assert main(["plot", str(out), "--out", str(figs), "--format", "png,pdf,svg", "--zoom", "0",
                  "--window", "0.2:"]) == 0
     printed = capsys.readouterr().out
-    assert f"in {figs}" in printed
-    for stem in ("a-walk", "b-walk"):
-        for kind in ("base_error", "base_error_{}_zoom", "contact", "contact_{}_zoom", "topview"):
-            name = kind.format(stem) if "{}" in kind else f"{kind}_{stem}"
+    assert f"in {figs}" in printed and "walk: 0.2–2.0 s, no zoom" in printed
+    for stem in ("walk",):
+        assert not list(figs.glob("*_zoom.*"))  # --zoom 0: none
+        for kind in ("base_error", "contact", "topview"):
+            name = f"{kind}_{stem}"
             for fmt, magic in (("png", b"\x89PNG"), ("pdf", b"%PDF"), ("svg", b"<?xml")):
                 p = figs / f"{name}.{fmt}"
                 assert p.read_bytes()[:len(magic)] == magic, p
@@ -197,6 +215,11 @@ def test_display_helpers():
     assert len(label_spans(t, lab, 0.02)["slip"]) == 1 and len(label_spans(t, lab, 0.0)["slip"]) > 5
     (a, b), = label_spans(t, lab, 0.02)["slip"]
     assert a == pytest.approx(1.0) and b == pytest.approx(1.2)
+    # a short slip stays visible in a coarse bin when a third of the bin slips, not below
+    lab = np.zeros(1000, dtype=np.int8)
+    lab[100:104] = 2   # 4 of the 10 samples of the bin 0.2-0.22 s
+    lab[300:302] = 2   # 2 of 10
+    assert label_spans(t, lab, 0.02)["slip"] == [(pytest.approx(0.2), pytest.approx(0.22))]
 
 
 def test_compare_bad_input(tmp_path, capsys):

@@ -14,6 +14,7 @@ def test_walkthrough_notebook_executes(tmp_path, monkeypatch):
     nb = nbformat.read(NB, as_version=4)
     NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
     outputs = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", []))
-    assert "| ekf | lcd |" in outputs and "figures:" in outputs
+    assert "| ekf | lcd |" in outputs and "figures in" in outputs
     assert (tmp_path / "compare" / "compare.md").is_file()
-    assert len(list((tmp_path / "compare").glob("*.png"))) == 3
+    # base error, contact and top view, plus the two zooms on the worst-slip seconds
+    assert len(list((tmp_path / "compare").glob("*.png"))) == 5
