@@ -4,7 +4,7 @@
                                               [--dir DIR] [--estimators ekf,graph] [--contacts lcd] [--jobs 1]
 
 Every log runs through :func:`serow_lcd.pipeline.run.run` (the function ``serow-lcd run`` calls); walks are
-simulated first (``serow-lcd simulate``, fixed seeds) into ``DIR/{scenario}_{duration}s_seed{seed}.bag`` when
+simulated first (``serow_lcd.sim.api.simulate``, as ``serow-lcd simulate``; fixed seeds) into ``DIR/{scenario}_{duration}s_seed{seed}.bag`` when
 missing. Per log and estimator x contact, side by side:
 
 * **old**: the figure ``run`` reported before (``ate_m.initial`` up to 45234f4): translation APE after aligning
@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import subprocess
 import sys
 import tempfile
 from concurrent.futures import ProcessPoolExecutor
@@ -32,11 +31,12 @@ BUNDLED = Path(__file__).resolve().parents[1] / "data" / "talos_mixed_friction_2
 
 
 def _simulate(path: Path, scenario: str, duration: float, seed: int) -> None:
-    if path.exists():
-        return
-    path.parent.mkdir(parents=True, exist_ok=True)
-    subprocess.run([sys.executable, "-m", "serow_lcd", "simulate", "--scenario", scenario, "--duration",
-                    str(duration), "--seed", str(seed), "--out", str(path), "--no-progress"], check=True)
+    """``serow-lcd simulate`` (its function) unless the log is already there."""
+    from serow_lcd.sim.api import simulate
+
+    if not path.exists():
+        path.parent.mkdir(parents=True, exist_ok=True)
+        simulate(scenario, duration, seed, out=path, progress=False)
 
 
 def old_ate(trajectory, reference) -> float:

@@ -26,11 +26,11 @@ Pure functions on trajectories: they know nothing about how the estimate was mad
   sample whose distance along the reference is nearest ``d_i + delta``, within 10 % of delta, as evo's
   ``--delta_unit m --all_pairs`` with pairs from the reference). ``rpe_m`` holds every delta asked for; ``rpe_1s_m`` and
   ``rpe_1m_m`` are always there.
-* ``distance_m``: path length of the reference positions smoothed by a ``distance_step_s`` (0.1 s) moving
-  average and taken every ``distance_step_s`` (mocap noise would otherwise add length); the RPE's distances
-  along the reference come from the same path.
+* ``distance_m``: path length of the reference positions (all of them, between the first and the last paired
+  stamp) smoothed by a ``distance_step_s`` (0.1 s) moving average and taken every ``distance_step_s`` (mocap
+  noise would otherwise add length); the RPE's distances along the reference come from the same path.
 * ``drift_pct``: 100 x |mean position error over the last ``align_window_s``| (``initial`` alignment) /
-  ``distance_m``.
+  ``distance_m`` (None when the reference moved less than 1 mm; an RPE with no pair that far apart is None too).
 * ``realtime_factor``: log duration / wall time of the estimation, passed in by the caller.
 """
 from __future__ import annotations
@@ -110,11 +110,11 @@ class Metrics(Result):
     orientation_rmse_deg: dict
     ate_m: dict
     ape_rot_deg: dict
-    rpe_1s_m: float
-    rpe_1m_m: float
+    rpe_1s_m: float | None     # None: no pair of poses that far apart
+    rpe_1m_m: float | None
     rpe_m: dict
     distance_m: float
-    drift_pct: float
+    drift_pct: float | None    # None: the reference did not move
     realtime_factor: float
     n_poses: int = 0            # pairs scored (reference samples with an estimate within max_dt_s)
     reference_rate_hz: float = float("nan")
@@ -305,14 +305,20 @@ def evaluate(estimate, reference, realtime_factor: float = float("nan"), max_dt_
     p_a, R_a = al["initial"].apply(p_e, R_e)
     e_init = p_a - p_r
     d_deg = _wrap_deg(rpy(R_a) - rpy(R_r))
-    dist = path_distances(t_s, p_r, distance_step_s)
+    # distances along the whole reference (not only the paired samples: the same for every estimate rate)
+    p_ref = np.asarray(reference.p_wb, dtype=float)
+    ok = np.all(np.isfinite(p_ref), axis=1)
+    t_ref = (np.asarray(reference.t_ns, dtype=np.int64)[ok] - t_ns[0]) * 1e-9
+    dist = np.interp(t_s, t_ref, path_distances(t_ref, p_ref[ok], distance_step_s))
+    dist -= dist[0]
     rpe = {}
     for d in deltas:
         i, j = rpe_pairs(d, t_s, dist)
-        rpe[d.key] = _rmse(rpe_translation(i, j, p_e, R_e, p_r, R_r))
+        v = _rmse(rpe_translation(i, j, p_e, R_e, p_r, R_r))
+        rpe[d.key] = v if math.isfinite(v) else None  # no pair that far apart (JSON null, printed "-")
     distance = float(dist[-1])
     final = e_init[t_s >= t_s[-1] - align_window_s].mean(axis=0)
-    drift = 100.0 * float(np.linalg.norm(final)) / distance if distance > 0 else float("nan")
+    drift = 100.0 * float(np.linalg.norm(final)) / distance if distance > 1e-3 else None  # moved 1 mm or more
     alignment = {k: a.to_dict() for k, a in al.items()}
     alignment["window_s"] = float(align_window_s)
     return Metrics(

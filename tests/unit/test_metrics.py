@@ -168,6 +168,11 @@ def test_known_answers():
     assert m.position_rmse_m["x"] == 0.0 and m.ate_m["se3"] < 0.015
     # drift: the mean error over the last second over the distance
     assert m.drift_pct == pytest.approx(100 * 0.03 / m.distance_m, rel=1e-9)
+    # standing still: no distance, so no drift and no RPE over 1 m (null in JSON, "-" when printed)
+    still = PoseStream(t_ns=ref.t_ns, p_wb=np.tile(ref.p_wb[:1], (len(ref), 1)), quat_wb=ref.quat_wb)
+    m = evaluate(still, still)
+    assert m.distance_m < 1e-9 and m.drift_pct is None and m.rpe_1m_m is None and m.rpe_1s_m == 0.0
+    assert "drift [% of distance]" in m.summary() and '"rpe_1m_m": null' in m.to_json()
 
 
 def test_umeyama_fits():
