@@ -14,8 +14,8 @@ Per log (``<log>`` its name in the compare), each in every format asked for (``p
 Every time plot shades the slip spans (red) and carries a strip per foot at its foot (no contact grey, slip
 red). What is drawn is for the eye only; every number stays computed on the raw data: error curves are means
 over bins (``DISPLAY_BIN_S``, ``ZOOM_BIN_S``), labels the majority label per bin (slip when a third of the bin
-slips), probabilities and forces the minimum and maximum per bin (no spike lost). ``window``: ``(t0_s, t1_s)`` from the start of the log.
-The figure functions return matplotlib ``Figure`` objects; :func:`plot` writes them.
+slips), probabilities and forces the minimum and maximum per bin (no spike lost). ``window``: ``(t0_s, t1_s)``
+from the start of the log. The figure functions return matplotlib ``Figure`` objects; :func:`plot` writes them.
 """
 from __future__ import annotations
 
@@ -64,7 +64,7 @@ class PlotResult(Result):
         for name, w in self.windows.items():
             z = w["zoom"]
             lines.append(f"{name}: {w['window'][0]:.1f}–{w['window'][1]:.1f} s"
-                         + (f", zoom on {z[0]:.1f}–{z[1]:.1f} s (most slip)" if z else ", no zoom"))
+                         + (f", zoom on {z[0]:.1f}–{z[1]:.1f} s ({w['zoom_reason']})" if z else ", no zoom"))
         return "\n".join(lines + [f"wrote {len(self.figures)} figures in {self.out}:"] + [f"  {f}" for f in self.figures])
 
 
@@ -327,8 +327,16 @@ def worst_slip_window(data: PlotData, width_s: float = ZOOM_S, within=None, curv
 
 # ---------------------------------------------------------------- figures
 
-def fig_base_error(data: PlotData, window=None, zoom: bool = False, curves=None):
-    """Base position (mm) and orientation (deg) error over time, one line per run, contact spans shaded."""
+def _what(window, zoom) -> str:
+    """The title's name for the span drawn: a zoom (with why it was chosen), a window or the whole log."""
+    if zoom:
+        return f"zoom ({zoom})" if isinstance(zoom, str) else "zoom"
+    return "whole log" if window is None else "window"
+
+
+def fig_base_error(data: PlotData, window=None, zoom=False, curves=None):
+    """Base position (mm) and orientation (deg) error over time, one line per run, contact spans shaded.
+    ``zoom``: a zoom figure (finer display bins); a string says why the window was chosen."""
     import matplotlib.pyplot as plt
 
     win = _window(data, window)
@@ -362,7 +370,7 @@ def fig_base_error(data: PlotData, window=None, zoom: bool = False, curves=None)
             ax.set_xlim(*win)
             ax.grid(True, alpha=0.3)
         ref = data.reference_name.replace("_", " ")
-        what = f"worst-slip {win[1] - win[0]:.0f} s" if zoom else "whole log" if window is None else "window"
+        what = _what(window, zoom)
         fig.suptitle(f"{data.name}: base error against {ref}, {what} {win[0]:.1f}–{win[1]:.1f} s\n"
                      f"alignment: position + yaw over the first 1 s (as ATE initial); curves: {bin_s * 1e3:.0f} ms "
                      f"means for display (metrics on the raw pairs)", fontsize=10)
@@ -379,7 +387,7 @@ def fig_base_error(data: PlotData, window=None, zoom: bool = False, curves=None)
     return fig
 
 
-def fig_contact(data: PlotData, window=None, zoom: bool = False):
+def fig_contact(data: PlotData, window=None, zoom=False):
     """Per foot: P(stable) of each contact source over the label spans, and F_z (N) below."""
     import matplotlib.pyplot as plt
 
@@ -420,7 +428,7 @@ def fig_contact(data: PlotData, window=None, zoom: bool = False):
         leg = fig.legend(handles, lab + lab2 + [e.get_label() for e in extra], loc="lower center",
                          ncol=min(len(handles), 7), frameon=False)
         leg.set_gid("legend")
-        what = f"worst-slip {win[1] - win[0]:.0f} s" if zoom else "whole log" if window is None else "window"
+        what = _what(window, zoom)
         fig.suptitle(f"{data.name}: contact probability, {what} {win[0]:.1f}–{win[1]:.1f} s (labels: majority "
                      f"per {1e3 * (win[1] - win[0]) / BINS_PER_FIGURE:.0f} ms bin, slip from a third)", fontsize=10)
         fig.tight_layout(rect=(0, 0.05, 1, 1))
@@ -580,20 +588,24 @@ def plot(directory, out=None, formats=("png",), window=None, zoom_s: float = ZOO
         win = _window(data, window)
         curves = error_curves(data)
         zoom = worst_slip_window(data, zoom_s, win, curves) if zoom_s > 0 else None
+        slips = zoom and any(np.any((lab.label == 2) & (data.seconds(lab.t_ns) >= win[0])
+                                    & (data.seconds(lab.t_ns) <= win[1])) for lab in data.log.labels.values())
+        why = "most slip" if slips else "most growth of the error"
         figs = []
         if curves:
             figs.append((f"base_error_{data.name}", fig_base_error(data, window, curves=curves)))
             if zoom:
-                figs.append((f"base_error_{data.name}_zoom", fig_base_error(data, zoom, zoom=True, curves=curves)))
+                figs.append((f"base_error_{data.name}_zoom", fig_base_error(data, zoom, zoom=why, curves=curves)))
         figs.append((f"contact_{data.name}", fig_contact(data, window)))
         if zoom:
-            figs.append((f"contact_{data.name}_zoom", fig_contact(data, zoom, zoom=True)))
+            figs.append((f"contact_{data.name}_zoom", fig_contact(data, zoom, zoom=why)))
         if data.runs:
             figs.append((f"topview_{data.name}", fig_topview(data, window)))
         for name, fig in figs:
             res.figures += save_figure(fig, out / name, formats, res.lines_per_axes, tight=name.startswith("topview"))
             plt.close(fig)
-        res.windows[data.name] = {"window": list(win), "zoom": list(zoom) if zoom else None}
+        res.windows[data.name] = {"window": list(win), "zoom": list(zoom) if zoom else None,
+                                  "zoom_reason": why if zoom else None}
     if not res.figures:
         raise LogError(f"{directory}: nothing to plot (no successful runs)")
     return res

@@ -134,9 +134,21 @@ def test_base_error_figure(plot_data):
     # the zoom sits on the slip, and the figure shows exactly its window
     zoom = worst_slip_window(data, 1.0)
     assert zoom[1] - zoom[0] == pytest.approx(1.0) and zoom[0] <= 0.9 + 0.01 and zoom[1] >= 1.4 - 0.01
-    fig = fig_base_error(data, zoom, zoom=True)
-    assert fig.axes[0].get_xlim() == pytest.approx(zoom) and "worst-slip" in fig._suptitle.get_text()
+    fig = fig_base_error(data, zoom, zoom="most slip")
+    assert fig.axes[0].get_xlim() == pytest.approx(zoom) and "zoom (most slip)" in fig._suptitle.get_text()
     assert "20 ms means" in fig._suptitle.get_text()
+    plt.close(fig)
+    # without labels (a real log): no spans, and the zoom falls on the largest growth of the error
+    import copy
+
+    bare = copy.copy(data)
+    bare.log = copy.copy(data.log)
+    bare.log.labels = {}
+    zoom = worst_slip_window(bare, 1.0)
+    assert zoom is not None and zoom[1] - zoom[0] == pytest.approx(1.0)
+    fig = fig_base_error(bare, zoom, zoom="most growth of the error")
+    assert not any(c.get_gid() for ax in fig.axes for c in ax.collections)
+    assert "no contact" not in _legend_texts(fig)
     plt.close(fig)
 
 
