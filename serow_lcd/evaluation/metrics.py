@@ -50,8 +50,6 @@ ALIGN_WINDOW_S = 1.0          # the initial alignment averages the pairs of the 
 DEFAULT_DELTAS = ("1s", "1m")  # RPE deltas always reported
 RPE_REL_TOL = 0.1             # a pair is kept when its spacing is within 10 % of delta (evo's rel_delta_tol)
 ALIGNMENTS = ("initial", "4dof", "se3")
-ALIGNMENT_LABELS = {"initial": "position + yaw over the first {w:g} s", "4dof": "position + yaw, least squares",
-                    "se3": "SE(3) least squares"}
 
 
 @dataclass(frozen=True)
