@@ -36,6 +36,8 @@ def register(sub) -> None:
     p.add_argument("--strict", action="store_true", help="input check warnings stop the run too")
     p.add_argument("--no-checks", action="store_true",
                    help="go on despite failed input checks (the report is still kept in run.json)")
+    p.add_argument("--delta", default="", metavar="D[,D...]",
+                   help="more RPE spacings, a number and a unit, s or m (e.g. 2s,0.5m); 1s and 1m are always reported")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_run)
 
@@ -85,7 +87,8 @@ def _run(args) -> int:
         opts = dict(opts or {}, **{option: value})
     res = run(args.log, estimator=args.estimator, contact=args.contact, weighting=args.weighting, out=args.out,
               robot=args.robot, model=args.model, estimator_options=opts, strict=args.strict,
-              checks=not args.no_checks)
+              checks=not args.no_checks,
+              deltas=["1s", "1m", *[d.strip() for d in args.delta.split(",") if d.strip()]])
     print_warnings(res.warnings)
     print(res.to_json() if args.json else res.summary())
     return 0
