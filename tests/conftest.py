@@ -64,3 +64,13 @@ def truth_inputs(robot, log):
     from serow_lcd.estimation.base import prepare_inputs
 
     return prepare_inputs(log, robot, get_source("truth", robot).batch(log))
+
+
+@pytest.fixture(scope="session")
+def bundled_log():
+    """The bundled 20 s log, read once per session (tests crop it; they must not change it)."""
+    from pathlib import Path
+
+    from serow_lcd.io import read_log
+
+    return read_log(Path(__file__).resolve().parents[1] / "data" / "talos_mixed_friction_20s.bag")

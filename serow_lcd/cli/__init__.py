@@ -105,7 +105,7 @@ def main(argv=None) -> int:
     except _UsageError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    except SerowError as e:
+    except (SerowError, SerowWarning) as e:  # a warning the caller's filter turned into an error
         print(f"error: {_one_line(e)}", file=sys.stderr)
         return 2
     except BrokenPipeError:
