@@ -11,3 +11,8 @@ class LogError(SerowError):
 
 class ConfigError(SerowError):
     """A robot, scenario or model configuration that cannot be used."""
+
+
+class SerowWarning(UserWarning):
+    """Something the user must know about a result that is still produced (an optimiser that did not converge,
+    a fallback taken); the CLI prints it as one ``warning: ...`` line."""

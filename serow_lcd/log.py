@@ -249,3 +249,45 @@ def interp_to(t_ns_src: np.ndarray, values: np.ndarray, t_ns_dst: np.ndarray) ->
     v = values.reshape(len(t_ns_src), -1)
     out = np.stack([np.interp(xd, x, v[:, j]) for j in range(v.shape[1])], axis=1)
     return out.reshape((len(t_ns_dst),) + values.shape[1:])
+
+
+# stream names accepted by shift_stamps: the Log's role names plus the config's topic keys
+_STREAM_ALIASES = {"joint_states": "joints", "imu": "base_imu"}
+
+
+def stream_roles(log: Log, name: str) -> list[str]:
+    """The role names of :meth:`Log.streams` that ``name`` designates: a role (``base_imu``, ``joints``,
+    ``ft/left``, ``mocap``...), a robot-config topic key (``joint_states``) or a group (``ft``, ``foot_imu``,
+    ``labels``: every foot's stream). Raises ``ValueError`` naming the known streams when none matches."""
+    role = _STREAM_ALIASES.get(name, name)
+    roles = list(log.streams())
+    hit = [r for r in roles if r == role or r.startswith(role + "/")]
+    if not hit:
+        raise ValueError(f"no stream '{name}' in the log (known: joint_states, {', '.join(roles)})")
+    return hit
+
+
+def shift_stamps(log: Log, offsets_ns: dict) -> Log:
+    """A copy of ``log`` whose streams have their stamps moved: ``offsets_ns`` {stream name: int ns} adds
+    that many nanoseconds to every stamp of the stream (names as :func:`stream_roles`). The arrays are shared
+    with ``log`` except the moved stamps; the order inside a stream is kept."""
+    moved = {}
+    for name, dt in offsets_ns.items():
+        for role in stream_roles(log, name):
+            moved[role] = moved.get(role, 0) + int(dt)
+    streams = log.streams()
+    return with_streams(log, {role: dataclasses.replace(streams[role], t_ns=streams[role].t_ns + np.int64(dt))
+                              for role, dt in moved.items() if dt})
+
+
+def with_streams(log: Log, new: dict) -> Log:
+    """A copy of ``log`` with the streams named in ``new`` {role name of :meth:`Log.streams`: stream}
+    replaced (the other streams shared)."""
+    def get(role, s):
+        return new.get(role, s)
+
+    return Log(base_imu=get("base_imu", log.base_imu), joints=get("joints", log.joints),
+               ft={k: get(f"ft/{k}", s) for k, s in log.ft.items()},
+               foot_imu={k: get(f"foot_imu/{k}", s) for k, s in log.foot_imu.items()},
+               mocap=get("mocap", log.mocap), ground_truth=get("ground_truth", log.ground_truth),
+               labels={k: get(f"labels/{k}", s) for k, s in log.labels.items()}, meta=dict(log.meta))

@@ -58,6 +58,9 @@ class RobotConfig:
     contact: dict = field(default_factory=dict)
     reference_posture: Optional[str] = None
     source: str = ""
+    # base-IMU measurement ranges (readings at +-range are saturated); defaults: +-16 g and +-2000 deg/s
+    accel_range_m_s2: float = 16.0 * GRAVITY_M_S2
+    gyro_range_rad_s: float = float(np.radians(2000.0))
 
     @classmethod
     def load(cls, name_or_path: str | os.PathLike) -> "RobotConfig":
@@ -87,11 +90,20 @@ class RobotConfig:
         R = np.asarray(raw["imu"].get("R_frame_imu", np.eye(3)), dtype=float)
         if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
             raise ConfigError(f"{p}: imu.R_frame_imu is not a 3x3 rotation matrix")
+        ranges = {}
+        for key in ("accel_range_m_s2", "gyro_range_rad_s"):
+            if raw["imu"].get(key) is not None:
+                try:
+                    ranges[key] = float(raw["imu"][key])
+                except (TypeError, ValueError):
+                    ranges[key] = float("nan")
+                if not (ranges[key] > 0 and np.isfinite(ranges[key])):
+                    raise ConfigError(f"{p}: imu.{key} must be a positive number, got {raw['imu'][key]!r}")
         return cls(name=raw["name"], urdf=raw["urdf"], srdf=raw.get("srdf"), base_frame=raw["base_frame"],
                    imu_frame=raw["imu"]["frame"], R_frame_imu=R, feet=feet, topics=raw["topics"],
                    joint_map=raw.get("joint_map") or {}, noise=raw.get("noise") or {},
                    contact=raw.get("contact") or {}, reference_posture=raw.get("reference_posture"),
-                   source=str(p))
+                   source=str(p), **ranges)
 
     def resolve(self, rel: str) -> Path:
         """A model file path: absolute, relative to the config file, or inside example-robot-data."""

@@ -1,7 +1,10 @@
 """``serow-lcd run``: one estimator over one log (thin wrapper over :func:`serow_lcd.pipeline.run.run`)."""
 from __future__ import annotations
 
-from ..errors import ConfigError
+import sys
+import warnings
+
+from ..errors import ConfigError, SerowWarning
 from ..estimation.base import ESTIMATOR_MODULES
 from ..estimation.models import WEIGHTINGS
 
@@ -31,8 +34,28 @@ def register(sub) -> None:
     p.add_argument("--robust", default=None, choices=["huber", "cauchy", "none"],
                    help="graph, graph-fixed-lag: robust kernel of the contact factors (default huber)")
     p.add_argument("--robust-k", type=float, default=None, help="graph, graph-fixed-lag: robust kernel width")
+    p.add_argument("--time-offset", action="append", default=None, metavar="STREAM=SECONDS",
+                   help="a stream stamped SECONDS late against the base IMU (negative: early), moved back before "
+                        "estimation, e.g. joint_states=0.03 (repeatable; streams: joint_states, ft, ft/left, "
+                        "foot_imu, mocap...)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_run)
+
+
+def _time_offsets(items) -> dict | None:
+    """``--time-offset STREAM=SECONDS`` (repeatable) -> {stream: seconds}."""
+    if not items:
+        return None
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip():
+            raise ConfigError(f"--time-offset must be STREAM=SECONDS (e.g. joint_states=0.03), got '{item}'")
+    return out
 
 
 # CLI flag -> (estimator option, back ends that take it)
@@ -78,7 +101,12 @@ def _run(args) -> int:
         if isinstance(value, float) and not value > 0:
             raise ConfigError(f"--{flag.replace('_', '-')} must be positive, got {value:g}")
         opts = dict(opts or {}, **{option: value})
-    res = run(args.log, estimator=args.estimator, contact=args.contact, weighting=args.weighting, out=args.out,
-              robot=args.robot, model=args.model, estimator_options=opts)
+    offsets = _time_offsets(args.time_offset)
+    with warnings.catch_warnings():  # printed below as one line each, from the result
+        warnings.simplefilter("ignore", SerowWarning)
+        res = run(args.log, estimator=args.estimator, contact=args.contact, weighting=args.weighting, out=args.out,
+                  robot=args.robot, model=args.model, estimator_options=opts, time_offsets_s=offsets)
+    for note in res.info.get("warnings") or ():
+        print(f"warning: {note}", file=sys.stderr)
     print(res.to_json() if args.json else res.summary())
     return 0

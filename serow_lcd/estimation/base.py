@@ -95,11 +95,14 @@ class Trajectory:
 @dataclass
 class ImuSample:
     """One base-IMU sample in the IMU sensor frame: ``omega_i`` (3,) rad/s, ``accel_i`` (3,) m/s^2 specific
-    force (gravity included)."""
+    force (gravity included); ``accel_saturated`` / ``gyro_saturated``: the reading is clipped
+    (:func:`serow_lcd.estimation.degraded.saturated_samples`)."""
 
     t_ns: int
     omega_i: np.ndarray
     accel_i: np.ndarray
+    accel_saturated: bool = False
+    gyro_saturated: bool = False
 
 
 @dataclass
@@ -200,9 +203,10 @@ def prepare_inputs(log: Log, robot, contact=None) -> EstimatorInputs:
                            feet=feet)
 
 
-def iter_samples(inputs: EstimatorInputs, t_start_ns: int | None = None) -> Iterator:
+def iter_samples(inputs: EstimatorInputs, t_start_ns: int | None = None, saturation=None) -> Iterator:
     """The inputs as one time-ordered stream of :class:`ImuSample` and :class:`KinematicsSample` (an IMU
-    sample before a joint sample of the same stamp), from ``t_start_ns`` on."""
+    sample before a joint sample of the same stamp), from ``t_start_ns`` on; ``saturation`` (a
+    :class:`~serow_lcd.estimation.degraded.Saturation` of ``inputs.imu``) flags the clipped IMU samples."""
     ti, tk = inputs.imu.t_ns, inputs.t_kin_ns
     i = 0 if t_start_ns is None else int(np.searchsorted(ti, t_start_ns))
     k = 0 if t_start_ns is None else int(np.searchsorted(tk, t_start_ns))
@@ -210,9 +214,12 @@ def iter_samples(inputs: EstimatorInputs, t_start_ns: int | None = None) -> Iter
     feet = list(inputs.p_stable)
     P = np.stack([inputs.p_stable[f] for f in feet], axis=1) if feet else np.zeros((len(tk), 0))
     ni, nk = len(ti), len(tk)
+    sat_a = sat_g = np.zeros(ni, dtype=bool)
+    if saturation is not None:
+        sat_a, sat_g = saturation.accel, saturation.gyro
     while i < ni or k < nk:
         if k >= nk or (i < ni and ti[i] <= tk[k]):
-            yield ImuSample(int(ti[i]), om[i], ac[i])
+            yield ImuSample(int(ti[i]), om[i], ac[i], bool(sat_a[i]), bool(sat_g[i]))
             i += 1
         else:
             yield KinematicsSample(int(tk[k]), q[k], {f: float(P[k, j]) for j, f in enumerate(feet)})

@@ -49,6 +49,14 @@ from .base import (
     register_estimator,
 )
 from ..geometry.frames import GRAVITY_W
+from .degraded import (
+    FaultParams,
+    blind_readings,
+    held_error_q,
+    saturated_samples,
+    support_foot,
+    white_noise_q,
+)
 from .models import BA, BG, NB, TH, P, V, LegKinematics, NoiseParams, base_outputs, contact_random_walk_var, contact_scale, initial_imu_state
 
 _I3, _I15 = np.eye(3), np.eye(NB)  # copied, never written
@@ -83,6 +91,9 @@ class ContactEKF(Estimator):
     level a gated foot must fall below to rejoin (default 0.9), ``slip_speed_floor_m_s`` the velocity-model
     floor (default 0.02 m/s), ``max_all_gated_s`` the longest time every trusted foot may be gated at once
     (default 0.1 s).
+    Faults (:mod:`serow_lcd.estimation.degraded`): ``faults`` a :class:`FaultParams`, a dict of its fields or
+    ``"off"``: IMU gaps are bridged by the constant-velocity model with widening covariance, the feet are
+    re-anchored when the kinematics return after a gap, saturated IMU samples get extra process noise.
     """
 
     name = "ekf"
@@ -91,7 +102,7 @@ class ContactEKF(Estimator):
                  sigma_bg0_rad_s: float = 0.005, sigma_ba0_m_s2: float = 0.05, max_substep_s: float = 0.005,
                  check_spd: bool = True, kin_update_hz: float | None = 100.0, gate: float | None = 0.999,
                  slip_speed_floor_m_s: float = 0.02, gate_release: float = 0.9,
-                 max_all_gated_s: float = 0.1, **options):
+                 max_all_gated_s: float = 0.1, faults=None, **options):
         if kin_update_hz is not None and not kin_update_hz > 0:
             raise ConfigError(f"ekf: kin_update_hz must be positive, got {kin_update_hz}")
         if gate is not None and not 0.0 < gate < 1.0:
@@ -125,6 +136,13 @@ class ContactEKF(Estimator):
         self._q_key, self._qd = None, None
         self._H = None
         self._zero_x = np.zeros(n)
+        self.faults = FaultParams.make(faults)
+        fp = self.faults
+        self._imu_gap_ns = int(fp.imu_gap_s * 1e9) if fp.imu_gap_s is not None else 0
+        self._kin_gap_ns = int(fp.kin_gap_s * 1e9) if fp.kin_gap_s is not None else 0
+        # error std of a saturated reading (run() sets it from the clipping level found in the log)
+        self._sat_sigma = (fp.saturation_ratio * robot.config.accel_range_m_s2,
+                           fp.saturation_ratio * robot.config.gyro_range_rad_s)
         self._initialized = False
 
     # ----- initialisation
@@ -155,8 +173,12 @@ class ContactEKF(Estimator):
         self._p_ib_prev = None
         self._p_ib_dot = np.zeros(3)
         self.counters = {"imu_samples": 0, "kin_updates": 0, "kin_skipped": 0, "reanchors": 0,
-                         "gated": 0}
+                         "gated": 0, "imu_gaps": 0, "imu_blind_s": 0.0, "kin_gaps": 0, "imu_saturated": 0}
         self._last_kin_ns = None
+        self._last_joint_ns = None  # latest joint sample, processed or decimated
+        self._prev_sat = (False, False)
+        self._blind = False
+        self._support = None  # the stance foot assumed while the IMU is silent and no foot is trusted
         self._kin_prev = {}
         self._slipping = {}
         self._all_gated_since = None
@@ -186,19 +208,80 @@ class ContactEKF(Estimator):
                 self._imu_prev = (s.t_ns, w, a)
                 return
             raise EstimationError(f"ekf: IMU sample at t = {s.t_ns} ns is older than the filter time {self.t} ns")
+        sat = (s.accel_saturated, s.gyro_saturated)
         if s.t_ns > self.t:
-            if prev is None:
-                wm, am = w, a
+            if prev is not None and self._imu_gap_ns and s.t_ns - prev[0] > self._imu_gap_ns:
+                self._advance_without_imu(s.t_ns)  # the IMU returns: no reading bridges the gap
             else:
-                tm = 0.5 * (self.t + s.t_ns)
-                span = s.t_ns - prev[0]
-                alpha = (tm - prev[0]) / span if span > 0 else 1.0
-                wm = prev[1] + alpha * (w - prev[1])
-                am = prev[2] + alpha * (a - prev[2])
-            self._propagate(s.t_ns, wm, am)
+                if prev is None:
+                    wm, am = w, a
+                else:
+                    tm = 0.5 * (self.t + s.t_ns)
+                    span = s.t_ns - prev[0]
+                    alpha = (tm - prev[0]) / span if span > 0 else 1.0
+                    wm = prev[1] + alpha * (w - prev[1])
+                    am = prev[2] + alpha * (a - prev[2])
+                dt = (s.t_ns - self.t) * 1e-9
+                self._propagate(s.t_ns, wm, am)
+                self._saturation_noise(dt, sat, self._prev_sat)
+        if sat[0] or sat[1]:
+            self.counters["imu_saturated"] += 1
         self._imu_prev = (s.t_ns, w, a)
+        self._prev_sat = sat
+        self._blind = False
         self._omega = w - self.bg
         self.counters["imu_samples"] += 1
+
+    # ----- degraded inputs (serow_lcd.estimation.degraded)
+    def _advance_without_imu(self, t_ns: int) -> None:
+        """Propagate to ``t_ns`` with no new IMU reading: the latest one held for ``imu_gap_s`` after its
+        stamp, the constant-velocity model with widening covariance past that (a blind interval)."""
+        t_prev, w, a = self._imu_prev
+        gap = self._imu_gap_ns
+        if not gap or t_ns - t_prev <= gap:
+            dt = (t_ns - self.t) * 1e-9
+            self._propagate(t_ns, w, a)
+            self._saturation_noise(dt, self._prev_sat)
+            return
+        t_hold = t_prev + gap
+        if self.t < t_hold:
+            dt = (t_hold - self.t) * 1e-9
+            self._propagate(t_hold, w, a)
+            self._saturation_noise(dt, self._prev_sat)
+        dt = (t_ns - self.t) * 1e-9
+        if dt <= 0:
+            return
+        if not self._blind:
+            self._blind = True
+            self.counters["imu_gaps"] += 1
+        fp = self.faults
+        w_m, a_m = blind_readings(self.R, self.bg, self.ba)
+        self._propagate(t_ns, w_m, a_m)
+        self._add_base_noise(white_noise_q(dt, fp.blind_accel_m_s2_sqrt_hz, fp.blind_gyro_rad_s_sqrt_hz))
+        self._omega = np.zeros(3)
+        self.counters["imu_blind_s"] += dt
+
+    def _saturation_noise(self, dt: float, *flags) -> None:
+        """Extra process noise over ``dt`` s propagated with a reading from a saturated sample (``flags``:
+        (accel, gyro) saturated of the samples the reading came from)."""
+        acc = any(f[0] for f in flags)
+        gyr = any(f[1] for f in flags)
+        if (acc or gyr) and dt > 0:
+            self._add_base_noise(held_error_q(dt, self._sat_sigma[0] if acc else 0.0,
+                                              self._sat_sigma[1] if gyr else 0.0))
+
+    def _add_base_noise(self, Q9: np.ndarray) -> None:
+        """Add process noise (9,9) on ``[theta, p, v]`` to the covariance."""
+        self.Pc[:9, :9] += Q9
+
+    def _after_kin_gap(self, frame, weights) -> None:
+        """The kinematics return after a silence: every foot is re-anchored at its new kinematic pose (a foot
+        may have stepped meanwhile: the returning kinematics are a new anchor, not a measurement of the old
+        one)."""
+        for f in self.feet:
+            self._anchor(f, frame.feet[f], weights[f])
+        self._kin_prev.clear()  # no slip-gate velocity across the gap
+        self.counters["kin_gaps"] += 1
 
     def _on_kinematics(self, s: KinematicsSample) -> None:
         q = np.asarray(s.q_j, dtype=float)
@@ -211,21 +294,33 @@ class ContactEKF(Estimator):
                 raise LogError(f"contact probability of foot '{f}' at t = {s.t_ns} ns is {pv}, not in [0, 1]; rejected")
         if s.t_ns < self.t:
             return  # before the initial time
-        if self._kin_period_ns and self._last_kin_ns is not None and \
+        last_joint, self._last_joint_ns = self._last_joint_ns, s.t_ns
+        kin_gap = bool(self._kin_gap_ns and last_joint is not None and s.t_ns - last_joint > self._kin_gap_ns)
+        if not kin_gap and self._kin_period_ns and self._last_kin_ns is not None and \
                 s.t_ns - self._last_kin_ns < self._kin_period_ns - self._kin_period_ns // 10:
             self.counters["kin_skipped"] += 1
             return  # decimated: the kinematic update runs at kin_update_hz
         self._last_kin_ns = s.t_ns
         if s.t_ns > self.t and self._imu_prev is not None:
-            self._propagate(s.t_ns, self._imu_prev[1], self._imu_prev[2])
+            self._advance_without_imu(s.t_ns)
         frame = self.kin.measure(q)
         self._frame = frame
+        if kin_gap:
+            self._p_ib_prev = None  # no mount velocity differenced across the gap
         # IMU-mount velocity (torso joints), backward difference between joint samples
         p_ib = -frame.R_bi.T @ frame.p_bi
         if self._p_ib_prev is not None and s.t_ns > self._p_ib_prev[0]:
             self._p_ib_dot = (p_ib - self._p_ib_prev[1]) / ((s.t_ns - self._p_ib_prev[0]) * 1e-9)
         self._p_ib_prev = (s.t_ns, p_ib)
         weights = {f: contact_scale(s.p_stable.get(f, 1.0), self.weighting, self.noise.p_min) for f in self.feet}
+        if self._blind and self.faults.blind_support_weight and max(weights.values()) < 0.5:
+            # no IMU and no trusted foot: the robot is carried by its stance foot (walking has no flight phase)
+            f = self._support = support_foot(self.R, frame, self._support, self.faults.blind_support_switch_m)
+            weights[f] = max(weights[f], self.faults.blind_support_weight)
+        else:
+            self._support = None
+        if kin_gap:
+            self._after_kin_gap(frame, weights)
         for f in self.feet:
             if weights[f] >= 0.5 > self.w[f]:
                 self._anchor(f, frame.feet[f], weights[f])
@@ -361,7 +456,8 @@ class ContactEKF(Estimator):
                 i += k
             self._H, self._Rn, self._r = np.zeros((i, self.n)), np.zeros((i, i)), np.zeros(i)
         H, Rn, r = self._H, self._Rn, self._r
-        gated = self._gate(frame, weights) if self.gate is not None else ()
+        # no slip gate while the IMU is silent: the velocity it tests then comes from these kinematics
+        gated = self._gate(frame, weights) if self.gate is not None and not self._blind else ()
         for f in self.feet:
             m, sl = frame.feet[f], self._rows[f]
             h_R, h_p, _ = self.measurement_jacobian(f, out=H[sl])
@@ -514,23 +610,35 @@ class ContactEKF(Estimator):
     # ----- batch
     def run(self, inputs: EstimatorInputs, init: InitialState | None = None) -> Trajectory:
         """Batch run over a log's inputs: the streaming :meth:`step` in a loop, one trajectory row per IMU
-        stamp (the estimate after every sample with that stamp; :meth:`estimate` gives the same row)."""
+        stamp (the estimate after every sample with that stamp; :meth:`estimate` gives the same row) and,
+        inside IMU gaps, per kinematic update."""
         if init is None:
             init = initial_state(inputs, self.robot, use_mocap=self.use_mocap_init)
         t0 = int(init.t_ns)
         omega0 = np.array([np.interp(float(t0), inputs.imu.t_ns.astype(np.float64), inputs.imu.omega[:, j])
                            for j in range(3)])
         self.initialize(init, omega_i=omega0)
+        sat = None
+        if self.faults.saturation:
+            cfg = self.robot.config
+            sat = saturated_samples(inputs.imu, cfg.accel_range_m_s2, cfg.gyro_range_rad_s, self.faults.min_repeats)
+            r = self.faults.saturation_ratio
+            self._sat_sigma = (r * sat.accel_level_m_s2, r * sat.gyro_level_rad_s)
         n_rows = int(np.count_nonzero(inputs.imu.t_ns >= t0))
+        if self._imu_gap_ns:  # room for the rows of kinematic updates inside IMU gaps
+            n_rows += len(inputs.t_kin_ns)
         buf = _RowBuffer(n_rows)
         pending = None
-        for s in iter_samples(inputs):  # samples before t0 only give the first IMU reading
+        for s in iter_samples(inputs, saturation=sat):  # samples before t0 only give the first IMU reading
             if pending is not None and s.t_ns > pending:
                 buf.add(self)
                 pending = None
             self.step(s)
-            if s.__class__ is ImuSample and s.t_ns >= t0:
-                pending = s.t_ns
+            if s.__class__ is ImuSample:
+                if s.t_ns >= t0:
+                    pending = s.t_ns
+            elif self._blind and self.t == s.t_ns:
+                buf.add(self)  # the IMU is silent: a row per kinematic update
         if pending is not None:
             buf.add(self)
         t, R_wb, p_wb, v_wb, cov, bg, ba = buf.finish()

@@ -45,13 +45,15 @@ conversion; see docs/estimation-graph.md).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
+import warnings
 
 import gtsam
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, SerowWarning
 from ..geometry import so3
 from .base import (
     EstimationError,
@@ -62,6 +64,7 @@ from .base import (
     initial_state,
     register_estimator,
 )
+from .degraded import FaultParams, blind_readings, saturated_samples, support_foot
 from .models import NB, LegKinematics, NoiseParams, base_outputs, contact_random_walk_var, initial_imu_state
 from .preintegration import ImuSegments, gtsam_error_text, preintegration_params, select_keyframes
 
@@ -101,7 +104,7 @@ class _GraphModel:
     """Builds the factors and initial values of the contact graph for one log (shared by both back ends)."""
 
     def __init__(self, robot, weighting: str, noise: NoiseParams, rate_hz: float, robust: str, robust_k,
-                 sigma_bg0: float, sigma_ba0: float, integration_sigma: float = 1e-4):
+                 sigma_bg0: float, sigma_ba0: float, integration_sigma: float = 1e-4, faults=None):
         if robust not in ROBUST_KERNELS:
             raise ConfigError(f"unknown robust kernel '{robust}' (known: {', '.join(ROBUST_KERNELS)})")
         self.robot = robot
@@ -123,7 +126,10 @@ class _GraphModel:
         # gets no contact factor: the foot's previous pose then no longer pulls on it (the EKF's re-anchoring)
         self.cut_below = 1.05 * noise.p_min
         self.interval_weight = "harmonic"
+        self.integration_sigma = integration_sigma
         self.pim_params = preintegration_params(noise, integration_sigma, combined=True)
+        self.faults = FaultParams.make(faults)
+        self._degraded_params = {}
 
     def F(self, foot: str, k: int) -> int:
         return gtsam.symbol(self.fchar[foot], k)
@@ -134,9 +140,25 @@ class _GraphModel:
         self.init = init
         self.kf = select_keyframes(inputs, int(init.t_ns), self.rate_hz, self.weighting, self.noise.p_min,
                                    self.interval_weight)
-        self.seg = ImuSegments(inputs, self.kf.t_ns)
+        fp = self.faults
+        self.saturation = None
+        if fp.saturation:
+            cfg = self.robot.config
+            self.saturation = saturated_samples(inputs.imu, cfg.accel_range_m_s2, cfg.gyro_range_rad_s,
+                                                fp.min_repeats)
+        gap_ns = int(fp.imu_gap_s * 1e9) if fp.imu_gap_s is not None else 0
+        self.seg = ImuSegments(inputs, self.kf.t_ns, gap_ns, self.saturation)
         self.t_s = (self.kf.t_ns - self.kf.t_ns[0]).astype(np.float64) * 1e-9
         self.frames = [None] * len(self.kf.t_ns)
+        # keyframe intervals across a joint gap: no contact factor (the returning kinematics are a new anchor)
+        self.kin_gap = np.zeros(len(self.kf.t_ns), dtype=bool)
+        if fp.kin_gap_s is not None:
+            gap_after = np.concatenate([[0], np.cumsum(np.diff(inputs.t_kin_ns) > fp.kin_gap_s * 1e9)])
+            self.kin_gap[1:] = gap_after[self.kf.kin_idx[1:]] > gap_after[self.kf.kin_idx[:-1]]
+        self._support = None
+        self.degraded_counts = {"imu_blind_intervals": 0, "imu_saturated_intervals": 0,
+                                "kin_gap_intervals": int(np.count_nonzero(self.kin_gap)),
+                                "imu_saturated": self.saturation.count if self.saturation is not None else 0}
 
     def frame(self, k: int):
         fr = self.frames[k]
@@ -191,14 +213,28 @@ class _GraphModel:
     def step_factors(self, k: int, nav_prev: gtsam.NavState, bias_prev):
         """The factors joining keyframe k-1 to k (IMU, contacts) and keyframe k's kinematics; initial values of
         keyframe k predicted from ``nav_prev``/``bias_prev`` (the previous keyframe's current estimate)."""
-        pim = gtsam.PreintegratedCombinedMeasurements(self.pim_params, bias_prev)
-        self.seg.integrate(pim, k)
+        params, blind = self._interval_params(k)
+        reading = None
+        if blind:  # the constant-velocity readings over the IMU's silence, with loose noise (degraded.py)
+            reading = blind_readings(nav_prev.pose().rotation().matrix(), bias_prev.gyroscope(),
+                                     bias_prev.accelerometer())
+        pim = gtsam.PreintegratedCombinedMeasurements(params, bias_prev)
+        self.seg.integrate(pim, k, reading)
         g = gtsam.NonlinearFactorGraph()
         g.add(gtsam.CombinedImuFactor(X(k - 1), V(k - 1), X(k), V(k), B(k - 1), B(k), pim))
         dt = self.t_s[k] - self.t_s[k - 1]
+        weights = {f: float(self.kf.weight[f][k]) for f in self.feet}
+        fp = self.faults
+        if blind and fp.blind_support_weight and max(weights.values()) < 0.5:
+            # no IMU and no trusted foot: the robot is carried by its stance foot (walking has no flight phase)
+            f = self._support = support_foot(nav_prev.pose().rotation().matrix(), self.frame(k), self._support,
+                                             fp.blind_support_switch_m)
+            weights[f] = max(weights[f], fp.blind_support_weight)
+        else:
+            self._support = None
         for f in self.feet:
-            w = float(self.kf.weight[f][k])
-            if w < self.cut_below:
+            w = weights[f]
+            if w < self.cut_below or self.kin_gap[k]:
                 continue
             g.add(gtsam.BetweenFactorPose3(self.F(f, k - 1), self.F(f, k), gtsam.Pose3(),
                                            self._contact_noise(dt, w, self.flat[f])))
@@ -210,6 +246,29 @@ class _GraphModel:
         vals.insert(B(k), bias_prev)
         self._kin_factors(g, vals, k, x_k)
         return g, vals
+
+    def _interval_params(self, k: int):
+        """The preintegration parameters of the interval ending at keyframe k, and whether it has a blind
+        part: the defaults, or white-noise densities raised by the blind model's over its blind time and by
+        a held error of the clipping level over each saturated segment (degraded.py), spread over the
+        interval (the preintegrated covariance of the interval then matches)."""
+        blind_s, sat_a, sat_g, T = self.seg.degraded(k)
+        if not (blind_s > 0 or sat_a > 0 or sat_g > 0) or T <= 0:
+            return self.pim_params, False
+        fp, nz, sat = self.faults, self.noise, self.saturation
+        qa = fp.blind_accel_m_s2_sqrt_hz ** 2 * blind_s
+        qg = fp.blind_gyro_rad_s_sqrt_hz ** 2 * blind_s
+        if sat is not None:
+            qa += (fp.saturation_ratio * sat.accel_level_m_s2) ** 2 * sat_a
+            qg += (fp.saturation_ratio * sat.gyro_level_rad_s) ** 2 * sat_g
+        qa = nz.accel_noise_m_s2_sqrt_hz ** 2 + qa / T
+        qg = nz.gyro_noise_rad_s_sqrt_hz ** 2 + qg / T
+        self.degraded_counts["imu_blind_intervals" if blind_s > 0 else "imu_saturated_intervals"] += 1
+        key = (qa, qg)
+        if key not in self._degraded_params:
+            noisy = dataclasses.replace(nz, accel_noise_m_s2_sqrt_hz=math.sqrt(qa), gyro_noise_rad_s_sqrt_hz=math.sqrt(qg))
+            self._degraded_params[key] = preintegration_params(noisy, self.integration_sigma, combined=True)
+        return self._degraded_params[key], blind_s > 0
 
     def keys_of(self, k: int) -> list:
         return [X(k), V(k), B(k)] + [self.F(f, k) for f in self.feet]
@@ -271,7 +330,7 @@ class _GraphEstimator(Estimator):
                  sigma_bg0_rad_s: float = 0.005, sigma_ba0_m_s2: float = 0.05, covariance: bool = True,
                  relinearize_threshold: float = 0.01, factorization: str = "QR",
                  integration_sigma: float = 1e-4, relinearize_skip: int = 1, marginalize_every_s: float = 0.5,
-                 **options):
+                 faults=None, **options):
         super().__init__(robot, weighting, **options)
         self.noise = noise or NoiseParams.from_robot(robot)
         self.use_mocap_init = use_mocap_init
@@ -285,7 +344,7 @@ class _GraphEstimator(Estimator):
             raise ConfigError(f"graph: factorization must be QR or CHOLESKY, got {factorization!r}")
         self.factorization = factorization
         self.model = _GraphModel(robot, weighting, self.noise, rate_hz, robust, robust_k, sigma_bg0_rad_s,
-                                 sigma_ba0_m_s2, integration_sigma=float(integration_sigma))
+                                 sigma_ba0_m_s2, integration_sigma=float(integration_sigma), faults=faults)
 
     def _fixed_lag_pass(self, inputs: EstimatorInputs, init: InitialState, lag_s: float, collect: bool):
         """Run the fixed-lag smoother over every keyframe. Returns the online per-keyframe states (and, when
@@ -442,7 +501,8 @@ class _GraphEstimator(Estimator):
         m = self.model
         return dict(init=init.source, weighting=self.weighting, contact_source=inputs.contact_source,
                     keyframes=len(m.kf.t_ns), keyframe_rate_hz=m.rate_hz, robust=m.robust,
-                    robust_k=m.robust_k, smoother_restarts=int(getattr(self, "_restarts", 0)), **extra)
+                    robust_k=m.robust_k, smoother_restarts=int(getattr(self, "_restarts", 0)),
+                    **m.degraded_counts, **extra)
 
 
 @register_estimator("graph-fixed-lag")
@@ -473,16 +533,56 @@ class FixedLagGraph(_GraphEstimator):
 class BatchGraph(_GraphEstimator):
     """The contact graph over the whole log, optimised by Levenberg-Marquardt (seeded by a fixed-lag pass
     with ``seed_lag_s``, default 2 s). Options: ``max_iterations`` (default 30), ``seed_lag_s``, plus those
-    of the graph back ends (see module docstring)."""
+    of the graph back ends (see module docstring).
+
+    Convergence: LM has converged when its last iteration met the tolerances (``lm_relative_tol``, absolute
+    1e-9) or it stopped before ``max_iterations``. If not, it goes on from where it stopped for up to
+    ``retry_iterations`` more (default 100; 0: none); still unconverged, the trajectory is the fixed-lag
+    seed's (online) solution rather than a half-optimised one (``unconverged="fixed-lag"``, the default;
+    ``"keep"``: the last LM iterate), with a :class:`~serow_lcd.errors.SerowWarning` either way.
+    ``info`` records ``lm_converged``, ``lm_fallback`` (None or ``"fixed-lag"``) and ``warnings``."""
 
     name = "graph"
 
     def __init__(self, robot, weighting: str = "prob", max_iterations: int = 30, seed_lag_s: float = 2.0,
-                 lag_s: float | None = None, lm_relative_tol: float = 1e-6, **options):
+                 lag_s: float | None = None, lm_relative_tol: float = 1e-6, retry_iterations: int = 100,
+                 unconverged: str = "fixed-lag", **options):
         super().__init__(robot, weighting, **options)
         self.lm_relative_tol = float(lm_relative_tol)
         self.max_iterations = int(max_iterations)
+        self.retry_iterations = int(retry_iterations)
+        if self.max_iterations < 1 or self.retry_iterations < 0:
+            raise ConfigError(f"graph: max_iterations must be >= 1 and retry_iterations >= 0, got "
+                              f"{max_iterations} and {retry_iterations}")
+        if unconverged not in ("fixed-lag", "keep"):
+            raise ConfigError(f"graph: unconverged must be 'fixed-lag' or 'keep', got {unconverged!r}")
+        self.unconverged = unconverged
         self.seed_lag_s = float(seed_lag_s if lag_s is None else lag_s)
+
+    def _optimize(self, full, start, max_iterations: int):
+        """Levenberg-Marquardt from ``start``: ``(result, iterations, converged)`` (class docstring)."""
+        prm = gtsam.LevenbergMarquardtParams()
+        prm.setMaxIterations(max_iterations)
+        prm.setRelativeErrorTol(self.lm_relative_tol)
+        prm.setAbsoluteErrorTol(1e-9)
+        steps = []  # (error before, error after) of every iteration
+        prm.iterationHook = lambda i, before, after: steps.append((before, after))
+        try:
+            opt = gtsam.LevenbergMarquardtOptimizer(full, start, prm)
+            result = opt.optimize()
+        except RuntimeError:
+            # Cholesky met an (almost) indeterminate system even with LM damping: solve with QR instead
+            prm.setLinearSolverType("MULTIFRONTAL_QR")
+            steps.clear()
+            opt = gtsam.LevenbergMarquardtOptimizer(full, start, prm)
+            try:
+                result = opt.optimize()
+            except RuntimeError as e:
+                raise EstimationError(f"graph: Levenberg-Marquardt failed: {gtsam_error_text(e)}") from None
+        n = int(opt.iterations())
+        converged = n < max_iterations or (bool(steps) and gtsam.checkConvergence(
+            prm.getRelativeErrorTol(), prm.getAbsoluteErrorTol(), prm.getErrorTol(), *steps[-1]))
+        return result, n, bool(converged)
 
     def run(self, inputs: EstimatorInputs, init: InitialState | None = None) -> Trajectory:
         if init is None:
@@ -496,22 +596,22 @@ class BatchGraph(_GraphEstimator):
         m = self.model
         K = len(m.kf.t_ns)
         t = time.perf_counter()
-        prm = gtsam.LevenbergMarquardtParams()
-        prm.setMaxIterations(self.max_iterations)
-        prm.setRelativeErrorTol(self.lm_relative_tol)
-        prm.setAbsoluteErrorTol(1e-9)
         err0 = full.error(seed)
-        try:
-            opt = gtsam.LevenbergMarquardtOptimizer(full, seed, prm)
-            result = opt.optimize()
-        except RuntimeError:
-            # Cholesky met an (almost) indeterminate system even with LM damping: solve with QR instead
-            prm.setLinearSolverType("MULTIFRONTAL_QR")
-            opt = gtsam.LevenbergMarquardtOptimizer(full, seed, prm)
-            try:
-                result = opt.optimize()
-            except RuntimeError as e:
-                raise EstimationError(f"graph: Levenberg-Marquardt failed: {gtsam_error_text(e)}") from None
+        result, iterations, converged = self._optimize(full, seed, self.max_iterations)
+        if not converged and self.retry_iterations:
+            result, more, converged = self._optimize(full, result, self.retry_iterations)
+            iterations += more
+        notes, fallback = [], None
+        if not converged:
+            what = "the last iterate"
+            if self.unconverged == "fixed-lag":
+                fallback, what = "fixed-lag", "the fixed-lag seed's online solution"
+            notes.append(f"graph: Levenberg-Marquardt did not converge in {iterations} iterations (error "
+                         f"{full.error(result):.6g}); the trajectory is {what}")
+            if fallback:
+                result = seed
+        for note in notes:
+            warnings.warn(note, SerowWarning, stacklevel=2)
         err1 = full.error(result)
         wall_lm = time.perf_counter() - t
         poses = [result.atPose3(X(k)) for k in range(K)]
@@ -540,7 +640,8 @@ class BatchGraph(_GraphEstimator):
                     raise EstimationError(f"graph: the marginal covariances failed ({gtsam_error_text(e)}); "
                                           f"run with covariance=False") from None
             wall_cov = time.perf_counter() - t
-        info = self._info(inputs, init, seed_lag_s=self.seed_lag_s, lm_iterations=int(opt.iterations()),
+        info = self._info(inputs, init, seed_lag_s=self.seed_lag_s, lm_iterations=iterations,
+                          lm_converged=converged, lm_fallback=fallback, warnings=notes,
                           error_seed=float(err0), error_final=float(err1), seed_wall_s=wall_seed,
                           lm_wall_s=wall_lm, marginals_wall_s=wall_cov)
         return m.trajectory(poses, vels, biases, covs, info)

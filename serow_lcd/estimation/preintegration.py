@@ -100,29 +100,70 @@ def select_keyframes(inputs: EstimatorInputs, t0_ns: int, rate_hz: float, weight
 
 class ImuSegments:
     """The base-IMU readings cut at every IMU and keyframe stamp: for each piece its length and the reading
-    interpolated (linearly between samples, held beyond the ends) to its middle."""
+    interpolated (linearly between samples, held beyond the ends) to its middle.
 
-    def __init__(self, inputs: EstimatorInputs, kf_t_ns: np.ndarray):
+    With ``imu_gap_ns`` (> 0), samples further apart than that leave a gap: its first ``imu_gap_ns`` holds
+    the reading before it, the rest is *blind* (``blind`` per segment: :meth:`integrate` takes the
+    constant-velocity readings there). ``saturation`` (a :class:`~serow_lcd.estimation.degraded.Saturation`)
+    flags the segments whose reading comes from a clipped sample (``sat_accel``, ``sat_gyro``)."""
+
+    def __init__(self, inputs: EstimatorInputs, kf_t_ns: np.ndarray, imu_gap_ns: int = 0, saturation=None):
         ti = inputs.imu.t_ns
         t0, t1 = int(kf_t_ns[0]), int(kf_t_ns[-1])
         inner = ti[(ti > t0) & (ti < t1)]
         cuts = np.union1d(inner, kf_t_ns)
+        gaps = np.zeros(0, dtype=np.int64)
+        if imu_gap_ns:  # samples gaps[i] and gaps[i] + 1 are more than imu_gap_ns apart: cut where the hold ends
+            gaps = np.nonzero(np.diff(ti) > imu_gap_ns)[0]
+            holds = ti[gaps] + imu_gap_ns
+            cuts = np.union1d(cuts, holds[(holds > t0) & (holds < t1)])
         mid = 0.5 * (cuts[:-1] + cuts[1:]).astype(np.float64)
         tif = ti.astype(np.float64)
         self.dt = np.diff(cuts).astype(np.float64) * 1e-9
         self.omega = np.stack([np.interp(mid, tif, inputs.imu.omega[:, j]) for j in range(3)], axis=1)
         self.accel = np.stack([np.interp(mid, tif, inputs.imu.accel[:, j]) for j in range(3)], axis=1)
+        n = len(mid)
+        self.blind = np.zeros(n, dtype=bool)
+        self.sat_accel = np.zeros(n, dtype=bool)
+        self.sat_gyro = np.zeros(n, dtype=bool)
+        after = np.searchsorted(ti, mid)  # the sample after each segment's middle (len(ti): none)
+        if len(gaps):
+            before = np.clip(after - 1, 0, len(ti) - 1)
+            inside = (after > 0) & (after < len(ti))
+            in_gap = inside & (ti[np.minimum(after, len(ti) - 1)] - ti[before] > imu_gap_ns)
+            held = in_gap & (mid - ti[before] <= imu_gap_ns)
+            self.blind = in_gap & ~held
+            self.omega[held] = inputs.imu.omega[before[held]]  # the reading held, not a bridge across the gap
+            self.accel[held] = inputs.imu.accel[before[held]]
+        if saturation is not None:
+            lo = np.clip(after - 1, 0, len(ti) - 1)
+            hi = np.clip(after, 0, len(ti) - 1)
+            self.sat_accel = (saturation.accel[lo] | saturation.accel[hi]) & ~self.blind
+            self.sat_gyro = (saturation.gyro[lo] | saturation.gyro[hi]) & ~self.blind
         # segment range of each keyframe interval k-1 -> k
         self.start = np.searchsorted(cuts, kf_t_ns[:-1])
         self.stop = np.searchsorted(cuts, kf_t_ns[1:])
         self.omega_at_kf = np.stack([np.interp(kf_t_ns.astype(np.float64), tif, inputs.imu.omega[:, j])
                                      for j in range(3)], axis=1)
 
-    def integrate(self, pim, k: int) -> None:
-        """Integrate the interval ending at keyframe k (k >= 1) into ``pim``."""
+    def degraded(self, k: int) -> tuple[float, float, float, float]:
+        """The interval ending at keyframe k: ``(blind s, (saturated-accel dt)^2 s^2, (saturated-gyro dt)^2,
+        length s)``, the sums over its segments (for its preintegration noise)."""
+        sl = slice(self.start[k - 1], self.stop[k - 1])
+        dt = self.dt[sl]
+        return (float(dt[self.blind[sl]].sum()), float((dt[self.sat_accel[sl]] ** 2).sum()),
+                float((dt[self.sat_gyro[sl]] ** 2).sum()), float(dt.sum()))
+
+    def integrate(self, pim, k: int, blind_reading=None) -> None:
+        """Integrate the interval ending at keyframe k (k >= 1) into ``pim``; ``blind_reading``
+        ``(omega_m, accel_m)`` replaces the readings of its blind segments."""
         a, b = self.start[k - 1], self.stop[k - 1]
         acc, om, dt = self.accel, self.omega, self.dt
+        blind = self.blind
         for j in range(a, b):
-            pim.integrateMeasurement(acc[j], om[j], dt[j])
+            if blind_reading is not None and blind[j]:
+                pim.integrateMeasurement(blind_reading[1], blind_reading[0], dt[j])
+            else:
+                pim.integrateMeasurement(acc[j], om[j], dt[j])
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, LogError
-from ..log import Log
+from ..log import Log, shift_stamps
 from ..results import Result, atomic_write_text
 from ..estimation.base import COV_COLUMNS, Trajectory, get_estimator, prepare_inputs
 from .common import load_robot
@@ -41,6 +41,7 @@ class RunResult(Result):
     metrics: dict | None
     files: dict = field(default_factory=dict)
     info: dict = field(default_factory=dict)
+    time_offsets_s: dict = field(default_factory=dict)
     _trajectory: Trajectory | None = None
 
     @property
@@ -69,10 +70,46 @@ class RunResult(Result):
             ]
             w = max(len(a) for a, _ in rows)
             lines += [f"  {a:<{w}}  {b}" for a, b in rows]
+        if self.time_offsets_s:
+            lines.append("time offsets compensated: " + ", ".join(f"{k} {v * 1e3:+.1f} ms"
+                                                                  for k, v in self.time_offsets_s.items()))
+        faults = {k: self.info[k] for k in _FAULT_COUNTERS if self.info.get(k)}
+        if faults:
+            lines.append("degraded inputs: " + ", ".join(
+                f"{k} {v:.2f}" if isinstance(v, float) else f"{k} {v}" for k, v in faults.items()))
         if self.files:
             lines.append("wrote " + ", ".join(sorted(Path(v).name for v in self.files.values())) +
                          f" in {Path(next(iter(self.files.values()))).parent}")
         return "\n".join(lines)
+
+
+# Trajectory.info counters of the estimators' fault handling (serow_lcd.estimation.degraded), summarised
+_FAULT_COUNTERS = ("imu_gaps", "imu_blind_s", "imu_blind_intervals", "kin_gaps", "kin_gap_intervals",
+                   "imu_saturated")
+
+
+def compensate_time_offsets(log: Log, time_offsets_s: dict | None) -> tuple[Log, dict]:
+    """``log`` with each stream of ``time_offsets_s`` {stream: dt s} moved ``dt`` seconds earlier: a stream
+    whose stamps run ``dt`` late against the others (its data was measured ``dt`` before its stamp; a
+    negative dt: early). Stream names as :func:`serow_lcd.log.stream_roles` (``joint_states``, ``base_imu``,
+    ``ft``, ``ft/left``, ``mocap``...). Returns the log and the offsets applied, as floats."""
+    if not time_offsets_s:
+        return log, {}
+    offsets = {}
+    for name, dt in time_offsets_s.items():
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            dt = float("nan")
+        if not (np.isfinite(dt) and abs(dt) < 10.0):
+            raise ConfigError(f"time offset of '{name}' must be a number of seconds below 10 in magnitude, got "
+                              f"{time_offsets_s[name]!r}")
+        offsets[str(name)] = dt
+    try:
+        log = shift_stamps(log, {k: -round(v * 1e9) for k, v in offsets.items()})
+    except ValueError as e:
+        raise ConfigError(f"time offset: {e}") from None
+    return log, offsets
 
 
 def _covariance_csv(traj: Trajectory) -> str:
@@ -86,13 +123,16 @@ def _covariance_csv(traj: Trajectory) -> str:
 
 
 def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "prob", out=None, robot="talos",
-        model: str | None = None, p_scale: float = 1.0, estimator_options: dict | None = None) -> RunResult:
+        model: str | None = None, p_scale: float = 1.0, estimator_options: dict | None = None,
+        time_offsets_s: dict | None = None) -> RunResult:
     """Run ``estimator`` on ``log`` (a path or a :class:`Log`) with the contact source ``contact``.
 
     ``weighting``: ``prob`` (the probability scales the contact covariances) or ``binary`` (it only gates at
     0.5). ``model``: the LCD model for ``lcd``/``lcd-reduced``. ``p_scale`` multiplies every probability
     (an experiment: a probability-aware estimator must react to it). ``out``: a directory for the outputs
-    (module docstring), or None to write nothing."""
+    (module docstring), or None to write nothing. ``time_offsets_s`` {stream: dt s}: streams stamped ``dt``
+    late against the base IMU, moved back before anything else (:func:`compensate_time_offsets`; e.g.
+    ``{"joint_states": 0.03}``); recorded in the result (run.json)."""
     from ..contact import get_source
     from ..evaluation.metrics import evaluate
 
@@ -107,6 +147,7 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
         log = read_log(path, config=rob.config)
     if not (0.0 < p_scale <= 1.0):
         raise ConfigError(f"p_scale must be in (0, 1], got {p_scale}")
+    log, offsets = compensate_time_offsets(log, time_offsets_s)
     cls = get_estimator(estimator)
     t_start = time.perf_counter()
     source = get_source(contact, rob, model=model)
@@ -128,7 +169,8 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
         metrics = evaluate(traj, ref, realtime_factor=rtf, reference_name=ref_name).to_dict()
     res = RunResult(log=log_name, estimator=estimator, contact=contact, weighting=weighting, robot=rob.config.name,
                     model=model, duration_s=duration, n_poses=len(traj), timings_s=timings, realtime_factor=rtf,
-                    metrics=metrics, info=dict(traj.info, p_scale=p_scale), _trajectory=traj)
+                    metrics=metrics, info=dict(traj.info, p_scale=p_scale), time_offsets_s=offsets,
+                    _trajectory=traj)
     if out is not None:
         res.files = write_outputs(res, traj, Path(out))
     return res

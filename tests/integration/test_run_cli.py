@@ -96,3 +96,17 @@ def test_slip_gate_flag(bag, tmp_path, capsys):
         rc = main(["run", str(bag), "--contact", "truth", *bad])
         err = capsys.readouterr().err
         assert rc == 2 and err.startswith("error: ") and "--slip-gate" in err and len(err.strip().splitlines()) == 1
+
+
+def test_time_offset_flag(bag, tmp_path, capsys):
+    """``--time-offset joint_states=SECONDS`` moves that stream's stamps back before estimation and is recorded in
+    run.json; a malformed one or an unknown stream is a one-line error."""
+    out = tmp_path / "offset"
+    assert main(["run", str(bag), "--contact", "truth", "--time-offset", "joint_states=0.004", "--out", str(out)]) == 0
+    assert "time offsets compensated: joint_states +4.0 ms" in capsys.readouterr().out
+    assert json.loads((out / "run.json").read_text())["time_offsets_s"] == {"joint_states": 0.004}
+    for bad, what in ((["--time-offset", "joint_states:0.03"], "--time-offset"),
+                      (["--time-offset", "wheels=0.03"], "no stream 'wheels'")):
+        rc = main(["run", str(bag), "--contact", "truth", *bad])
+        err = capsys.readouterr().err
+        assert rc == 2 and err.startswith("error: ") and what in err and len(err.strip().splitlines()) == 1

@@ -7,6 +7,8 @@ base_frame: base_link
 imu:
   frame: imu_link                 # base IMU; on torso_2_link, so base-to-IMU depends on the torso joints
   R_frame_imu: [[1, 0, 0], [0, 1, 0], [0, 0, 1]]   # mounting rotation: IMU sensor axes in the frame above
+  accel_range_m_s2: 156.96        # optional: measurement range, readings at +-range are saturated (default 16 g)
+  gyro_range_rad_s: 34.907        # optional (default 2000 deg/s)
 feet:
   left:
     sole_frame: left_sole_link    # contact frame (flat sole, z normal up)
