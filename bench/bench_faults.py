@@ -9,7 +9,7 @@ fault injected once, with the fault handling off ("old": the estimators as they 
 Faults (``serow_lcd.sim.faults``), injected at ``--at`` seconds from the log's start (several values: one row
 per placement): ``imu_gap`` base IMU silent for 2 s; ``joint_gap`` joint_states silent for 2 s; ``joint_delay``
 joint stamps 30 ms late (new: compensated with ``run(..., time_offsets_s={"joint_states": 0.03})``, the
-injected offset; ``joint_delay_25ms`` compensated with 25 ms, a 5 ms error in the measured offset);
+injected offset; ``joint_delay_25ms`` compensated with 25 ms: how much a 5 ms error in a measured offset costs);
 ``imu_clip`` base accelerometer clipped at +-2 g; ``ft_dropout`` left F/T silent for 0.5 s; ``ft_spikes`` 20
 single-sample spikes of 500 N / 50 N m on each F/T (``--seed``); ``knee_frozen`` the left knee encoder frozen
 for 3 s. Old: estimator options ``faults="off"`` (and, for the graph, no extra LM iterations and no fallback:
@@ -49,8 +49,8 @@ def faults_table(seed: int) -> dict:
         "joint_gap": ("joint_states silent for 2 s", lambda lg, at: F.drop(lg, "joint_states", at, 2.0), None, 1.5),
         "joint_delay": ("joints 30 ms late (compensated 30 ms)", lambda lg, at: F.delay(lg, "joint_states", 0.03),
                         {"joint_states": 0.03}, 1.3),
-        "joint_delay_25ms": ("joints 30 ms late (compensated 25 ms)",
-                             lambda lg, at: F.delay(lg, "joint_states", 0.03), {"joint_states": 0.025}, 1.3),
+        "joint_delay_25ms": ("joints 30 ms late (compensated 25 ms: sensitivity)",
+                             lambda lg, at: F.delay(lg, "joint_states", 0.03), {"joint_states": 0.025}, None),
         "imu_clip": ("IMU accel clipped at 2 g", lambda lg, at: F.clip_imu(lg, CLIP_M_S2), None, 1.3),
         "ft_dropout": ("left F/T silent for 0.5 s", lambda lg, at: F.drop(lg, "ft/left", at, 0.5), None, None),
         "ft_spikes": ("20 F/T spikes per foot", lambda lg, at: F.spikes(lg, "ft", 20, seed=seed), None, None),

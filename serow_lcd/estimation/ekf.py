@@ -625,8 +625,10 @@ class ContactEKF(Estimator):
             r = self.faults.saturation_ratio
             self._sat_sigma = (r * sat.accel_level_m_s2, r * sat.gyro_level_rad_s)
         n_rows = int(np.count_nonzero(inputs.imu.t_ns >= t0))
-        if self._imu_gap_ns:  # room for the rows of kinematic updates inside IMU gaps
-            n_rows += len(inputs.t_kin_ns)
+        if self._imu_gap_ns:  # room for the rows of the kinematic updates inside IMU gaps
+            ti, tk = inputs.imu.t_ns, inputs.t_kin_ns
+            j = np.searchsorted(ti, tk, side="right") - 1
+            n_rows += int(np.count_nonzero((j >= 0) & (tk - ti[np.maximum(j, 0)] > self._imu_gap_ns)))
         buf = _RowBuffer(n_rows)
         pending = None
         for s in iter_samples(inputs, saturation=sat):  # samples before t0 only give the first IMU reading
