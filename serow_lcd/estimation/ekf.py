@@ -221,9 +221,10 @@ class ContactEKF(Estimator):
                     alpha = (tm - prev[0]) / span if span > 0 else 1.0
                     wm = prev[1] + alpha * (w - prev[1])
                     am = prev[2] + alpha * (a - prev[2])
-                dt = (s.t_ns - self.t) * 1e-9
+                t_from = self.t
                 self._propagate(s.t_ns, wm, am)
-                self._saturation_noise(dt, sat, self._prev_sat)
+                if sat[0] or sat[1] or self._prev_sat[0] or self._prev_sat[1]:
+                    self._saturation_noise((s.t_ns - t_from) * 1e-9, sat, self._prev_sat)
         if sat[0] or sat[1]:
             self.counters["imu_saturated"] += 1
         self._imu_prev = (s.t_ns, w, a)
