@@ -37,7 +37,7 @@ from serow_lcd.pipeline.run import run
 from serow_lcd.sim import faults as F
 
 DEFAULT_LOG = "data/talos_mixed_friction_20s.bag"
-OLD_OPTIONS = {"ekf": {"faults": "off"},
+OLD_OPTIONS = {"ekf": {"faults": "off"}, "graph-fixed-lag": {"faults": "off"},
                "graph": {"faults": "off", "retry_iterations": 0, "unconverged": "keep"}}
 CLIP_M_S2 = 2.0 * GRAVITY_M_S2
 
@@ -93,7 +93,9 @@ def main(argv=None) -> int:
     print(f"imu_clip: {F.clipped_count(log, CLIP_M_S2)} base-IMU samples beyond +-{CLIP_M_S2:.2f} m/s^2")
     rows, out = [], []
     for est in args.estimators.split(","):
-        old_opt = OLD_OPTIONS.get(est, {})
+        if est not in OLD_OPTIONS:
+            ap.error(f"--estimators: {est} has no fault handling to switch off (known: {', '.join(OLD_OPTIONS)})")
+        old_opt = OLD_OPTIONS[est]
         clean_old = one(log, est, args.contact, old_opt, None)
         clean_new = one(log, est, args.contact, None, None)
         same = clean_old["p_wb"].shape == clean_new["p_wb"].shape and np.array_equal(clean_old["t_ns"], clean_new["t_ns"])

@@ -18,6 +18,10 @@ and additive errors elsewhere.
   through 0.5 (touchdown) is first re-anchored at its kinematic pose, its covariance rebuilt from the base's.
 * Joseph-form update; the covariance is symmetrised and checked positive definite (Cholesky) after every
   update, and every input is checked finite before it touches the state.
+* Degraded inputs (:mod:`serow_lcd.estimation.degraded`, option ``faults``): past ``imu_gap_s`` without an
+  IMU sample the state is propagated by the constant-velocity model with widening covariance (the legs
+  carry it; the lowest sole is the stance foot when the source trusts none); after a joint gap every foot
+  is re-anchored; intervals propagated with a saturated reading get extra process noise.
 
 filterpy: its KalmanFilter adds the correction to the state (``x <- x + K y``) and has no hook for an SO(3)
 injection or reset, so it cannot hold this filter's nominal state. It does fit the *error state*, which is a

@@ -38,6 +38,11 @@ Back ends:
   Levenberg-Marquardt, initialised from the fixed-lag pass (a 60 s walk is far beyond what dead reckoning
   can initialise). The best offline estimate.
 
+Degraded inputs (:mod:`serow_lcd.estimation.degraded`, option ``faults``): a keyframe interval with a blind
+part (base IMU silent) is preintegrated with the constant-velocity readings and loose densities, one with
+saturated samples with raised ones; an interval across a joint gap has no contact factor; while the IMU is
+silent and no foot is trusted, the lowest sole is taken as the stance foot.
+
 Both output one row per keyframe: the base pose through the IMU mount at that keyframe, the base velocity
 with the lever-arm terms (``ekf.base_outputs``, shared with the EKF), the biases, and the covariance
 diagonal from the per-key marginals (cross-covariances between keys are not carried into the base
@@ -249,8 +254,8 @@ class _GraphModel:
 
     def _interval_params(self, k: int):
         """The preintegration parameters of the interval ending at keyframe k, and whether it has a blind
-        part: the defaults, or white-noise densities raised by the blind model's over its blind time and by
-        a held error of the clipping level over each saturated segment (degraded.py), spread over the
+        part: the defaults, or white-noise densities raised by the blind model's densities over its blind time
+        and by a held error of the clipping level over each saturated segment (degraded.py), spread over the
         interval (the preintegrated covariance of the interval then matches)."""
         blind_s, sat_a, sat_g, T = self.seg.degraded(k)
         if not (blind_s > 0 or sat_a > 0 or sat_g > 0) or T <= 0:
