@@ -15,7 +15,8 @@ single-sample spikes of 500 N / 50 N m on each F/T (``--seed``); ``knee_frozen``
 for 3 s. Old: estimator options ``faults="off"`` (and, for the graph, no extra LM iterations and no fallback:
 ``retry_iterations=0, unconverged="keep"``), no time-offset compensation. Every run is
 ``serow_lcd.pipeline.run.run`` on the faulted Log; RMSE is ``ate_m.initial`` (the README's "pos RMSE"). The
-ratio is faulted / clean of the same column; targets from issue #13. The clean rows must agree old vs new
+ratio is faulted / clean of the same column; targets from issue #13. Last column: the graph's LM iterations
+(and whether it converged), or the EKF's slip-gated foot updates (``info["gated"]``). The clean rows must agree old vs new
 (the handling must not change a clean log): their largest position difference is printed.
 """
 from __future__ import annotations
@@ -68,7 +69,8 @@ def one(log, estimator: str, contact: str, options: dict | None, offsets: dict |
     tr = res.trajectory
     return {"rmse_m": float(res.metrics["ate_m"]["initial"]), "wall_s": time.perf_counter() - t,
             "p_wb": tr.p_wb, "t_ns": tr.t_ns, "lm_converged": tr.info.get("lm_converged"),
-            "lm_iterations": tr.info.get("lm_iterations"), "lm_fallback": tr.info.get("lm_fallback")}
+            "lm_iterations": tr.info.get("lm_iterations"), "lm_fallback": tr.info.get("lm_fallback"),
+            "gated": tr.info.get("gated")}
 
 
 def main(argv=None) -> int:
@@ -113,7 +115,7 @@ def main(argv=None) -> int:
                 print(f"  {est} {name} {where}: old {r_old['rmse_m']:.4f} m, new {r_new['rmse_m']:.4f} m", flush=True)
     print()
     print("| estimator | fault | at | clean old [m] | faulted old [m] | ratio old | clean new [m] | faulted new [m] "
-          "| ratio new | target | LM old / new |")
+          "| ratio new | target | LM (graph) or slip-gated updates (EKF), old / new |")
     print("|---|---|---|---:|---:|---:|---:|---:|---:|---:|---|")
     for est, name, where, r_old, r_new, target, c_old, c_new in rows:
         ro, rn = r_old["rmse_m"] / c_old["rmse_m"], r_new["rmse_m"] / c_new["rmse_m"]
@@ -123,6 +125,8 @@ def main(argv=None) -> int:
                 s = f"{r['lm_iterations']} it" + ("" if r["lm_converged"] else " unconverged")
                 return s + (f", {r['lm_fallback']}" if r["lm_fallback"] else "")
             lm = f"{lm_text(r_old)} / {lm_text(r_new)}"
+        elif r_old["gated"] is not None:
+            lm = f"gated {r_old['gated']} / {r_new['gated']}"
         ok = "" if target is None else (f"<= {target:g}" + (" ok" if rn <= target else " MISSED"))
         desc = "clean" if name == "clean" else table[name][0]
         print(f"| {est} | {desc} | {where} | {c_old['rmse_m']:.4f} | {r_old['rmse_m']:.4f} | {ro:.2f} | "
