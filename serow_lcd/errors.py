@@ -18,7 +18,8 @@ class OutputError(SerowError):
 
 
 class SerowWarning(UserWarning):
-    """Something the user should know that does not stop the command (the CLI prints ``warning: ...``)."""
+    """Something the user must know about a result that is still produced (an optional topic skipped, an
+    optimiser that did not converge, a fallback taken); the CLI prints it as one ``warning: ...`` line."""
 
 
 def print_warnings(warnings) -> None:

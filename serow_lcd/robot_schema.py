@@ -23,7 +23,7 @@ from .errors import ConfigError
 # key -> required?
 TOP_KEYS = {"name": True, "urdf": True, "srdf": False, "reference_posture": False, "base_frame": True,
             "imu": True, "feet": True, "topics": True, "joint_map": False, "noise": False, "contact": False}
-IMU_KEYS = {"frame": True, "R_frame_imu": False}
+IMU_KEYS = {"frame": True, "R_frame_imu": False, "accel_range_m_s2": False, "gyro_range_rad_s": False}
 FOOT_KEYS = {"sole_frame": True, "ft_frame": True, "imu_frame": False, "contact": False, "length_m": False,
              "width_m": False}
 TOPIC_KEYS = {"base_imu": True, "joint_states": True, "ft": True, "foot_imu": False, "labels": False,
@@ -97,6 +97,10 @@ def validate_config_dict(raw, path) -> None:
 
     imu = _mapping(path, "imu", raw["imu"])
     _keys(path, "imu.", imu, IMU_KEYS)
+    for key in ("accel_range_m_s2", "gyro_range_rad_s"):  # the sensor's full scale: saturation detection
+        v = imu.get(key)
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not (v > 0 and math.isfinite(v))):
+            raise ConfigError(f"{path}: imu.{key} must be a positive number, got {v!r}")
     _string(path, "imu.frame", imu["frame"])
     if "R_frame_imu" in imu:
         R = imu["R_frame_imu"]

@@ -2,8 +2,9 @@
 from __future__ import annotations
 
 import math
+import warnings
 
-from ..errors import ConfigError, print_warnings
+from ..errors import ConfigError, SerowWarning, print_warnings
 from ..estimation.base import ESTIMATOR_MODULES
 from ..estimation.models import WEIGHTINGS
 
@@ -38,8 +39,31 @@ def register(sub) -> None:
                    help="go on despite failed input checks (the report is still kept in run.json)")
     p.add_argument("--delta", default="", metavar="D[,D...]",
                    help="more RPE spacings, a number and a unit, s or m (e.g. 2s,0.5m); 1s and 1m are always reported")
+    p.add_argument("--time-offset", action="append", default=None, metavar="STREAM=SECONDS",
+                   help="auto: measure the joints' clock offset against the IMU (as `serow-lcd check`) and compensate it; "
+                        "or a stream stamped SECONDS late against the base IMU (negative: early), moved back before "
+                        "estimation, e.g. joint_states=0.03 (repeatable; streams: joint_states, ft, ft/left, "
+                        "foot_imu, mocap...)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_run)
+
+
+def _time_offsets(items) -> dict | str | None:
+    """``--time-offset STREAM=SECONDS`` (repeatable) -> {stream: seconds}; ``--time-offset auto`` -> "auto"."""
+    if not items:
+        return None
+    if [i.strip() for i in items] == ["auto"]:
+        return "auto"
+    out = {}
+    for item in items:
+        name, sep, value = item.partition("=")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            sep = ""
+        if not sep or not name.strip():
+            raise ConfigError(f"--time-offset must be STREAM=SECONDS (e.g. joint_states=0.03), got '{item}'")
+    return out
 
 
 # CLI flag -> (estimator option, back ends that take it)
@@ -85,10 +109,13 @@ def _run(args) -> int:
         if isinstance(value, float) and not (value > 0 and math.isfinite(value)):
             raise ConfigError(f"--{flag.replace('_', '-')} must be a positive number, got {value:g}")
         opts = dict(opts or {}, **{option: value})
-    res = run(args.log, estimator=args.estimator, contact=args.contact, weighting=args.weighting, out=args.out,
-              robot=args.robot, model=args.model, estimator_options=opts, strict=args.strict,
-              checks=not args.no_checks,
-              deltas=["1s", "1m", *[d.strip() for d in args.delta.split(",") if d.strip()]])
+    offsets = _time_offsets(args.time_offset)
+    with warnings.catch_warnings():  # printed below as one line each, from the result
+        warnings.simplefilter("ignore", SerowWarning)
+        res = run(args.log, estimator=args.estimator, contact=args.contact, weighting=args.weighting, out=args.out,
+                  robot=args.robot, model=args.model, estimator_options=opts, strict=args.strict,
+                  checks=not args.no_checks, time_offsets_s=offsets,
+                  deltas=["1s", "1m", *[d.strip() for d in args.delta.split(",") if d.strip()]])
     print_warnings(res.warnings)
     print(res.to_json() if args.json else res.summary())
     return 0

@@ -25,13 +25,13 @@ from pathlib import Path
 import numpy as np
 
 from ..contact import get_source
-from ..diagnostics import preflight
+from ..diagnostics import check_log, preflight
 from ..errors import ConfigError, LogError, SerowError
 from ..estimation.base import COV_COLUMNS, Trajectory, get_estimator, prepare_inputs
 from ..evaluation.metrics import evaluate, parse_delta, summary_lines
 from ..io import read_log
 from ..io.trajectory import write_trajectory_bag, write_tum
-from ..log import Log
+from ..log import Log, shift_stamps
 from ..results import Result, atomic_write_text, check_output, output_dir, write_json
 from .common import load_robot
 
@@ -57,6 +57,7 @@ class RunResult(Result):
     info: dict = field(default_factory=dict)
     warnings: list = field(default_factory=list)  # the log's warnings (optional topics skipped...)
     checks: dict | None = None  # the input checks' report (serow_lcd.diagnostics.CheckReport.to_dict())
+    time_offsets_s: dict = field(default_factory=dict)
     _trajectory: Trajectory | None = None
 
     @property
@@ -85,6 +86,13 @@ class RunResult(Result):
         if c.get("warning") or c.get("error"):
             lines.append(f"input checks: {c.get('error', 0)} error(s), {c.get('warning', 0)} warning(s) "
                          f"(serow-lcd check {self.log} --robot {self.robot} lists them)")
+        if self.time_offsets_s:
+            lines.append("time offsets compensated: " + ", ".join(f"{k} {v * 1e3:+.1f} ms"
+                                                                  for k, v in self.time_offsets_s.items()))
+        faults = {k: self.info[k] for k in _FAULT_COUNTERS if self.info.get(k)}
+        if faults:
+            lines.append("degraded inputs: " + ", ".join(
+                f"{k} {v:.2f}" if isinstance(v, float) else f"{k} {v}" for k, v in faults.items()))
         if self.files:
             lines.append("wrote " + ", ".join(sorted(Path(v).name for v in self.files.values())) +
                          f" in {Path(next(iter(self.files.values()))).parent}")
@@ -98,6 +106,46 @@ _VAR_UNITS = {"theta": "rad2", "p": "m2", "v": "m2_per_s2", "bg": "rad2_per_s2",
 def covariance_columns(k: int) -> list:
     """Column names of ``covariance.csv`` after ``t_ns``: ``var_<state>_<unit>``, e.g. ``var_theta_x_rad2``."""
     return [f"var_{c}_{_VAR_UNITS[c.rsplit('_', 1)[0]]}" for c in COV_COLUMNS[:k]]
+
+
+# Trajectory.info counters of the estimators' fault handling (serow_lcd.estimation.degraded), summarised
+_FAULT_COUNTERS = ("imu_gaps", "imu_blind_s", "imu_blind_intervals", "kin_gaps", "kin_gap_intervals",
+                   "imu_saturated")
+
+
+def measured_time_offsets(log: Log, robot) -> dict:
+    """The clock offsets the input checks measure and are sure of (their warning or error level: the offset's
+    lower bound beyond 5 ms), as ``{stream: dt s}`` for :func:`compensate_time_offsets`: today the joints
+    against the IMU (``clock.joints_imu``, from the gyro against the stance-leg kinematics)."""
+    out = {}
+    for f in check_log(log, load_robot(robot)).find("clock.joints_imu"):
+        if f.level in ("warning", "error") and f.values.get("measured"):
+            out["joint_states"] = float(f.values["offset_s"])
+    return out
+
+
+def compensate_time_offsets(log: Log, time_offsets_s: dict | None) -> tuple[Log, dict]:
+    """``log`` with each stream of ``time_offsets_s`` {stream: dt s} moved ``dt`` seconds earlier: a stream
+    whose stamps run ``dt`` late against the others (its data was measured ``dt`` before its stamp; a
+    negative dt: early). Stream names as :func:`serow_lcd.log.stream_roles` (``joint_states``, ``base_imu``,
+    ``ft``, ``ft/left``, ``mocap``...). Returns the log and the offsets applied, as floats."""
+    if not time_offsets_s:
+        return log, {}
+    offsets = {}
+    for name, dt in time_offsets_s.items():
+        try:
+            dt = float(dt)
+        except (TypeError, ValueError):
+            dt = float("nan")
+        if not (np.isfinite(dt) and abs(dt) < 10.0):
+            raise ConfigError(f"time offset of '{name}' must be a number of seconds below 10 in magnitude, got "
+                              f"{time_offsets_s[name]!r}")
+        offsets[str(name)] = dt
+    try:
+        log = shift_stamps(log, {k: -round(v * 1e9) for k, v in offsets.items()})
+    except ValueError as e:
+        raise ConfigError(f"time offset: {e}") from None
+    return log, offsets
 
 
 def _covariance_csv(traj: Trajectory) -> str:
@@ -206,7 +254,8 @@ def score(traj: Trajectory, log: Log, realtime_factor: float = float("nan")) -> 
 def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "prob", out=None, robot="talos",
         model: str | None = None, p_scale: float = 1.0, estimator_options: dict | None = None,
         strict: bool = False, checks: bool = True, require_metrics: bool = False, record_out=None,
-        deltas=("1s", "1m")) -> RunResult:
+        deltas=("1s", "1m"),
+        time_offsets_s: dict | None = None) -> RunResult:
     """Run ``estimator`` on ``log`` (a path or a :class:`Log`) with the contact source ``contact``:
     :func:`load_log`, the input checks, :func:`contact_probabilities`, the estimator, the metrics,
     :func:`write_outputs`.
@@ -221,8 +270,10 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
     ``0.5m``...; 1 s and 1 m always). Metrics are against the log's mocap, else its ground truth; with both,
     the ground-truth figures are in ``metrics["against_ground_truth"]``. ``record_out``: the folder to name in
     ``run.json`` and ``result.files`` instead of ``out`` (for a caller that stages ``out`` itself, as compare).
-    Warnings (optional topics skipped, a reference on another clock) are in ``result.warnings``; the CLI
-    prints each once."""
+    ``time_offsets_s`` {stream: dt s} (or ``"auto"``: :func:`measured_time_offsets`): streams stamped ``dt`` late against the base IMU, moved back before
+    anything else (:func:`compensate_time_offsets`; e.g. ``{"joint_states": 0.03}``); recorded in the result
+    (run.json). Warnings (optional topics skipped, a reference on another clock, an estimator's fallback) are in
+    ``result.warnings``; the CLI prints each once."""
     deltas = [parse_delta(d) for d in deltas]  # a bad delta fails before any work
     if out is not None:
         check_output(out, marker=RUN_MARKER, inputs=[] if isinstance(log, Log) else [log])
@@ -231,6 +282,9 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
     est = make_estimator(rob, estimator, weighting, estimator_options)  # bad settings fail before any work
     if not (0.0 < p_scale <= 1.0):
         raise ConfigError(f"p_scale must be in (0, 1], got {p_scale}")
+    if time_offsets_s == "auto":
+        time_offsets_s = measured_time_offsets(log, rob)
+    log, offsets = compensate_time_offsets(log, time_offsets_s)
     notes = list(log.meta.get("warnings", []))
     log, ref, ref_name = _reference(log, rob, log_name, require_metrics, notes)
     report = preflight(log, rob, strict=strict, enforce=checks, source=log_name)
@@ -262,7 +316,8 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
     res = RunResult(log=log_name, estimator=estimator, contact=contact, weighting=weighting, robot=rob.config.name,
                     model=model, duration_s=duration, n_poses=len(traj), timings_s=timings, realtime_factor=rtf,
                     metrics=metrics, info=dict(traj.info, p_scale=p_scale), checks=report.to_dict(),
-                    warnings=notes, _trajectory=traj)
+                    time_offsets_s=offsets, warnings=notes + list(traj.info.get("warnings") or []),
+                    _trajectory=traj)
     if out is not None:
         res.files = write_outputs(res, traj, Path(out), record_out=record_out)
     return res
