@@ -6,7 +6,7 @@ fault injected once, with the fault handling off ("old": the estimators as they 
                                               [--contact lcd] [--at 8] [--faults imu_gap,joint_gap,...]
                                               [--seed 0] [--json OUT]
 
-Faults (``serow_lcd.sim.faults``), injected at ``--at`` seconds from the log's start (several values: one row
+Faults (``serow_lcd.faults``), injected at ``--at`` seconds from the log's start (several values: one row
 per placement): ``imu_gap`` base IMU silent for 2 s; ``joint_gap`` joint_states silent for 2 s; ``joint_delay``
 joint stamps 30 ms late (new: compensated with ``run(..., time_offsets_s={"joint_states": 0.03})``, the
 injected offset; ``joint_delay_25ms`` compensated with 25 ms: how much a 5 ms error in a measured offset costs);
@@ -35,7 +35,7 @@ from serow_lcd.geometry.frames import GRAVITY_M_S2
 from serow_lcd.io import read_log
 from serow_lcd.pipeline.common import load_robot
 from serow_lcd.pipeline.run import run
-from serow_lcd.sim import faults as F
+from serow_lcd import faults as F
 
 DEFAULT_LOG = "data/talos_mixed_friction_20s.bag"
 OLD_OPTIONS = {"ekf": {"faults": "off"}, "graph-fixed-lag": {"faults": "off"},

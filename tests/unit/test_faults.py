@@ -1,4 +1,4 @@
-"""Fault injection (serow_lcd.sim.faults), stamp shifting, saturation detection, the IMU range config keys and
+"""Fault injection (serow_lcd.faults), stamp shifting, saturation detection, the IMU range config keys and
 the pipeline's time-offset compensation."""
 import json
 
@@ -9,7 +9,7 @@ from serow_lcd.errors import ConfigError
 from serow_lcd.estimation.degraded import FaultParams, saturated_samples
 from serow_lcd.log import ImuStream, shift_stamps, stream_roles
 from serow_lcd.robot import CONFIG_DIR, RobotConfig
-from serow_lcd.sim import faults as F
+from serow_lcd import faults as F
 
 
 def test_faults_transform_a_log_into_a_new_log(make_log):

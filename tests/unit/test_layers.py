@@ -18,7 +18,7 @@ LAYERS = [
     {"errors"},                                                     # the error types every layer raises
     {"geometry", "results", "robot_schema"},                        # maths, constants; result types; config schema
     {"log", "robot", "options"},                                    # the Log type; the robot model and its config; options
-    {"io"},                                                         # files to and from a Log
+    {"io", "faults"},                                               # files to and from a Log; faults injected into one
     {"contact", "estimation", "evaluation", "sim", "diagnostics"},  # the domain packages, independent of each other
     {"pipeline"},                                                   # orchestration: read, estimate, score, write
     {"cli"},                                                        # argument parsing only
