@@ -41,8 +41,9 @@ def drop(log: Log, stream: str, t0_s: float, duration_s: float) -> Log:
 
 
 def delay(log: Log, stream: str, dt_s: float) -> Log:
-    """``stream`` stamped ``dt_s`` seconds late (its stamps moved by +dt_s; a negative value: early)."""
-    return shift_stamps(log, {stream: round(dt_s * 1e9)})
+    """``stream`` stamped ``dt_s`` seconds late (its stamps moved by +dt_s; a negative value: early). A deep copy:
+    no array is shared with ``log``."""
+    return shift_stamps(copy.deepcopy(log), {stream: round(dt_s * 1e9)})
 
 
 def clip_imu(log: Log, accel_limit_m_s2: float | None = None, gyro_limit_rad_s: float | None = None,
