@@ -17,6 +17,7 @@ import pinocchio as pin
 import yaml
 
 from .errors import ConfigError
+from .robot_frames import add_frames, config_frame
 
 CONFIG_DIR = Path(__file__).parent / "configs" / "robots"
 GRAVITY = 9.81
@@ -57,6 +58,7 @@ class RobotConfig:
     contact: dict = field(default_factory=dict)
     reference_posture: Optional[str] = None
     source: str = ""
+    frames: dict = field(default_factory=dict)  # extra frames {name: robot_frames.FrameSpec} (config ``frames:``)
 
     @classmethod
     def load(cls, name_or_path: str | os.PathLike) -> "RobotConfig":
@@ -83,14 +85,22 @@ class RobotConfig:
                 if key not in f:
                     raise ConfigError(f"{p}: foot '{fname}' lacks the field '{key}'")
             feet[fname] = FootConfig(name=fname, **f)
+        imu_frame, frames = _imu_and_frames(raw, p)
         R = np.asarray(raw["imu"].get("R_frame_imu", np.eye(3)), dtype=float)
         if R.shape != (3, 3) or not np.allclose(R @ R.T, np.eye(3), atol=1e-6):
             raise ConfigError(f"{p}: imu.R_frame_imu is not a 3x3 rotation matrix")
         return cls(name=raw["name"], urdf=raw["urdf"], srdf=raw.get("srdf"), base_frame=raw["base_frame"],
-                   imu_frame=raw["imu"]["frame"], R_frame_imu=R, feet=feet, topics=raw["topics"],
+                   imu_frame=imu_frame, R_frame_imu=R, feet=feet, topics=raw["topics"],
                    joint_map=raw.get("joint_map") or {}, noise=raw.get("noise") or {},
                    contact=raw.get("contact") or {}, reference_posture=raw.get("reference_posture"),
-                   source=str(p))
+                   source=str(p), frames=frames)
+
+    def frame_names(self) -> list:
+        """Every frame the config names: base, IMU, and each foot's sole, F/T and foot-IMU frames."""
+        out = [self.base_frame, self.imu_frame]
+        for f in self.feet.values():
+            out += [f.sole_frame, f.ft_frame] + ([f.imu_frame] if f.imu_frame else [])
+        return out
 
     def resolve(self, rel: str) -> Path:
         """A model file path: absolute, relative to the config file, or inside example-robot-data."""
@@ -101,6 +111,42 @@ class RobotConfig:
         if self.source and near.is_file():
             return near
         return model_dir() / p
+
+
+def _imu_and_frames(raw: dict, p: Path) -> tuple[str, dict]:
+    """The IMU frame name and the config-defined frames ({name: FrameSpec}) of a raw config.
+
+    ``imu:`` takes ``frame: NAME`` (a link, joint or URDF ``<sensor>``), ``sensor: NAME`` (the same, said
+    explicitly), or ``parent: NAME`` with ``xyz`` (m) / ``rpy`` (rad) and an optional ``name`` (default
+    ``imu``): a frame fixed on that parent. ``frames:`` defines more fixed frames the same way."""
+    imu = raw["imu"]
+    if not isinstance(imu, dict):
+        raise ConfigError(f"{p}: 'imu' must be a mapping (frame, sensor, or parent with xyz/rpy)")
+    frames_raw = raw.get("frames") or {}
+    if not isinstance(frames_raw, dict):
+        raise ConfigError(f"{p}: 'frames' must be a mapping of frame name to {{parent, xyz, rpy}}")
+    frames = {str(k): config_frame(str(k), v, str(p)) for k, v in frames_raw.items()}
+    given = [k for k in ("frame", "sensor", "parent") if imu.get(k)]
+    if len(given) != 1:
+        raise ConfigError(f"{p}: 'imu' needs exactly one of 'frame', 'sensor' or 'parent' (with xyz/rpy), "
+                          f"got {', '.join(given) or 'none'}")
+    if given[0] != "parent":
+        return str(imu[given[0]]), frames
+    name = str(imu.get("name", "imu"))
+    frames[name] = config_frame(name, {k: imu[k] for k in ("parent", "xyz", "rpy") if k in imu}, f"{p}: imu")
+    return name, frames
+
+
+@dataclass
+class JointMatch:
+    """A log's joints against the model's (:meth:`Robot.match_joints`): ``log_cols`` (K,) the log columns
+    the model has, ``model_idx`` (K,) their index in ``Robot.joint_names``, ``ignored`` the log joints the
+    model lacks, ``held`` the model joints the log lacks (held at the reference posture)."""
+
+    log_cols: np.ndarray
+    model_idx: np.ndarray
+    ignored: list
+    held: list
 
 
 @dataclass
@@ -126,11 +172,12 @@ class Robot:
         if not urdf.is_file():
             raise ConfigError(f"{cfg.source}: URDF not found: {urdf}")
         self.model = pin.buildModelFromUrdf(str(urdf), pin.JointModelFreeFlyer())
+        self.added_frames = add_frames(self.model, cfg.frame_names(), cfg.frames, urdf)
         self.data = self.model.createData()
-        for frame in [cfg.base_frame, cfg.imu_frame] + [f.sole_frame for f in cfg.feet.values()] + \
-                [f.ft_frame for f in cfg.feet.values()] + [f.imu_frame for f in cfg.feet.values() if f.imu_frame]:
+        for frame in cfg.frame_names():
             if not self.model.existFrame(frame):
-                raise ConfigError(f"{cfg.source}: frame '{frame}' is not in {urdf.name}")
+                raise ConfigError(f"{cfg.source}: frame '{frame}' is not a link, joint or <sensor> of {urdf.name} "
+                                  f"nor a frame of the config's 'frames:'")
         self.joint_names = [n for n in self.model.names[2:]]  # skip 'universe' and the free flyer
         for j in self.model.joints[2:]:
             if j.nq != 1 or j.nv != 1:
@@ -167,15 +214,43 @@ class Robot:
         return np.asarray(out, dtype=int)
 
     def required_joints(self) -> list[str]:
-        """Joints on the chains from the base to every sole, F/T and IMU frame: a log must carry them."""
+        """Joints on the chains from the base frame to every sole and to the IMU frame: the estimator needs
+        them from the log (the others, when the log lacks them, are held at the reference posture)."""
+        def chain(frame):
+            jid = self.model.frames[self.model.getFrameId(frame)].parentJoint
+            return {j for j in self.model.supports[jid] if j >= 2}
+
+        base = chain(self.config.base_frame)
         need = set()
-        frames = [self.config.imu_frame] + [f.sole_frame for f in self.config.feet.values()]
-        for fr in frames:
-            jid = self.model.frames[self.model.getFrameId(fr)].parentJoint
-            for j in self.model.supports[jid]:
-                if j >= 2:
-                    need.add(self.model.names[j])
-        return [n for n in self.joint_names if n in need]
+        for fr in [self.config.imu_frame] + [f.sole_frame for f in self.config.feet.values()]:
+            need |= chain(fr) ^ base  # the joints between the base and that frame
+        names = {self.model.names[j] for j in need}
+        return [n for n in self.joint_names if n in names]
+
+    def match_joints(self, log_names) -> JointMatch:
+        """How a log's joints (names as the log writes them) map onto the model's (after the joint map): the
+        log columns the model has, their model indices, the log joints the model lacks (ignored) and the
+        model joints the log lacks (held at the reference posture). Never raises; see :meth:`check_joints`."""
+        names = [self.config.joint_map.get(n, n) for n in log_names]
+        lookup = {n: i for i, n in enumerate(self.joint_names)}
+        cols = [c for c, n in enumerate(names) if n in lookup]
+        idx = [lookup[names[c]] for c in cols]
+        have = set(idx)
+        return JointMatch(log_cols=np.asarray(cols, dtype=int), model_idx=np.asarray(idx, dtype=int),
+                          ignored=[log_names[c] for c, n in enumerate(names) if n not in lookup],
+                          held=[n for i, n in enumerate(self.joint_names) if i not in have])
+
+    def check_joints(self, log_names, where: str = "joints") -> JointMatch:
+        """:meth:`match_joints`, raising ConfigError when the log lacks joints the estimator needs
+        (:meth:`required_joints`) or shares no joint with the model."""
+        m = self.match_joints(log_names)
+        missing = [n for n in self.required_joints() if n in set(m.held)]
+        if missing:
+            raise ConfigError(f"{where}: joints the leg kinematics need are missing: {', '.join(missing)}")
+        if len(m.model_idx) == 0 and self.nj:
+            raise ConfigError(f"{where}: no joint of the log is a joint of robot '{self.config.name}' "
+                              f"(log joints: {', '.join(list(log_names)[:5])}...)")
+        return m
 
     def full_q(self, q_j: np.ndarray, p_wb=(0.0, 0.0, 0.0), quat_wb=(0.0, 0.0, 0.0, 1.0)) -> np.ndarray:
         """Pinocchio configuration (nq,) from the base pose and joint positions (nj,)."""
@@ -229,6 +304,7 @@ class _KinModel:
         cfg = robot.config
         full = pin.buildModelFromUrdf(str(cfg.resolve(cfg.urdf)))
         frames = [cfg.base_frame, cfg.imu_frame] + [f.sole_frame for f in cfg.feet.values()]
+        add_frames(full, frames, cfg.frames, cfg.resolve(cfg.urdf))
         keep = set()
         for name in frames:
             j = full.frames[full.getFrameId(name)].parentJoint

@@ -99,14 +99,20 @@ def _covariance_csv(traj: Trajectory) -> str:
     return "\n".join(out) + "\n"
 
 
+STAMP_MODES = ("repair", "keep")
+
+
 def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "prob", out=None, robot="talos",
-        model: str | None = None, p_scale: float = 1.0, estimator_options: dict | None = None) -> RunResult:
+        model: str | None = None, p_scale: float = 1.0, estimator_options: dict | None = None,
+        stamps: str = "repair") -> RunResult:
     """Run ``estimator`` on ``log`` (a path or a :class:`Log`) with the contact source ``contact``.
 
     ``weighting``: ``prob`` (the probability scales the contact covariances) or ``binary`` (it only gates at
     0.5). ``model``: the LCD model for ``lcd``/``lcd-reduced``. ``p_scale`` multiplies every probability
     (an experiment: a probability-aware estimator must react to it). ``out``: a directory for the outputs
-    (module docstring), or None to write nothing."""
+    (module docstring), or None to write nothing. ``stamps``: ``repair`` (default) re-times the samples of
+    bursts of stamps after gaps (:mod:`serow_lcd.io.stamps`; regular logs are left as they are), ``keep``
+    uses the stamps as written; the result's ``info["stamps_repaired"]`` counts the re-timed samples."""
     from ..contact import get_source
     from ..evaluation.metrics import evaluate
 
@@ -121,6 +127,14 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
         log = read_log(path, config=rob.config)
     if not (0.0 < p_scale <= 1.0):
         raise ConfigError(f"p_scale must be in (0, 1], got {p_scale}")
+    if stamps not in STAMP_MODES:
+        raise ConfigError(f"stamps must be one of {', '.join(STAMP_MODES)}, got '{stamps}'")
+    repaired = {}
+    if stamps == "repair":
+        from ..io.stamps import repair_log_stamps
+
+        log, rep = repair_log_stamps(log)
+        repaired = {role: r.moved for role, r in rep.streams.items() if r.moved}
     cls = get_estimator(estimator)
     t_start = time.perf_counter()
     source = get_source(contact, rob, model=model)
@@ -142,7 +156,8 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
         metrics = evaluate(traj, ref, realtime_factor=rtf, reference_name=ref_name).to_dict()
     res = RunResult(log=log_name, estimator=estimator, contact=contact, weighting=weighting, robot=rob.config.name,
                     model=model, duration_s=duration, n_poses=len(traj), timings_s=timings, realtime_factor=rtf,
-                    metrics=metrics, info=dict(traj.info, p_scale=p_scale), _trajectory=traj)
+                    metrics=metrics, info=dict(traj.info, p_scale=p_scale, stamps_repaired=repaired),
+                    _trajectory=traj)
     if out is not None:
         res.files = write_outputs(res, traj, Path(out))
     return res

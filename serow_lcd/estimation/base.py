@@ -177,17 +177,15 @@ def prepare_inputs(log: Log, robot, contact=None) -> EstimatorInputs:
         raise LogError("base_imu stamps are not strictly increasing")
     if np.any(np.diff(js.t_ns) <= 0):
         raise LogError("joints stamps are not strictly increasing")
-    idx = robot.joint_index(js.names)
-    missing = set(range(robot.nj)) - set(idx.tolist())
+    # log joints the model lacks are ignored; model joints the log lacks are held at the reference posture,
+    # unless the kinematics need them (the chains from the base to the soles and the IMU)
+    try:
+        match = robot.check_joints(js.names, where="joints stream")
+    except ConfigError as e:
+        raise LogError(str(e)) from None
     q_j = np.tile(robot.reference_joints(), (len(js), 1))
-    q_j[:, idx] = js.q
-    if missing:
-        # joints the log does not have: the kinematics need those on the leg/torso chains
-        need = set(robot._kin().cols.tolist())
-        lacking = sorted(robot.joint_names[i] for i in missing & need)
-        if lacking:
-            raise LogError(f"joints stream lacks joint(s) the kinematics need: {', '.join(lacking)}")
-    _check_finite(js.q, "joints field 'q'", js.t_ns)
+    q_j[:, match.model_idx] = js.q[:, match.log_cols]
+    _check_finite(q_j, "joints field 'q'", js.t_ns)
     feet = list(robot.feet)
     p = {}
     for foot in feet:

@@ -49,6 +49,7 @@ from .base import (
     register_estimator,
 )
 from .models import GRAVITY_W, LegKinematics, NoiseParams, contact_scale
+from .schedule import RateScheduler
 
 TH, P, V, BG, BA = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
 NB = 15  # base error-state size
@@ -82,7 +83,7 @@ class ContactEKF(Estimator):
     second as such makes the filter over-confident (bench/eval_estimators.py, docs/estimation.md).
     Slip gate (:meth:`_gate`): ``gate`` its chi-square level (default 0.999; None: off), ``gate_release`` the
     level a gated foot must fall below to rejoin (default 0.9), ``slip_speed_floor_m_s`` the velocity-model
-    floor (default 0.02 m/s), ``max_all_gated_s`` the longest time every trusted foot may be gated at once
+    floor (default 0.02 m/s), ``max_all_gated_s`` the longest time the only trusted foot may be gated
     (default 0.1 s).
     """
 
@@ -109,6 +110,7 @@ class ContactEKF(Estimator):
         self.slip_speed_floor = float(slip_speed_floor_m_s)
         self.max_all_gated_s = float(max_all_gated_s)
         self._kin_period_ns = int(1e9 / kin_update_hz) if kin_update_hz else 0
+        self._kin_schedule = RateScheduler(kin_update_hz)
         self.feet = list(robot.feet)
         self.flat = dict(self.kin.flat)
         self.off = {}
@@ -156,8 +158,8 @@ class ContactEKF(Estimator):
         self._p_ib_dot = np.zeros(3)
         self.counters = {"imu_samples": 0, "kin_updates": 0, "kin_skipped": 0, "reanchors": 0,
                          "gated": 0}
-        self._last_kin_ns = None
-        self._kin_prev = {}
+        self._kin_schedule.reset()
+        self._post = None  # (t_ns, p_wi, R_wi, P_vv, {foot: p_if}, {foot: trusted}) after the latest update
         self._slipping = {}
         self._all_gated_since = None
         self._initialized = True
@@ -211,11 +213,9 @@ class ContactEKF(Estimator):
                 raise LogError(f"contact probability of foot '{f}' at t = {s.t_ns} ns is {pv}, not in [0, 1]; rejected")
         if s.t_ns < self.t:
             return  # before the initial time
-        if self._kin_period_ns and self._last_kin_ns is not None and \
-                s.t_ns - self._last_kin_ns < self._kin_period_ns - self._kin_period_ns // 10:
+        if not self._kin_schedule.ready(s.t_ns):
             self.counters["kin_skipped"] += 1
-            return  # decimated: the kinematic update runs at kin_update_hz
-        self._last_kin_ns = s.t_ns
+            return  # decimated: the kinematic update runs at kin_update_hz (schedule.RateScheduler)
         if s.t_ns > self.t and self._imu_prev is not None:
             self._propagate(s.t_ns, self._imu_prev[1], self._imu_prev[2])
         frame = self.kin.measure(q)
@@ -233,6 +233,8 @@ class ContactEKF(Estimator):
         self.w = weights
         self._update(frame, weights)
         self.counters["kin_updates"] += 1
+        self._post = (self.t, self.p.copy(), self.R.copy(), self.Pc[V, V].copy(),
+                      {f: m.p_if for f, m in frame.feet.items()}, {f: weights[f] >= 0.5 for f in self.feet})
 
     # ----- prediction
     def _propagate(self, t_ns: int, w_m: np.ndarray, a_m: np.ndarray) -> None:
@@ -375,46 +377,60 @@ class ContactEKF(Estimator):
 
     def _gate(self, frame, weights) -> list:
         """Slip gate: a foot the contact source calls stable (w(p) >= 0.5) must not move in the world. Its
-        world velocity from the state and the kinematics, ``v_f = v_wi + R_wi (omega_i x p_if + dp_if/dt)``
-        (``dp_if/dt`` the backward difference between kinematic updates), is tested against zero with the
-        chi-square test at the ``gate`` level (3 dof): ``v_f^T S^-1 v_f > chi2.ppf(gate, 3)`` with
-        ``S = P_vv + R_wi (2 Sigma_enc / dt^2 + sigma_v0^2 I) R_wi^T``. A foot that fails has slipped or rolled
-        unreported: it is re-anchored at its kinematic pose and its rows drop out of this update, so it
-        neither drags the base nor keeps a stale anchor. Every trusted foot may be gated at once for at most
-        ``max_all_gated_s`` (0.1 s, longer than a real slip of the support foot); past that the foot with
-        the smallest test ratio is kept, because a gate that may reject every measurement loses lock once
-        the velocity is off and dead-reckons from then on. Returns the gated feet."""
-        P = self.Pc
-        prev = self._kin_prev
+        world velocity over the interval since the previous kinematic update ``t'``,
+
+            v_f = ((p_wi + R_wi p_if) - (p_wi' + R_wi' p_if')) / dt
+
+        (the state's prediction now, the posterior at ``t'``: both ends of the interval, so the IMU and the
+        kinematics describe the same stretch of time), is tested against zero with the chi-square test at
+        the ``gate`` level (3 dof), ``v_f^T S^-1 v_f > chi2.ppf(gate, 3)``, with
+
+            S = P_vv' + R_wi (2 Sigma_enc / dt^2 + sigma_v0^2 I) R_wi^T + A (sigma_g^2 / dt I + P_bg) A^T
+
+        (``Sigma_enc`` the encoder noise through the leg Jacobian, ``A = [R_wi p_if]x R_wi`` the lever arm of
+        the gyro noise and bias error on the foot's position). A foot is tested only when it was trusted at
+        ``t'`` too (the interval of a touchdown holds the end of a swing) and ``dt`` is at most three
+        update periods. A foot that fails has slipped or rolled unreported: it is re-anchored at its
+        kinematic pose and its rows drop out of this update. When every trusted foot fails at once and there
+        are two or more of them, a common error (the base velocity) is likelier than simultaneous slips:
+        the most consistent foot stays in at once (re-anchoring every foot would forget the base position).
+        A single trusted foot may be gated for at most ``max_all_gated_s`` (0.1 s, longer than a real slip of
+        the support foot); past that it stays in, because a gate that may reject every measurement loses
+        lock once the velocity is off. Returns the gated feet (docs/estimation.md, "Slip gate")."""
+        P, post, nz = self.Pc, self._post, self.noise
         trusted, tests = 0, {}
         for f in self.feet:
             m = frame.feet[f]
-            pf = prev.get(f)
-            prev[f] = (self.t, m.p_if)
             if weights[f] < 0.5:
                 self._slipping[f] = False
                 continue
             trusted += 1
-            if pf is None or self.t <= pf[0] or self.t - pf[0] > 3 * max(self._kin_period_ns, 2_000_000):
+            if post is None or not post[5].get(f) or self.t <= post[0] or \
+                    self.t - post[0] > 3 * max(self._kin_period_ns, 2_000_000):
                 continue
-            dt = (self.t - pf[0]) * 1e-9
-            v_f = self.v + self.R @ (so3.cross(self._omega, m.p_if) + (m.p_if - pf[1]) / dt)
+            dt = (self.t - post[0]) * 1e-9
+            v_f = ((self.p + self.R @ m.p_if) - (post[1] + post[2] @ post[4][f])) / dt
             J = m.J_q[:3]
-            S_i = (2.0 * self.noise.encoder_noise_rad ** 2 / dt ** 2) * (J @ J.T)
+            S_i = (2.0 * nz.encoder_noise_rad ** 2 / dt ** 2) * (J @ J.T)
             S_i[np.diag_indices(3)] += self.slip_speed_floor ** 2
-            S = P[V, V] + self.R @ S_i @ self.R.T
+            A = so3.skew(self.R @ m.p_if) @ self.R
+            S_w = P[BG, BG].copy()
+            S_w[np.diag_indices(3)] += nz.gyro_noise_rad_s_sqrt_hz ** 2 / dt
+            S = post[3] + self.R @ S_i @ self.R.T + A @ S_w @ A.T
             d2 = float(v_f @ np.linalg.solve(S, v_f))
             limit = self._release_d2 if self._slipping.get(f) else self._gate_d2
             tests[f] = d2 / limit
         slipping = [f for f, ratio in tests.items() if ratio > 1.0]
         if slipping and len(slipping) == trusted:
-            # every foot the source trusts fails. A real slip of the only support foot lasts tens of ms;
-            # past max_all_gated_s the base velocity is the more likely culprit, and the most consistent
-            # foot stays in (no loss of lock)
-            if self._all_gated_since is None:
-                self._all_gated_since = self.t
-            if (self.t - self._all_gated_since) * 1e-9 >= self.max_all_gated_s:
+            if trusted >= 2:  # every trusted foot at once: the base velocity, not the feet
                 slipping.remove(min(slipping, key=tests.get))
+            else:
+                # the only support foot fails. A real slip of it lasts tens of ms; past max_all_gated_s the
+                # base velocity is the more likely culprit, and the foot stays in (no loss of lock)
+                if self._all_gated_since is None:
+                    self._all_gated_since = self.t
+                if (self.t - self._all_gated_since) * 1e-9 >= self.max_all_gated_s:
+                    slipping = []
         else:
             self._all_gated_since = None
         for f in tests:

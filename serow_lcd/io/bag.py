@@ -290,7 +290,8 @@ def read_bag(path, config="talos", robot=None) -> Log:
     """Read a bag into a :class:`Log`, validating it (see ``docs/log-format.md``).
 
     ``config`` is a robot name, config path or :class:`RobotConfig`; ``robot`` (a :class:`Robot`), when
-    given, is used to check joint names (a log joint the robot does not have is an error)."""
+    given, is used to check joint names: the log must carry the joints the leg kinematics need (joints the
+    robot does not have are kept in the Log and ignored by the estimators)."""
     import json
 
     from ..robot import RobotConfig
@@ -344,10 +345,10 @@ def read_bag(path, config="talos", robot=None) -> Log:
         raise LogError(f"{path}: topic {roles['joints'][0]}: field 'name' is empty")
     if robot is not None:
         from ..errors import ConfigError
-        try:
-            robot.joint_index(joints.names)
+        try:  # joints the robot lacks are ignored; those the leg kinematics need must be there
+            robot.check_joints(joints.names, where=f"topic {roles['joints'][0]}")
         except ConfigError as e:
-            raise LogError(f"{path}: topic {roles['joints'][0]}: {e}") from None
+            raise LogError(f"{path}: {e}") from None
     names = tuple(cfg.joint_map.get(n, n) for n in joints.names)
     joints = JointStream(t_ns=joints.t_ns, names=names, q=joints.q, v=joints.v, tau=joints.tau)
     feet = list(cfg.feet)

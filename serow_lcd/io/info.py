@@ -32,6 +32,9 @@ class InfoResult(Result):
     optional_streams: dict      # role -> present?
     contact_labels: dict        # foot -> {"stable", "no_contact", "slip"} (shares), when labelled
     meta: dict = field(default_factory=dict)
+    ignored_joints: list = field(default_factory=list)  # log joints the robot model lacks (ignored)
+    held_joints: list = field(default_factory=list)     # model joints the log lacks (reference posture)
+    stamp_bursts: dict = field(default_factory=dict)    # role -> stamps.StreamStamps (as a dict)
 
     def summary(self) -> str:
         lines = [f"{self.path} ({self.storage}), {self.duration_s:.3f} s"]
@@ -40,6 +43,16 @@ class InfoResult(Result):
         for t, d in self.topics.items():
             lines.append(f"  {t:<{w}}  {d['type']:<32} {d['count']:>8} {d['rate_hz']:>9.2f}  {d.get('role') or '-'}")
         lines.append(f"  joints ({len(self.joints)}): {', '.join(self.joints)}")
+        if self.ignored_joints:
+            lines.append(f"  joints the robot model lacks (ignored) ({len(self.ignored_joints)}): "
+                         f"{', '.join(self.ignored_joints)}")
+        if self.held_joints:
+            lines.append(f"  model joints the log lacks (held at the reference posture) ({len(self.held_joints)}): "
+                         f"{', '.join(self.held_joints)}")
+        for role, b in self.stamp_bursts.items():
+            lines.append(f"  stamp bursts {role}: {b['moved']} samples in {b['bursts']} bursts after gaps "
+                         f"(run re-times them, largest shift {b['max_shift_s'] * 1e3:.1f} ms"
+                         f"{'; ' + str(b['left']) + ' burst intervals left' if b['left'] else ''})")
         opt = ", ".join(f"{k}: {'yes' if v else 'no'}" for k, v in self.optional_streams.items())
         lines.append(f"  optional streams: {opt}")
         if self.gaps:
@@ -73,12 +86,8 @@ def info(path, config="talos") -> InfoResult:
 
     path = Path(path)
     robot = Robot(config)
-    log: Log = read_bag(path, robot=robot)
-    have = set(robot.joint_index(log.joints.names).tolist())
-    missing = [n for n in robot.required_joints() if robot.joint_names.index(n) not in have]
-    if missing:
-        raise LogError(f"{path}: topic {robot.config.topics['joint_states']}: joints the leg kinematics need are "
-                       f"missing: {', '.join(missing)}")
+    log: Log = read_bag(path, robot=robot)  # checks the joints the leg kinematics need
+    match = robot.match_joints(log.joints.names)
     roles = role_topics(robot.config.topics, log.feet)
     topic_role = {t: r for r, (t, _m, _q) in roles.items()}
     streams = log.streams()
@@ -107,4 +116,14 @@ def info(path, config="talos") -> InfoResult:
         duration_s=log.duration_s, topics=topics, joints=list(log.joints.names),
         gaps=[g.to_dict() for g in gaps], optional_streams=optional,
         contact_labels={f: s.shares() for f, s in log.labels.items()},
-        meta={k: v for k, v in log.meta.items() if k != "source"})
+        meta={k: v for k, v in log.meta.items() if k != "source"},
+        ignored_joints=list(match.ignored), held_joints=list(match.held),
+        stamp_bursts=_burst_report(log))
+
+
+def _burst_report(log: Log) -> dict:
+    """Per stream role with bursts of stamps: what ``run`` re-times (serow_lcd.io.stamps)."""
+    from .stamps import repair_log_stamps
+
+    _, rep = repair_log_stamps(log)
+    return {role: r.to_dict() for role, r in rep.streams.items() if r.moved or r.left}
