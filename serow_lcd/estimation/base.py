@@ -322,6 +322,7 @@ ESTIMATOR_MODULES = {
     "graph-fixed-lag": "serow_lcd.estimation.graph",
     "gtsam-inekf": "serow_lcd.estimation.peers",
     "gtsam-fls": "serow_lcd.estimation.peers",
+    "leg-odometry": "serow_lcd.estimation.legodom",
 }
 
 
