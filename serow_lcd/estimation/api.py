@@ -111,8 +111,8 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
     0.5). ``model``: the LCD model for ``lcd``/``lcd-reduced``. ``p_scale`` multiplies every probability
     (an experiment: a probability-aware estimator must react to it). ``out``: a directory for the outputs
     (module docstring), or None to write nothing. ``stamps``: ``repair`` (default) re-times the samples of
-    bursts of stamps after gaps (:mod:`serow_lcd.io.stamps`; regular logs are left as they are), ``keep``
-    uses the stamps as written; the result's ``info["stamps_repaired"]`` counts the re-timed samples."""
+    bursts of stamps after gaps and drops repeated (stale) IMU readings (:mod:`serow_lcd.io.stamps`; regular
+    logs are left as they are), ``keep`` uses the log as written; ``info["stamps_repaired"]`` counts both."""
     from ..contact import get_source
     from ..evaluation.metrics import evaluate
 
@@ -134,7 +134,8 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
         from ..io.stamps import repair_log_stamps
 
         log, rep = repair_log_stamps(log)
-        repaired = {role: r.moved for role, r in rep.streams.items() if r.moved}
+        repaired = {role: {"retimed": r.moved, "dropped": r.dropped} for role, r in rep.streams.items()
+                    if r.moved or r.dropped}
     cls = get_estimator(estimator)
     t_start = time.perf_counter()
     source = get_source(contact, rob, model=model)

@@ -162,6 +162,7 @@ class ContactEKF(Estimator):
         self._post = None  # (t_ns, p_wi, R_wi, P_vv, {foot: p_if}, {foot: trusted}) after the latest update
         self._slipping = {}
         self._all_gated_since = None
+        self.gated_at = []  # (t_ns, foot) of every gated foot, for tools (bench/slip_gate.py)
         self._initialized = True
 
     # ----- streaming
@@ -437,6 +438,7 @@ class ContactEKF(Estimator):
             self._slipping[f] = f in slipping
         for f in slipping:
             self._anchor(f, frame.feet[f], 1.0)
+            self.gated_at.append((self.t, f))
         self.counters["gated"] += len(slipping)
         return slipping
 

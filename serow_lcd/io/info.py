@@ -50,9 +50,10 @@ class InfoResult(Result):
             lines.append(f"  model joints the log lacks (held at the reference posture) ({len(self.held_joints)}): "
                          f"{', '.join(self.held_joints)}")
         for role, b in self.stamp_bursts.items():
-            lines.append(f"  stamp bursts {role}: {b['moved']} samples in {b['bursts']} bursts after gaps "
-                         f"(run re-times them, largest shift {b['max_shift_s'] * 1e3:.1f} ms"
-                         f"{'; ' + str(b['left']) + ' burst intervals left' if b['left'] else ''})")
+            lines.append(f"  stamps {role}: {b['moved']} samples in {b['bursts']} bursts after gaps (run re-times "
+                         f"them, largest shift {b['max_shift_s'] * 1e3:.1f} ms"
+                         f"{'; ' + str(b['left']) + ' burst intervals left' if b['left'] else ''})"
+                         f"{', ' + str(b['dropped']) + ' repeated readings (run drops them)' if b['dropped'] else ''}")
         opt = ", ".join(f"{k}: {'yes' if v else 'no'}" for k, v in self.optional_streams.items())
         lines.append(f"  optional streams: {opt}")
         if self.gaps:
@@ -126,4 +127,4 @@ def _burst_report(log: Log) -> dict:
     from .stamps import repair_log_stamps
 
     _, rep = repair_log_stamps(log)
-    return {role: r.to_dict() for role, r in rep.streams.items() if r.moved or r.left}
+    return {role: r.to_dict() for role, r in rep.streams.items() if r.moved or r.left or r.dropped}
