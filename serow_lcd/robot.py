@@ -176,8 +176,8 @@ class Robot:
         self.data = self.model.createData()
         for frame in cfg.frame_names():
             if not self.model.existFrame(frame):
-                raise ConfigError(f"{cfg.source}: frame '{frame}' is not a link, joint or <sensor> of {urdf.name} "
-                                  f"nor a frame of the config's 'frames:'")
+                raise ConfigError(f"{cfg.source}: frame '{frame}' is not in {urdf.name} (as a link, joint or "
+                                  f"<sensor>) nor in the config's 'frames:'")
         self.joint_names = [n for n in self.model.names[2:]]  # skip 'universe' and the free flyer
         for j in self.model.joints[2:]:
             if j.nq != 1 or j.nv != 1:

@@ -200,10 +200,17 @@ def test_stamps_duplicated(tmp_path, capsys):
     assert "duplicate header stamp at message 30" in _cli_error(capsys, p)
 
 
-def test_unknown_joint(tmp_path, capsys):
+def test_unknown_joint_is_ignored_and_listed(tmp_path, capsys):
+    """A log joint the model lacks is ignored (info lists it); a model joint off the leg chains that the log
+    lacks is held at the reference posture (info lists it too)."""
+    import json
     joints = TALOS_JOINTS[:-1] + ("tail_joint",)
     p = _write_foreign(tmp_path / "j.bag", foreign_topics(True, joints=joints), True)
-    assert "joint 'tail_joint' is not a joint of robot 'talos'" in _cli_error(capsys, p)
+    assert main(["info", str(p), "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["ignored_joints"] == ["tail_joint"] and res["held_joints"] == [TALOS_JOINTS[-1]]
+    assert main(["info", str(p)]) == 0
+    assert "joints the robot model lacks (ignored) (1): tail_joint" in capsys.readouterr().out
 
 
 def test_missing_leg_joints(tmp_path, capsys):
