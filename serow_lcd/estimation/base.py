@@ -128,7 +128,8 @@ class EstimatorInputs:
     """A log's estimator inputs, validated: ``imu`` (the base IMU stream), ``t_kin_ns`` (M,) joint stamps,
     ``q_j`` (M,nj) joint positions in ``robot.joint_names`` order, ``p_stable`` {foot: (M,)} contact
     probabilities held (latest at or before) onto the joint stamps, ``mocap`` (or None), ``contact_source``
-    its name, ``duration_s``."""
+    its name, ``duration_s``, ``encoder_step_rad`` the encoders' quantisation steps found in the log
+    (:mod:`serow_lcd.estimation.encoders`)."""
 
     imu: ImuStream
     t_kin_ns: np.ndarray
@@ -137,6 +138,7 @@ class EstimatorInputs:
     mocap: PoseStream | None = None
     contact_source: str = ""
     feet: list = field(default_factory=list)
+    encoder_step_rad: np.ndarray | None = None  # (nj,) quantisation step per joint found in the log (0: none)
 
     @property
     def duration_s(self) -> float:
@@ -149,7 +151,8 @@ class EstimatorInputs:
         return EstimatorInputs(imu=self.imu.between(t0_ns, t1_ns), t_kin_ns=self.t_kin_ns[m], q_j=self.q_j[m],
                                p_stable={k: v[m] for k, v in self.p_stable.items()},
                                mocap=None if self.mocap is None else self.mocap.between(t0_ns, t1_ns),
-                               contact_source=self.contact_source, feet=list(self.feet))
+                               contact_source=self.contact_source, feet=list(self.feet),
+                               encoder_step_rad=self.encoder_step_rad)
 
 
 def _check_finite(arr: np.ndarray, what: str, t_ns: np.ndarray) -> None:
@@ -204,9 +207,13 @@ def prepare_inputs(log: Log, robot, contact=None) -> EstimatorInputs:
     if mocap is not None:
         _check_finite(mocap.p_wb, "mocap field 'p_wb'", mocap.t_ns)
         _check_finite(mocap.quat_wb, "mocap field 'quat_wb'", mocap.t_ns)
+    from .encoders import encoder_steps
+
+    steps = np.zeros(robot.nj)
+    steps[match.model_idx] = encoder_steps(js.q[:, match.log_cols])
     return EstimatorInputs(imu=imu, t_kin_ns=js.t_ns.copy(), q_j=q_j, p_stable=p, mocap=mocap,
                            contact_source=getattr(contact, "source", "") if contact is not None else "none",
-                           feet=feet)
+                           feet=feet, encoder_step_rad=steps)
 
 
 def iter_samples(inputs: EstimatorInputs, t_start_ns: int | None = None) -> Iterator:

@@ -388,7 +388,7 @@ class ContactEKF(Estimator):
 
             S = P_vv' + R_wi (2 Sigma_enc / dt^2 + sigma_v0^2 I) R_wi^T + A (sigma_g^2 / dt I + P_bg) A^T
 
-        (``Sigma_enc`` the encoder noise through the leg Jacobian, ``A = [R_wi p_if]x R_wi`` the lever arm of
+        (``Sigma_enc`` the encoder noise through the leg Jacobian, quantisation included (encoders.py), ``A = [R_wi p_if]x R_wi`` the lever arm of
         the gyro noise and bias error on the foot's position). A foot is tested only when it was trusted at
         ``t'`` too (the interval of a touchdown holds the end of a swing) and ``dt`` is at most three
         update periods. A foot that fails has slipped or rolled unreported: it is re-anchored at its
@@ -412,7 +412,7 @@ class ContactEKF(Estimator):
             dt = (self.t - post[0]) * 1e-9
             v_f = ((self.p + self.R @ m.p_if) - (post[1] + post[2] @ post[4][f])) / dt
             J = m.J_q[:3]
-            S_i = (2.0 * nz.encoder_noise_rad ** 2 / dt ** 2) * (J @ J.T)
+            S_i = (2.0 / dt ** 2) * ((J * self.kin.var_q) @ J.T)
             S_i[np.diag_indices(3)] += self.slip_speed_floor ** 2
             A = so3.skew(self.R @ m.p_if) @ self.R
             S_w = P[BG, BG].copy()
@@ -534,6 +534,7 @@ class ContactEKF(Estimator):
         stamp (the estimate after every sample with that stamp; :meth:`estimate` gives the same row)."""
         if init is None:
             init = initial_state(inputs, self.robot, use_mocap=self.use_mocap_init)
+        self.kin.set_encoder_steps(inputs.encoder_step_rad)
         self.initialize(init)
         t0 = int(init.t_ns)
         n_rows = int(np.count_nonzero(inputs.imu.t_ns >= t0))

@@ -236,6 +236,7 @@ class _GraphModel:
     def prepare(self, inputs: EstimatorInputs, init: InitialState):
         self.inputs = inputs
         self.init = init
+        self.kin.set_encoder_steps(inputs.encoder_step_rad)
         self.kf = select_keyframes(inputs, int(init.t_ns), self.rate_hz, self.weighting, self.noise.p_min,
                                    self.interval_weight)
         self.seg = _ImuSegments(inputs, self.kf.t_ns)

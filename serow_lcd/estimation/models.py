@@ -8,7 +8,7 @@ sample (:func:`imu_to_base`).
 Leg kinematics (:class:`LegKinematics`): for joint positions ``q_j``, each sole's pose relative to the IMU
 frame, ``R_if = R_bi^T R_bf`` and ``p_if = R_bi^T (p_bf - p_bi)``, with its covariance from the encoder
 noise through the Jacobian of that relative pose with respect to **all** joints (legs and torso):
-``Sigma = J_if (sigma_q^2 I) J_if^T + Sigma_floor``, rows ``[p_if (3); theta_if (3)]`` where ``theta_if`` is a
+``Sigma = J_if diag(sigma_q^2) J_if^T + Sigma_floor``, rows ``[p_if (3); theta_if (3)]`` where ``theta_if`` is a
 right perturbation of ``R_if`` (``R_if exp(theta)``, in the sole frame). ``Sigma_floor`` is a small diagonal
 floor for what the encoders do not see (sole compliance, model error), which keeps Sigma SPD.
 
@@ -116,7 +116,15 @@ class LegKinematics:
         self.flat = {k: robot.config.feet[k].contact == "flat" for k in self.feet}
         n = self.noise
         self._floor = np.diag([n.kin_floor_position_m ** 2] * 3 + [n.kin_floor_orientation_rad ** 2] * 3)
-        self._var_q = n.encoder_noise_rad ** 2
+        self.set_encoder_steps(None)
+
+    def set_encoder_steps(self, steps_rad) -> None:
+        """The encoders' quantisation steps (nj,) rad found in the log (0: not quantised; None: none known):
+        each joint's variance becomes ``max(encoder_noise_rad^2, step^2 / 12)`` (``var_q``, (nj,) rad^2)."""
+        from .encoders import encoder_variance
+
+        self.var_q = encoder_variance(self.noise.encoder_noise_rad, steps_rad, self.robot.nj)
+        self._var_q = self.var_q if np.ptp(self.var_q) > 0 else float(self.var_q[0]) if len(self.var_q) else 0.0
 
     def measure(self, q_j: np.ndarray) -> KinematicsFrame:
         """The IMU mount and every foot's pose relative to the IMU frame, for joint positions ``q_j`` (nj,)
@@ -133,7 +141,7 @@ class LegKinematics:
             J = np.empty((6, fk.J_bf.shape[1]))
             J[:3] = R_ib @ (fk.J_bf[:3] - Ji_lin + so3.skew(d) @ Ji_ang)
             J[3:] = fk.R_bf.T @ (fk.J_bf[3:] - Ji_ang)
-            Sigma = self._var_q * (J @ J.T) + self._floor
+            Sigma = ((J * self._var_q) @ J.T if np.ndim(self._var_q) else self._var_q * (J @ J.T)) + self._floor
             out[k] = FootMeasurement(R_if=R_if, p_if=p_if, Sigma=Sigma, flat=self.flat[k], J_q=J)
         return KinematicsFrame(R_bi=R_bi, p_bi=p_bi, feet=out)
 

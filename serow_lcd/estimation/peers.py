@@ -107,6 +107,7 @@ class _GtsamLeggedPeer(Estimator):
             dt_kin = float(np.median(np.diff(inputs.t_kin_ns))) if len(inputs.t_kin_ns) > 1 else 0.002e9
             rate = 1e9 / dt_kin * 1.001
         kf = select_keyframes(inputs, int(init.t_ns), rate, "binary", self.noise.p_min)
+        self.kin.set_encoder_steps(inputs.encoder_step_rad)
         seg = _ImuSegments(inputs, kf.t_ns)
         K = len(kf.t_ns)
         frame0 = self.kin.measure(inputs.q_j[kf.kin_idx[0]])

@@ -120,3 +120,27 @@ def test_ekf_kinematic_updates_do_not_skip_on_jittery_stamps(robot):
     traj = ContactEKF(robot, kin_update_hz=100.0).run(prepare_inputs(log, robot))
     # every joint sample from the initial time on (the first one may precede the first mocap pose)
     assert traj.info["kin_skipped"] == 0 and traj.info["kin_updates"] >= len(log.joints) - 1
+
+
+# ----- quantised encoders
+def test_encoder_steps_are_found_and_keep_the_gate_quiet(robot):
+    """12-bit encoders (steps of 2 pi / 4096) on a synthetic log where both feet stand still, with the TALOS
+    config's 0.1 mrad encoder noise: the step is found in the log and the gate stays quiet; with the config's
+    noise alone every step of a hip looks like a moving foot."""
+    import dataclasses
+
+    from serow_lcd.estimation.encoders import encoder_steps
+
+    rng = np.random.default_rng(0)
+    assert np.all(encoder_steps(rng.normal(size=(500, 3))) == 0)
+    log = synthetic_log(robot, "sway", duration_s=3.0, rate_hz=100.0, mocap_rate_hz=100.0, seed=4)
+    step = 2 * np.pi / 4096
+    log.joints.q = np.round(log.joints.q / step) * step
+    inputs = prepare_inputs(log, robot)
+    legs = [robot.joint_names.index(n) for n in robot.required_joints() if n.startswith("leg")]
+    assert np.allclose(inputs.encoder_step_rad[legs], step)
+    ekf = ContactEKF(robot)
+    ekf.run(inputs)
+    blind = ContactEKF(robot)
+    blind.run(dataclasses.replace(inputs, encoder_step_rad=None))
+    assert ekf.counters["gated"] == 0 and blind.counters["gated"] > 50
