@@ -21,7 +21,14 @@ from __future__ import annotations
 import numpy as np
 
 from . import so3
-from .base import Estimator, EstimatorInputs, InitialState, Trajectory, initial_state, register_estimator
+from .base import (
+    Estimator,
+    EstimatorInputs,
+    InitialState,
+    Trajectory,
+    initial_state,
+    register_estimator,
+)
 
 
 def _gyro_orientations(inputs: EstimatorInputs, t_ns: np.ndarray, b_g: np.ndarray) -> np.ndarray:

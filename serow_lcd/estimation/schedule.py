@@ -27,7 +27,7 @@ class RateScheduler:
     def __init__(self, rate_hz: float | None):
         if rate_hz is not None and not rate_hz > 0:
             raise ConfigError(f"update rate must be positive (or None: every sample), got {rate_hz}")
-        self.period_ns = int(round(1e9 / rate_hz)) if rate_hz else 0
+        self.period_ns = round(1e9 / rate_hz) if rate_hz else 0
         self.half_ns = self.period_ns // 2
         self.due_ns: int | None = None
         self.updates = 0

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import LogError
 from ..log import Log, Stream
 from ..results import Result
 from .bag import open_reader, read_bag, role_topics, storage_of

@@ -92,7 +92,7 @@ def test_scheduler_keeps_every_sample_of_a_jittery_log_at_its_rate():
     rng = np.random.default_rng(4)
     t = np.arange(1200, dtype=np.int64) * P + rng.integers(-3_000_000, 3_000_000, 1200)
     t.sort()
-    s, fired = _schedule(t, 100.0)
+    s, _ = _schedule(t, 100.0)
     assert s.skipped == 0 and s.updates == len(t)
     old_rule_skips = np.count_nonzero(np.diff(t) < 0.9 * P)  # "0.9 P since the last update" would drop these
     assert old_rule_skips > 100
