@@ -388,8 +388,9 @@ class ContactEKF(Estimator):
 
             S = P_vv' + R_wi (2 Sigma_enc / dt^2 + sigma_v0^2 I) R_wi^T + A (sigma_g^2 / dt I + P_bg) A^T
 
-        (``Sigma_enc`` the encoder noise through the leg Jacobian, quantisation included (encoders.py), ``A = [R_wi p_if]x R_wi`` the lever arm of
-        the gyro noise and bias error on the foot's position). A foot is tested only when it was trusted at
+        (``Sigma_enc`` the encoder noise through the leg Jacobian, quantisation included (encoders.py);
+        ``A = [R_wi p_if]x R_wi`` the lever arm of the gyro noise and bias error on the foot's position).
+        A foot is tested only when it was trusted at
         ``t'`` too (the interval of a touchdown holds the end of a swing) and ``dt`` is at most three
         update periods. A foot that fails has slipped or rolled unreported: it is re-anchored at its
         kinematic pose and its rows drop out of this update. When every trusted foot fails at once and there
