@@ -44,6 +44,9 @@ def register(sub) -> None:
                         "or a stream stamped SECONDS late against the base IMU (negative: early), moved back before "
                         "estimation, e.g. joint_states=0.03 (repeatable; streams: joint_states, ft, ft/left, "
                         "foot_imu, mocap...)")
+    p.add_argument("--stamps", default="repair", choices=["repair", "keep"],
+                   help="repair (default): re-time samples that arrive in bursts after gaps; keep: use the "
+                        "stamps as written")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_run)
 
@@ -114,7 +117,7 @@ def _run(args) -> int:
         warnings.simplefilter("ignore", SerowWarning)
         res = run(args.log, estimator=args.estimator, contact=args.contact, weighting=args.weighting, out=args.out,
                   robot=args.robot, model=args.model, estimator_options=opts, strict=args.strict,
-                  checks=not args.no_checks, time_offsets_s=offsets,
+                  checks=not args.no_checks, time_offsets_s=offsets, stamps=args.stamps,
                   deltas=["1s", "1m", *[d.strip() for d in args.delta.split(",") if d.strip()]])
     print_warnings(res.warnings)
     print(res.to_json() if args.json else res.summary())

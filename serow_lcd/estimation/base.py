@@ -120,7 +120,8 @@ class EstimatorInputs:
     """A log's estimator inputs, validated: ``imu`` (the base IMU stream), ``t_kin_ns`` (M,) joint stamps,
     ``q_j`` (M,nj) joint positions in ``robot.joint_names`` order, ``p_stable`` {foot: (M,)} contact
     probabilities held (latest at or before) onto the joint stamps, ``mocap`` (or None), ``contact_source``
-    its name, ``duration_s``."""
+    its name, ``duration_s``, ``encoder_step_rad`` the encoders' quantisation steps found in the log
+    (:mod:`serow_lcd.estimation.encoders`)."""
 
     imu: ImuStream
     t_kin_ns: np.ndarray
@@ -129,6 +130,7 @@ class EstimatorInputs:
     mocap: PoseStream | None = None
     contact_source: str = ""
     feet: list = field(default_factory=list)
+    encoder_step_rad: np.ndarray | None = None  # (nj,) quantisation step per joint found in the log (0: none)
 
     @property
     def duration_s(self) -> float:
@@ -141,7 +143,8 @@ class EstimatorInputs:
         return EstimatorInputs(imu=self.imu.between(t0_ns, t1_ns), t_kin_ns=self.t_kin_ns[m], q_j=self.q_j[m],
                                p_stable={k: v[m] for k, v in self.p_stable.items()},
                                mocap=None if self.mocap is None else self.mocap.between(t0_ns, t1_ns),
-                               contact_source=self.contact_source, feet=list(self.feet))
+                               contact_source=self.contact_source, feet=list(self.feet),
+                               encoder_step_rad=self.encoder_step_rad)
 
 
 def _check_finite(arr: np.ndarray, what: str, t_ns: np.ndarray) -> None:
@@ -173,20 +176,15 @@ def prepare_inputs(log: Log, robot, contact=None) -> EstimatorInputs:
     if js.t_ns[0] > imu.t_ns[-1] or js.t_ns[-1] < imu.t_ns[0]:
         raise LogError(f"{where} spans {js.t_ns[0] * 1e-9:.3f} to {js.t_ns[-1] * 1e-9:.3f} s, the base IMU "
                        f"{imu.t_ns[0] * 1e-9:.3f} to {imu.t_ns[-1] * 1e-9:.3f} s: no overlap (another clock?)")
+    # log joints the model lacks are ignored; model joints the log lacks are held at the reference posture,
+    # unless the kinematics need them (the chains from the base to the soles and the IMU)
     try:
-        idx = robot.joint_index(js.names)
+        match = robot.check_joints(js.names, where=f"{where}: field 'name'")
     except ConfigError as e:
-        raise LogError(f"{where}: {e}") from None
-    missing = set(range(robot.nj)) - set(idx.tolist())
+        raise LogError(str(e)) from None
     q_j = np.tile(robot.reference_joints(), (len(js), 1))
-    q_j[:, idx] = js.q
-    if missing:
-        # joints the log does not have: the kinematics need those on the leg/torso chains
-        need = set(robot.kinematic_joint_indices().tolist())
-        lacking = sorted(robot.joint_names[i] for i in missing & need)
-        if lacking:
-            raise LogError(f"{where}: field 'name' lacks joint(s) the kinematics need: {', '.join(lacking)}")
-    _check_finite(js.q, "joints field 'q'", js.t_ns)
+    q_j[:, match.model_idx] = js.q[:, match.log_cols]
+    _check_finite(q_j, "joints field 'q'", js.t_ns)
     feet = list(robot.feet)
     p = {}
     for foot in feet:
@@ -205,9 +203,13 @@ def prepare_inputs(log: Log, robot, contact=None) -> EstimatorInputs:
     if mocap is not None:
         _check_finite(mocap.p_wb, "mocap field 'p_wb'", mocap.t_ns)
         _check_finite(mocap.quat_wb, "mocap field 'quat_wb'", mocap.t_ns)
+    from .encoders import encoder_steps
+
+    steps = np.zeros(robot.nj)
+    steps[match.model_idx] = encoder_steps(js.q[:, match.log_cols])
     return EstimatorInputs(imu=imu, t_kin_ns=js.t_ns.copy(), q_j=q_j, p_stable=p, mocap=mocap,
                            contact_source=getattr(contact, "source", "") if contact is not None else "none",
-                           feet=feet)
+                           feet=feet, encoder_step_rad=steps)
 
 
 def iter_samples(inputs: EstimatorInputs, t_start_ns: int | None = None, saturation=None) -> Iterator:
@@ -336,6 +338,7 @@ ESTIMATOR_MODULES = {
     "graph-fixed-lag": "serow_lcd.estimation.graph",
     "gtsam-inekf": "serow_lcd.estimation.peers",
     "gtsam-fls": "serow_lcd.estimation.peers",
+    "leg-odometry": "serow_lcd.estimation.legodom",
 }
 
 

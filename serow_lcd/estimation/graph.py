@@ -155,6 +155,7 @@ class _GraphModel:
     def prepare(self, inputs: EstimatorInputs, init: InitialState):
         self.inputs = inputs
         self.init = init
+        self.kin.set_encoder_steps(inputs.encoder_step_rad)
         self.kf = select_keyframes(inputs, int(init.t_ns), self.rate_hz, self.weighting, self.noise.p_min,
                                    self.interval_weight)
         fp = self.faults

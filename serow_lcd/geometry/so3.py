@@ -247,3 +247,11 @@ def logs(R: np.ndarray) -> np.ndarray:
     for i in np.flatnonzero(c < -0.999):  # near pi: the scalar path's symmetric-part axis
         out[i] = log(R[i])
     return out
+
+
+def rpy_to_R(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """The rotation ``R = Rz(yaw) Ry(pitch) Rx(roll)`` (rad; the URDF convention, inverse of :func:`rpy`)."""
+    cr, sr, cp, sp, cy, sy = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch), math.cos(yaw), math.sin(yaw)
+    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+                     [-sp, cp * sr, cp * cr]])

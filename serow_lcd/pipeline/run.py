@@ -30,6 +30,7 @@ from ..errors import ConfigError, LogError, SerowError
 from ..estimation.base import COV_COLUMNS, Trajectory, get_estimator, prepare_inputs
 from ..evaluation.metrics import evaluate, parse_delta, summary_lines
 from ..io import read_log
+from ..io.stamps import repair_log_stamps
 from ..io.trajectory import write_trajectory_bag, write_tum
 from ..log import Log, shift_stamps
 from ..results import Result, atomic_write_text, check_output, output_dir, write_json
@@ -251,11 +252,14 @@ def score(traj: Trajectory, log: Log, realtime_factor: float = float("nan")) -> 
     return evaluate(traj, ref, realtime_factor=realtime_factor, reference_name=ref_name).to_dict()
 
 
+STAMP_MODES = ("repair", "keep")
+
+
 def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "prob", out=None, robot="talos",
         model: str | None = None, p_scale: float = 1.0, estimator_options: dict | None = None,
         strict: bool = False, checks: bool = True, require_metrics: bool = False, record_out=None,
         deltas=("1s", "1m"),
-        time_offsets_s: dict | None = None) -> RunResult:
+        time_offsets_s: dict | str | None = None, stamps: str = "repair") -> RunResult:
     """Run ``estimator`` on ``log`` (a path or a :class:`Log`) with the contact source ``contact``:
     :func:`load_log`, the input checks, :func:`contact_probabilities`, the estimator, the metrics,
     :func:`write_outputs`.
@@ -272,7 +276,9 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
     ``run.json`` and ``result.files`` instead of ``out`` (for a caller that stages ``out`` itself, as compare).
     ``time_offsets_s`` {stream: dt s} (or ``"auto"``: :func:`measured_time_offsets`): streams stamped ``dt`` late against the base IMU, moved back before
     anything else (:func:`compensate_time_offsets`; e.g. ``{"joint_states": 0.03}``); recorded in the result
-    (run.json). Warnings (optional topics skipped, a reference on another clock, an estimator's fallback) are in
+    (run.json). ``stamps``: ``repair`` (default) re-times the samples of bursts of stamps after gaps and drops
+    repeated (stale) IMU readings (:mod:`serow_lcd.io.stamps`; regular logs are left as they are), ``keep``
+    uses the log as written; ``info["stamps_repaired"]`` counts both. Warnings (optional topics skipped, a reference on another clock, an estimator's fallback) are in
     ``result.warnings``; the CLI prints each once."""
     deltas = [parse_delta(d) for d in deltas]  # a bad delta fails before any work
     if out is not None:
@@ -282,6 +288,13 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
     est = make_estimator(rob, estimator, weighting, estimator_options)  # bad settings fail before any work
     if not (0.0 < p_scale <= 1.0):
         raise ConfigError(f"p_scale must be in (0, 1], got {p_scale}")
+    if stamps not in STAMP_MODES:
+        raise ConfigError(f"stamps must be one of {', '.join(STAMP_MODES)}, got '{stamps}'")
+    repaired = {}
+    if stamps == "repair":
+        log, rep = repair_log_stamps(log)
+        repaired = {role: {"retimed": r.moved, "dropped": r.dropped} for role, r in rep.streams.items()
+                    if r.moved or r.dropped}
     if time_offsets_s == "auto":
         time_offsets_s = measured_time_offsets(log, rob)
     log, offsets = compensate_time_offsets(log, time_offsets_s)
@@ -315,7 +328,8 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
             notes.append(f"{log_name}: {e}; no metrics")
     res = RunResult(log=log_name, estimator=estimator, contact=contact, weighting=weighting, robot=rob.config.name,
                     model=model, duration_s=duration, n_poses=len(traj), timings_s=timings, realtime_factor=rtf,
-                    metrics=metrics, info=dict(traj.info, p_scale=p_scale), checks=report.to_dict(),
+                    metrics=metrics, info=dict(traj.info, p_scale=p_scale, stamps_repaired=repaired),
+                    checks=report.to_dict(),
                     time_offsets_s=offsets, warnings=notes + list(traj.info.get("warnings") or []),
                     _trajectory=traj)
     if out is not None:

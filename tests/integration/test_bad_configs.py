@@ -57,7 +57,7 @@ CASES = {
                          "unknown field 'feet.left.sole_frmae' in robot config (did you mean 'sole_frame'?"),
     "no-topics-ft": (_set("topics", "ft", delete=True), "robot config lacks the field 'topics.ft'"),
     "no-ft-of-a-foot": (_set("topics", "ft", "right", delete=True), "lacks the field 'topics.ft.right'"),
-    "no-imu-frame": (_set("imu", "frame", delete=True), "robot config lacks the field 'imu.frame'"),
+    "no-imu-frame": (_set("imu", "frame", delete=True), "field 'imu' needs exactly one of 'frame', 'sensor' or 'parent'"),
     "noise-high": (_set("noise", "gyro_noise_rad_s_sqrt_hz", value="high"),
                    "field 'noise.gyro_noise_rad_s_sqrt_hz' must be a number, got a string ('high')"),
     "noise-1e-3": (_set("noise", "gyro_noise_rad_s_sqrt_hz", value="1e-3"), "write 1.0e-3"),

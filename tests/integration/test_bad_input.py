@@ -7,7 +7,7 @@ from it) and expects
   the topic or field, the option);
 * ``warning``: exit 0 and one ``warning:`` line naming the file and the topic;
 * ``elsewhere``: a malformed robot config or model weights file, whose precise message is another change's
-  (``serow_lcd/robot_schema.py``): here only one line, a non-zero exit and no traceback.
+  (``serow_lcd/robot/schema.py``): here only one line, a non-zero exit and no traceback.
 Nothing may be written: the case's folder and the shared inputs' folder hold the same files afterwards.
 The few cases that need a real process (a closed stdout, a read-only file system) run the CLI as one.
 """

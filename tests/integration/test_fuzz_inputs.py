@@ -5,7 +5,7 @@ and valid configs (a robot config or a scenario with a key dropped or its value 
 of examples each, derandomised (the same examples every run, no example database). Each run must end with
 exit 0 and complete outputs, or exit 2 and one ``error:`` line (not an internal error); with nothing left
 behind on an error. Robot configs may still give a one-line internal error: their checks are another
-change's (``serow_lcd/robot_schema.py``).
+change's (``serow_lcd/robot/schema.py``).
 """
 from __future__ import annotations
 

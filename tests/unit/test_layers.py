@@ -16,7 +16,7 @@ PKG = Path(__file__).resolve().parents[2] / "serow_lcd"
 
 LAYERS = [
     {"errors"},                                                     # the error types every layer raises
-    {"geometry", "results", "robot_schema"},                        # maths, constants; result types; config schema
+    {"geometry", "results"},                                        # maths, constants; result types
     {"log", "robot", "options"},                                    # the Log type; the robot model and its config; options
     {"io", "faults"},                                               # files to and from a Log; faults injected into one
     {"contact", "estimation", "evaluation", "sim", "diagnostics"},  # the domain packages, independent of each other

@@ -18,12 +18,15 @@ import sys
 import tempfile
 from pathlib import Path
 
-from .errors import ConfigError
+from ..errors import ConfigError
 
 # key -> required?
 TOP_KEYS = {"name": True, "urdf": True, "srdf": False, "reference_posture": False, "base_frame": True,
-            "imu": True, "feet": True, "topics": True, "joint_map": False, "noise": False, "contact": False}
-IMU_KEYS = {"frame": True, "R_frame_imu": False, "accel_range_m_s2": False, "gyro_range_rad_s": False}
+            "imu": True, "feet": True, "topics": True, "joint_map": False, "noise": False, "contact": False,
+            "frames": False}
+# the IMU is one of: frame (a link, joint or URDF <sensor>), sensor (a URDF <sensor>), parent + xyz/rpy
+IMU_KEYS = {"frame": False, "sensor": False, "parent": False, "xyz": False, "rpy": False, "name": False,
+            "R_frame_imu": False, "accel_range_m_s2": False, "gyro_range_rad_s": False}
 FOOT_KEYS = {"sole_frame": True, "ft_frame": True, "imu_frame": False, "contact": False, "length_m": False,
              "width_m": False}
 TOPIC_KEYS = {"base_imu": True, "joint_states": True, "ft": True, "foot_imu": False, "labels": False,
@@ -101,7 +104,11 @@ def validate_config_dict(raw, path) -> None:
         v = imu.get(key)
         if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not (v > 0 and math.isfinite(v))):
             raise ConfigError(f"{path}: imu.{key} must be a positive number, got {v!r}")
-    _string(path, "imu.frame", imu["frame"])
+    given = [k for k in ("frame", "sensor", "parent") if imu.get(k) is not None]
+    if len(given) != 1:
+        raise ConfigError(f"{path}: field 'imu' needs exactly one of 'frame', 'sensor' or 'parent' (with xyz/rpy), "
+                          f"got {', '.join(given) or 'none'}")
+    _string(path, f"imu.{given[0]}", imu[given[0]])
     if "R_frame_imu" in imu:
         R = imu["R_frame_imu"]
         if not (isinstance(R, list) and len(R) == 3 and all(isinstance(r, list) and len(r) == 3 for r in R)):
