@@ -27,6 +27,9 @@ def register(sub) -> None:
     p.add_argument("--outliers-on", choices=("features", "channels"), default=None,
                    help="3-sigma outlier rows found on the model's features or on the 12 raw channels (default: "
                         "features for raw channels, the paper's recipe; channels for derived ratios)")
+    p.add_argument("--foot-imu", choices=("auto", "real", "virtual"), default="auto",
+                   help="foot IMU of logs: auto (real, or virtual from the base IMU and leg kinematics for feet "
+                        "without one; the default), real, or virtual for every foot")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_train)
 
@@ -48,6 +51,9 @@ def register(sub) -> None:
                         "(default: the model's training files from data/lcd/)")
     p.add_argument("--robot", default=None, help="robot of every file (default: the file name prefix)")
     p.add_argument("--per-foot", action="store_true", help="one data set per foot of a log (default: feet pooled)")
+    p.add_argument("--foot-imu", choices=("auto", "real", "virtual"), default="auto",
+                   help="foot IMU of logs: auto (real, or virtual from the base IMU and leg kinematics for feet "
+                        "without one; the default), real, or virtual for every foot")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_eval)
 
@@ -71,7 +77,7 @@ def _train(args) -> int:
     feats = None if args.features is None else check_features(_features(args.features))  # unknown names: a clear error
     res = train_lcd(args.data, args.out, features=feats, seed=args.seed, epochs=args.epochs, lr=args.lr,
                     robot=args.robot, name=args.name, description=args.description, window=args.window,
-                    outliers_on=args.outliers_on, init=args.init)
+                    outliers_on=args.outliers_on, init=args.init, foot_imu=args.foot_imu)
     print(res.to_json() if args.json else res.summary())
     return 0
 
@@ -81,6 +87,7 @@ def _eval(args) -> int:
 
     red = None if str(args.reduced_model).lower() == "none" else args.reduced_model
     res = contact_eval(args.data, model=args.model, scaling=args.scaling, reduced_model=red, tune_on=args.tune_on,
-                       robot=args.robot, calibration=args.calibration, per_stream=args.per_foot)
+                       robot=args.robot, calibration=args.calibration, per_stream=args.per_foot,
+                       foot_imu=args.foot_imu)
     print(res.to_json() if args.json else res.summary())
     return 0

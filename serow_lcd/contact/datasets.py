@@ -46,14 +46,16 @@ def is_log(path) -> bool:
 
 
 def log_streams(path, robot="talos", decimation: int | None = None,
-                stance_weight_fraction: float = 0.3) -> list[LabelledStream]:
+                stance_weight_fraction: float = 0.3, foot_imu: str = "auto") -> list[LabelledStream]:
     """Per-foot labelled streams of a log (see the module docstring); ``decimation`` None keeps every k-th
-    sample with k = round(F/T rate / 100 Hz)."""
+    sample with k = round(F/T rate / 100 Hz). ``foot_imu``: ``auto`` (real foot IMUs, virtual ones for feet
+    without), ``virtual`` or ``real`` (:func:`serow_lcd.contact.virtual_imu.with_foot_imu`)."""
     from ..io import read_log
     from ..robot import Robot
+    from .virtual_imu import with_foot_imu
 
     rb = robot if not isinstance(robot, str) else Robot(robot)
-    log = read_log(path, config=rb.config.source or rb.config.name)
+    log = with_foot_imu(read_log(path, config=rb.config.source or rb.config.name), rb, foot_imu)
     out = []
     for foot in log.feet:
         if foot not in log.labels:
@@ -64,7 +66,8 @@ def log_streams(path, robot="talos", decimation: int | None = None,
         a, w = StanceDebias(units.weight_n, stance_weight_fraction).batch(s.f_ft[:, 2], s.accel_foot, s.omega_foot)
         X = np.column_stack([s.f_ft, s.tau_ft, a, w])[::k]
         y = nearest_labels(log, foot, s.t_ns)[::k]
-        meta = {k: log.meta[k] for k in ("scenario", "seed", "duration_s", "generator") if k in log.meta}
+        meta = {k: log.meta[k] for k in ("scenario", "seed", "duration_s", "generator", "foot_imu_source")
+                if k in log.meta}
         out.append(LabelledStream(f"{Path(path).stem}_{foot}", to_robot_units(X, units), y, units,
                                   rb.config.name, str(path), meta))
     return out
@@ -79,12 +82,13 @@ def csv_stream(path, robot=None) -> LabelledStream:
     return LabelledStream(Path(path).stem, to_robot_units(X, units), y, units, name, str(path))
 
 
-def load_streams(path, robot=None, decimation: int | None = None) -> list[LabelledStream]:
-    """The labelled per-foot streams of a CSV or a log (a log's robot defaults to ``talos``)."""
+def load_streams(path, robot=None, decimation: int | None = None, foot_imu: str = "auto") -> list[LabelledStream]:
+    """The labelled per-foot streams of a CSV or a log (a log's robot defaults to ``talos``; ``foot_imu`` as in
+    :func:`log_streams`, logs only)."""
     if not Path(path).exists():
         raise SerowError(f"{path}: no such file")
     if is_log(path):
-        return log_streams(path, robot or "talos", decimation)
+        return log_streams(path, robot or "talos", decimation, foot_imu=foot_imu)
     return [csv_stream(path, robot)]
 
 

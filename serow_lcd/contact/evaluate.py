@@ -124,10 +124,10 @@ def find_training_files(model: LcdModel, search=(DATA_DIR,)) -> list[Path]:
     return out
 
 
-def _streams(path, robot=None):
+def _streams(path, robot=None, foot_imu: str = "auto"):
     from .datasets import load_streams
 
-    return load_streams(path, robot)
+    return load_streams(path, robot, foot_imu=foot_imu)
 
 
 def reference_code_rows(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -207,13 +207,14 @@ _UNIT = RobotUnits(weight_n=1.0, foot_length_m=1.0)
 
 def contact_eval(data, model: str | None = None, scaling: str = "model", reduced_model: str | None = "lcd-atlas-reduced",
                  tune_on=None, robot=None, min_sc_recall: float = 0.95, calibration=None,
-                 per_stream: bool = False) -> ContactEvalResult:
+                 per_stream: bool = False, foot_imu: str = "auto") -> ContactEvalResult:
     """Evaluate ``model`` (a shipped name or path; ``lcd-atlas`` by default) and the baselines on labelled
     LCD CSV files ``data``. ``reduced_model`` adds the 7-input model as ``lcd-reduced`` (None: leave it out).
     ``tune_on``: files for the T/ST thresholds under ``model`` scaling (default: the model's training files,
     found in data/lcd/ by name and checksum; the robot config's fractions if they are not found).
     ``calibration``: calibration walks for ``scaling="calibration"`` (robot = name prefix; labels unused).
-    One data set per file (a log's feet pooled), or per foot stream with ``per_stream``."""
+    One data set per file (a log's feet pooled), or per foot stream with ``per_stream``. ``foot_imu``: the
+    foot IMU of the test logs (``auto``, ``real`` or ``virtual``; :mod:`serow_lcd.contact.virtual_imu`)."""
     if scaling not in SCALINGS:
         raise ConfigError(f"unknown scaling '{scaling}' (known: {', '.join(SCALINGS)})")
     if not data:
@@ -248,7 +249,7 @@ def contact_eval(data, model: str | None = None, scaling: str = "model", reduced
             tuned_on = ["defaults (training files not found)"]
     datasets, paper, settings = {}, {}, {}
     for f in data:
-        streams = _streams(f, robot)
+        streams = _streams(f, robot, foot_imu)
         groups = [(st.name, [st]) for st in streams] if per_stream else [(Path(f).stem, streams)]
         for name, group in groups:
             X_cal = None

@@ -10,12 +10,19 @@ Set ``debias_imu=False`` when the foot IMU has gravity and bias already removed 
 ``calibration=[walks]`` replaces the model's training scale by the per-feature max of calibration walks
 of the same robot (Logs or log paths; labels unused). Temporal models (metadata ``window`` > 1) take the current and the previous window-1 samples of the foot;
 before a foot has that many samples, its first sample is repeated.
+
+What the log has decides the rest (:mod:`serow_lcd.contact.sensing`): ``foot_imu="auto"`` (default) uses a
+foot's real IMU and the virtual foot IMU (:mod:`serow_lcd.contact.virtual_imu`, from the base IMU and the leg
+kinematics) for a foot without one; ``"virtual"`` forces the virtual IMU, ``"real"`` refuses feet without an
+IMU. With no ``model`` given, a log whose F/T carry the normal force only (Fx, Fy and the torques all exactly
+zero) gets the default normal-force model; a given model that needs the missing channels is a one-line error
+naming the model that fits.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from ..errors import ConfigError, SerowError
+from ..errors import ConfigError, LogError, SerowError
 from ..log import Log
 from .base import ContactProbabilities, ContactSource, foot_samples
 from .features import (
@@ -25,9 +32,9 @@ from .features import (
     per_dataset_scale,
     to_robot_units,
 )
-from .model import DEFAULT_MODEL, LcdModel, load_model
-
-DEFAULT_REDUCED_MODEL = "lcd-atlas-reduced"
+from .model import DEFAULT_MODEL, DEFAULT_REDUCED_MODEL, LcdModel, load_model
+from .sensing import choose_model
+from .virtual_imu import check_foot_imu_mode, has_foot_imu, with_foot_imu
 
 
 class LcdSource(ContactSource):
@@ -37,20 +44,27 @@ class LcdSource(ContactSource):
 
     def __init__(self, robot=None, model: str | LcdModel | None = None, reduced: bool = False,
                  debias_imu: bool = True, stance_weight_fraction: float = 0.3, units: RobotUnits | None = None,
-                 calibration=None):
+                 calibration=None, foot_imu: str = "auto", virtual_imu: dict | None = None):
         super().__init__(robot)
         self.name = "lcd-reduced" if reduced else "lcd"
-        if isinstance(model, LcdModel):
-            self.model = model
-        else:
-            self.model = load_model(model or (DEFAULT_REDUCED_MODEL if reduced else DEFAULT_MODEL))
-        if reduced and self.model.features != REDUCED_FEATURES:
-            raise ConfigError(f"contact source 'lcd-reduced' needs a model with the features "
-                              f"{' '.join(REDUCED_FEATURES)}; model '{self.model.name}' has "
-                              f"{' '.join(self.model.features)}")
+        self.foot_imu = check_foot_imu_mode(foot_imu)
+        self.virtual_imu = dict(virtual_imu or {})
+        self.model_given = model is not None or calibration is not None
+        self.reduced = bool(reduced)
         self.debias_imu = bool(debias_imu)
         self.stance_weight_fraction = float(stance_weight_fraction)
         self._units_override = units
+        self._set_model(model if isinstance(model, LcdModel) else
+                        load_model(model or (DEFAULT_REDUCED_MODEL if reduced else DEFAULT_MODEL)))
+        if calibration is not None:
+            self.scale = self.calibrate(calibration)
+
+    def _set_model(self, model: LcdModel) -> None:
+        self.model = model
+        if self.reduced and self.model.features != REDUCED_FEATURES:
+            raise ConfigError(f"contact source 'lcd-reduced' needs a model with the features "
+                              f"{' '.join(REDUCED_FEATURES)}; model '{self.model.name}' has "
+                              f"{' '.join(self.model.features)}")
         self._units: dict = {}
         self._div: dict = {}
         self._debias: dict = {}
@@ -61,8 +75,19 @@ class LcdSource(ContactSource):
         self._window = self.model.window
         self._win: dict = {}
         self.scale = self.model.scale
-        if calibration is not None:
-            self.scale = self.calibrate(calibration)
+
+    def prepare(self, log: Log) -> Log:
+        """The log as this source reads it: foot IMUs per ``foot_imu`` (virtual ones added where needed) and,
+        when no model was given, the default model that fits its F/T (normal force only -> the reduced one)."""
+        choice = choose_model(log, self.model, given=self.model_given or self.reduced)
+        if choice != self.model.name:
+            self._set_model(load_model(choice))
+        if self.foot_imu == "real":
+            lacking = [f for f in self.feet(log) if not has_foot_imu(log, f)]
+            if lacking:
+                raise LogError(f"log has no foot IMU stream for foot '{lacking[0]}' and the foot IMU mode is 'real': "
+                               f"use foot IMU mode 'auto' or 'virtual' (a virtual foot IMU from the base IMU and the legs)")
+        return with_foot_imu(log, self.robot, self.foot_imu, **self.virtual_imu)
 
     # ----- per-foot constants and state
     def units(self, foot: str) -> RobotUnits:
@@ -131,7 +156,8 @@ class LcdSource(ContactSource):
 
     # ----- vectorised batch
     def channels(self, log: Log, foot: str) -> tuple[np.ndarray, np.ndarray]:
-        """(t_ns (N,), X (N,12) raw SI channels with the foot IMU debiased) of one foot of a log."""
+        """(t_ns (N,), X (N,12) raw SI channels with the foot IMU debiased) of one foot of a log (prepared
+        with :meth:`prepare`: foot IMUs real or virtual)."""
         s = foot_samples(log, foot, need_imu=True)
         if self.debias_imu:
             a, w = self._debiaser(foot).batch(s.f_ft[:, 2], s.accel_foot, s.omega_foot)
@@ -152,6 +178,7 @@ class LcdSource(ContactSource):
         chans = []
         for w in walks if isinstance(walks, (list, tuple)) else [walks]:
             if isinstance(w, Log):
+                w = with_foot_imu(w, self.robot, self.foot_imu, **self.virtual_imu)
                 saved = self._debias
                 self._debias = {}
                 for foot in self.feet(w):
@@ -161,7 +188,7 @@ class LcdSource(ContactSource):
             else:
                 if self.robot is None:
                     raise ConfigError("calibration from a log file needs the robot")
-                chans += [st.X_units for st in log_streams(w, self.robot)]
+                chans += [st.X_units for st in log_streams(w, self.robot, foot_imu=self.foot_imu)]
         if not chans:
             raise SerowError("lcd calibration: no calibration data")
         self._div = {}
@@ -170,6 +197,7 @@ class LcdSource(ContactSource):
 
     def batch(self, log: Log) -> ContactProbabilities:
         self.reset()
+        log = self.prepare(log)
         t_out, p_out = {}, {}
         for foot in self.feet(log):
             t, X = self.channels(log, foot)

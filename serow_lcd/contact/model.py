@@ -39,6 +39,7 @@ from .features import (
 MODEL_FORMAT = "serow-lcd-model"
 MODEL_FORMAT_VERSION = 1
 DEFAULT_MODEL = "lcd-atlas"
+DEFAULT_REDUCED_MODEL = "lcd-atlas-reduced"     # the default for F/T that carry the normal force only
 HIDDEN = (128, 128, 64, 128)
 N_LAYERS = len(HIDDEN) + 1
 

@@ -215,9 +215,9 @@ class TrainResult(Result):
                 f"UC recall {m.get('uc_recall', float('nan')):.3f}, slip recall {m.get('slip_recall', float('nan')):.3f}")
 
 
-def load_training_files(files, robot=None) -> tuple[np.ndarray, np.ndarray, list, list]:
-    """Concatenate labelled files (LCD CSVs or logs; :mod:`serow_lcd.contact.datasets`) in robot units.
-    Returns ``(X_units, y, file infos (name, sha256, rows, robot, units), stream lengths)``."""
+def load_training_files(files, robot=None, foot_imu: str = "auto") -> tuple[np.ndarray, np.ndarray, list, list]:
+    """Concatenate labelled files (LCD CSVs or logs; :mod:`serow_lcd.contact.datasets`; ``foot_imu`` the logs'
+    foot IMU mode) in robot units. Returns ``(X_units, y, file infos (name, sha256, rows, robot, units), stream lengths)``."""
     from .datasets import file_info, is_log, load_streams
     from .profiles import FIXED_UNITS, robot_of_file
 
@@ -231,7 +231,7 @@ def load_training_files(files, robot=None) -> tuple[np.ndarray, np.ndarray, list
                                  f"every file; leave --robot out (logs default to talos, CSVs use their name prefix)")
     Xs, ys, info, seg = [], [], [], []
     for f in files:
-        streams = load_streams(f, robot)
+        streams = load_streams(f, robot, foot_imu=foot_imu)
         for s in streams:
             Xs.append(s.X_units)
             ys.append(s.y)
@@ -242,7 +242,8 @@ def load_training_files(files, robot=None) -> tuple[np.ndarray, np.ndarray, list
 
 def train_lcd(files, out, features=None, seed: int = 0, epochs: int | None = None, batch_size: int = 16,
               lr: float | None = None, robot=None, name: str | None = None, description: str = "",
-              window: int | None = None, outliers_on: str | None = None, init=None) -> TrainResult:
+              window: int | None = None, outliers_on: str | None = None, init=None,
+              foot_imu: str = "auto") -> TrainResult:
     """Train on labelled files (LCD CSVs, logs) and write ``out`` (``.json`` + ``.npz``). ``robot`` overrides
     the robot of every file (a name with fixed constants or a :class:`Robot`); by default it comes from the
     file name. ``init`` (a model name, path or :class:`LcdModel`) fine-tunes that model instead of training
@@ -250,7 +251,7 @@ def train_lcd(files, out, features=None, seed: int = 0, epochs: int | None = Non
     from .model import load_model
 
     init_model = init if isinstance(init, LcdModel) or init is None else load_model(init)
-    X, y, info, segments = load_training_files(files, robot)
+    X, y, info, segments = load_training_files(files, robot, foot_imu)
     model, facts = fit_lcd(X, y, features, seed=seed, epochs=epochs, batch_size=batch_size, lr=lr,
                            window=window, segments=segments, outliers_on=outliers_on, init=init_model)
     bounds = np.cumsum([0] + segments)
