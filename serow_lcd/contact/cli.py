@@ -1,8 +1,21 @@
-"""``serow-lcd train`` and ``serow-lcd contact-eval`` (thin wrappers over train_lcd / contact_eval)."""
+"""``serow-lcd contact``, ``serow-lcd train`` and ``serow-lcd contact-eval`` (thin wrappers over classify_file /
+train_lcd / contact_eval)."""
 from __future__ import annotations
 
 
 def register(sub) -> None:
+    p = sub.add_parser("contact", help="per foot and sample P(stable) of a log or contact CSV, written as CSV")
+    p.add_argument("input", metavar="LOG|CSV", help="a log (.bag, .mcap, ROS2 directory) or a contact CSV "
+                                                    "(LCD layout, or a header naming the columns; docs/contact.md)")
+    p.add_argument("--out", required=True, metavar="CSV", help="output: foot,sample[,t_ns],p_stable[,label]")
+    p.add_argument("--model", default=None, help="LCD model name or path (default: chosen from what the input has)")
+    p.add_argument("--robot", default=None,
+                   help="robot config (logs; default talos) or atlas/nao/a config (CSVs; default: the file name prefix)")
+    p.add_argument("--foot-imu", choices=("auto", "real", "virtual"), default="auto",
+                   help="logs: foot IMU real, virtual (base IMU + leg kinematics) or auto (the default)")
+    p.add_argument("--json", action="store_true", help="print the result as JSON")
+    p.set_defaults(func=_contact)
+
     p = sub.add_parser("train", help="train an LCD contact model on labelled LCD CSVs and write it with its metadata")
     p.add_argument("--data", nargs="+", required=True, metavar="FILE",
                    help="labelled LCD CSV files (13 columns) and/or labelled logs")
@@ -24,6 +37,9 @@ def register(sub) -> None:
     p.add_argument("--description", default="", help="free text stored in the metadata (e.g. how the data was made)")
     p.add_argument("--window", type=int, default=None,
                    help="temporal variant: input = the current and the previous WINDOW-1 samples (default 1)")
+    p.add_argument("--augment", choices=("none", "robust"), default="none",
+                   help="robust: train with foot IMU noise and bias, F/T offset and gain and mass error drawn per "
+                        "5 s chunk and epoch (serow_lcd/contact/augment.py; recorded in the metadata)")
     p.add_argument("--outliers-on", choices=("features", "channels"), default=None,
                    help="3-sigma outlier rows found on the model's features or on the 12 raw channels (default: "
                         "features for raw channels, the paper's recipe; channels for derived ratios)")
@@ -58,6 +74,14 @@ def register(sub) -> None:
     p.set_defaults(func=_eval)
 
 
+def _contact(args) -> int:
+    from .classify import classify_file
+
+    res = classify_file(args.input, args.out, model=args.model, robot=args.robot, foot_imu=args.foot_imu)
+    print(res.to_json() if args.json else res.summary())
+    return 0
+
+
 def _features(spec: str):
     from .features import FEATURES, RATIO_FEATURES, REDUCED_FEATURES
 
@@ -77,7 +101,8 @@ def _train(args) -> int:
     feats = None if args.features is None else check_features(_features(args.features))  # unknown names: a clear error
     res = train_lcd(args.data, args.out, features=feats, seed=args.seed, epochs=args.epochs, lr=args.lr,
                     robot=args.robot, name=args.name, description=args.description, window=args.window,
-                    outliers_on=args.outliers_on, init=args.init, foot_imu=args.foot_imu)
+                    outliers_on=args.outliers_on, init=args.init, foot_imu=args.foot_imu,
+                    augment=args.augment)
     print(res.to_json() if args.json else res.summary())
     return 0
 

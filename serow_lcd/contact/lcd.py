@@ -33,7 +33,7 @@ from .features import (
     to_robot_units,
 )
 from .model import DEFAULT_MODEL, DEFAULT_REDUCED_MODEL, LcdModel, load_model
-from .sensing import choose_model
+from .sensing import log_channels, model_for
 from .virtual_imu import check_foot_imu_mode, has_foot_imu, with_foot_imu
 
 
@@ -79,7 +79,8 @@ class LcdSource(ContactSource):
     def prepare(self, log: Log) -> Log:
         """The log as this source reads it: foot IMUs per ``foot_imu`` (virtual ones added where needed) and,
         when no model was given, the default model that fits its F/T (normal force only -> the reduced one)."""
-        choice = choose_model(log, self.model, given=self.model_given or self.reduced)
+        channels, why = log_channels(log)
+        choice = model_for(channels, self.model if (self.model_given or self.reduced) else None, why)
         if choice != self.model.name:
             self._set_model(load_model(choice))
         if self.foot_imu == "real":

@@ -40,6 +40,7 @@ MODEL_FORMAT = "serow-lcd-model"
 MODEL_FORMAT_VERSION = 1
 DEFAULT_MODEL = "lcd-atlas"
 DEFAULT_REDUCED_MODEL = "lcd-atlas-reduced"     # the default for F/T that carry the normal force only
+DEFAULT_FZ_MODEL = "lcd-robust-fz"              # the default for the normal force alone (CSVs without IMU)
 HIDDEN = (128, 128, 64, 128)
 N_LAYERS = len(HIDDEN) + 1
 

@@ -65,7 +65,8 @@ FINE_TUNE_LR = 1e-4
 
 def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=None, seed: int = 0, epochs: int | None = None,
             batch_size: int = 16, lr: float | None = None, outlier_sigma: float | None = 3.0, window: int | None = None,
-            segments=None, outliers_on: str | None = None, init: LcdModel | None = None) -> tuple[LcdModel, dict]:
+            segments=None, outliers_on: str | None = None, init: LcdModel | None = None,
+            augment=None) -> tuple[LcdModel, dict]:
     """Train on (N,12) channels in robot units and labels (N,). Returns the model (metadata: features,
     scaling, recipe) and a dict of training facts (rows used, time). ``window`` > 1 trains a temporal
     variant whose input stacks the current and the previous window-1 samples; ``segments`` (row counts of
@@ -75,7 +76,9 @@ def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=None, seed: int = 0, ep
     construction, so a 3-sigma test on them would only drop the rare unstable rows, not sensor outliers).
     ``features`` defaults to the 12 channels and ``window`` to 1. ``init``: fine-tune this model (its
     features, window, scale and outlier rule are kept; ``features``, ``window`` and ``outliers_on`` must
-    match it or be left out); ``epochs`` / ``lr`` default to 5 / 1e-4 then, otherwise to the paper's 30 / 1e-3."""
+    match it or be left out); ``epochs`` / ``lr`` default to 5 / 1e-4 then, otherwise to the paper's 30 / 1e-3.
+    ``augment``: an :class:`serow_lcd.contact.augment.Augmentation` redrawn every epoch on the training rows
+    (outlier rows and the scale are found on the clean data)."""
     import torch
 
     torch.set_num_threads(1)
@@ -105,8 +108,11 @@ def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=None, seed: int = 0, ep
     if sum(segments) != len(Xall):
         raise SerowError(f"training segments cover {sum(segments)} rows, the data has {len(Xall)}")
     bounds = np.cumsum([0] + segments)
-    Zall = np.vstack([lagged(scale_features(Xall[a:b], scale), window) for a, b in pairwise(bounds)])
-    Z = Zall[keep].astype(np.float32)
+    def inputs(X):
+        return np.vstack([lagged(scale_features(X[a:b], scale), window) for a, b in pairwise(bounds)])[keep]
+
+    Z = inputs(Xall).astype(np.float32)
+    rng_aug = np.random.default_rng([seed, 1])
     T = np.column_stack([(yk == 0), (yk != 0)]).astype(np.float32)
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
@@ -120,6 +126,9 @@ def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=None, seed: int = 0, ep
     losses = []
     net.train()
     for _ in range(epochs):
+        if augment is not None:
+            Zt = torch.from_numpy(inputs(feature_matrix(augment.apply(X_units, segments, rng_aug), features))
+                                  .astype(np.float32))
         perm = torch.from_numpy(rng.permutation(len(Z)))
         total = torch.zeros(())
         for k in range(0, len(Z), batch_size):
@@ -146,7 +155,8 @@ def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=None, seed: int = 0, ep
         "recipe": {"loss": "binary cross-entropy on the sigmoid outputs", "optimizer": "adam (fused)", "lr": lr, "epochs": epochs,
                    "batch_size": batch_size, "outlier_sigma": outlier_sigma,
                    **({} if is_raw(features) and outliers_on == "features" else {"outliers_on": outliers_on}), "seed": seed,
-                   "torch": torch.__version__, "torch_threads": 1},
+                   "torch": torch.__version__, "torch_threads": 1,
+                   **({"augmentation": augment.to_meta()} if augment is not None else {})},
         "seed": seed,
     }
     if init is not None:
@@ -243,17 +253,21 @@ def load_training_files(files, robot=None, foot_imu: str = "auto") -> tuple[np.n
 def train_lcd(files, out, features=None, seed: int = 0, epochs: int | None = None, batch_size: int = 16,
               lr: float | None = None, robot=None, name: str | None = None, description: str = "",
               window: int | None = None, outliers_on: str | None = None, init=None,
-              foot_imu: str = "auto") -> TrainResult:
+              foot_imu: str = "auto", augment=None) -> TrainResult:
     """Train on labelled files (LCD CSVs, logs) and write ``out`` (``.json`` + ``.npz``). ``robot`` overrides
     the robot of every file (a name with fixed constants or a :class:`Robot`); by default it comes from the
     file name. ``init`` (a model name, path or :class:`LcdModel`) fine-tunes that model instead of training
     from scratch (per-robot calibration from a short labelled walk)."""
+    from .augment import augmentation_preset
     from .model import load_model
 
+    if isinstance(augment, str):
+        augment = augmentation_preset(augment)
     init_model = init if isinstance(init, LcdModel) or init is None else load_model(init)
     X, y, info, segments = load_training_files(files, robot, foot_imu)
     model, facts = fit_lcd(X, y, features, seed=seed, epochs=epochs, batch_size=batch_size, lr=lr,
-                           window=window, segments=segments, outliers_on=outliers_on, init=init_model)
+                           window=window, segments=segments, outliers_on=outliers_on, init=init_model,
+                           augment=augment)
     bounds = np.cumsum([0] + segments)
     p = np.concatenate([model.predict_units(X[a:b]) for a, b in pairwise(bounds)])
     metrics = {"train": contact_metrics(p, y)}

@@ -100,13 +100,15 @@ def _covariance_csv(traj: Trajectory) -> str:
 
 
 def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "prob", out=None, robot="talos",
-        model: str | None = None, p_scale: float = 1.0, estimator_options: dict | None = None) -> RunResult:
+        model: str | None = None, p_scale: float = 1.0, estimator_options: dict | None = None,
+        contact_options: dict | None = None) -> RunResult:
     """Run ``estimator`` on ``log`` (a path or a :class:`Log`) with the contact source ``contact``.
 
     ``weighting``: ``prob`` (the probability scales the contact covariances) or ``binary`` (it only gates at
     0.5). ``model``: the LCD model for ``lcd``/``lcd-reduced``. ``p_scale`` multiplies every probability
     (an experiment: a probability-aware estimator must react to it). ``out``: a directory for the outputs
-    (module docstring), or None to write nothing."""
+    (module docstring), or None to write nothing. ``contact_options``: options of the contact source (e.g.
+    ``{"foot_imu": "virtual"}`` for ``lcd``)."""
     from ..contact import get_source
     from ..evaluation.metrics import evaluate
 
@@ -123,7 +125,7 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
         raise ConfigError(f"p_scale must be in (0, 1], got {p_scale}")
     cls = get_estimator(estimator)
     t_start = time.perf_counter()
-    source = get_source(contact, rob, model=model)
+    source = get_source(contact, rob, model=model, **(contact_options or {}))
     probs = source.batch(log)
     if p_scale != 1.0:
         probs.p_stable = {k: v * p_scale for k, v in probs.p_stable.items()}

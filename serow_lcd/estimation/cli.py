@@ -17,6 +17,9 @@ def register(sub) -> None:
     p.add_argument("--weighting", default="prob", choices=WEIGHTINGS,
                    help="prob: P(stable) scales the contact covariances (default); binary: it gates at 0.5")
     p.add_argument("--model", default=None, help="LCD model name or file for --contact lcd/lcd-reduced")
+    p.add_argument("--foot-imu", choices=("auto", "real", "virtual"), default="auto",
+                   help="--contact lcd/lcd-reduced: foot IMU real, virtual (base IMU + leg kinematics) or auto "
+                        "(real where the log has one; the default)")
     p.add_argument("--robot", default="talos", help="robot name or config file (default: talos)")
     p.add_argument("--out", default=None, help="output directory (trajectory.tum/.bag, covariance.csv, metrics.json)")
     p.add_argument("--kin-update-hz", type=float, default=None,
@@ -79,6 +82,7 @@ def _run(args) -> int:
             raise ConfigError(f"--{flag.replace('_', '-')} must be positive, got {value:g}")
         opts = dict(opts or {}, **{option: value})
     res = run(args.log, estimator=args.estimator, contact=args.contact, weighting=args.weighting, out=args.out,
-              robot=args.robot, model=args.model, estimator_options=opts)
+              robot=args.robot, model=args.model, estimator_options=opts,
+              contact_options={"foot_imu": args.foot_imu} if args.foot_imu != "auto" else None)
     print(res.to_json() if args.json else res.summary())
     return 0

@@ -100,7 +100,7 @@ def test_lcd_needs_imu_and_matching_model(talos, atlas_rows):
     log = _log_from_rows(X[:50], y[:50])
     log.foot_imu = {}
     with pytest.raises(SerowError, match="no foot IMU stream for foot 'left'"):
-        get_source("lcd", talos).batch(log)
+        get_source("lcd", talos, foot_imu="real").batch(log)
     with pytest.raises(SerowError, match="needs the foot IMU"):
         get_source("lcd", talos).step("left", 0, np.zeros(3), np.zeros(3))
     with pytest.raises(SerowError, match="lcd-reduced' needs a model with the features"):
