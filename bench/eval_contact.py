@@ -223,6 +223,79 @@ def seed_spread(seeds, data_dir: Path, work: Path, scalings=("per-dataset", "mod
     return "\n".join(lines)
 
 
+def _trained_on(model, path) -> bool:
+    from serow_lcd.contact.model import sha256_file
+
+    digest = sha256_file(path) if Path(path).is_file() else None
+    return any(f.get("sha256") == digest for f in model.meta.get("training", {}).get("files", []))
+
+
+def _rates_cell(m) -> str:
+    return (f"{_pct(m['sc_recall'])}/{_pct(m['uc_recall'])}/{_pct(m['slip_recall'])} "
+            f"({_pct(m['at_sc95']['uc_recall'])})")
+
+
+def shipped_table(csvs, talos_logs) -> str:
+    """Rows: shipped models; columns: each LCD CSV, the TALOS test walks pooled with their real foot IMU and
+    with the virtual one. Leak-free (model scaling); a data set a model was trained on shows 'train'."""
+    from serow_lcd.contact.evaluate import contact_eval
+    from serow_lcd.contact.model import load_model, shipped_models
+
+    cols = [(Path(c).stem[:22], [c], "auto") for c in csvs]
+    if talos_logs:
+        cols += [("TALOS sim (real IMU)", talos_logs, "real"), ("TALOS sim (virtual IMU)", talos_logs, "virtual")]
+    w = 27
+    lines = [f"{'model':<22}" + "".join(f"{c[0]:>{w}}" for c in cols), "-" * (22 + w * len(cols))]
+    for name in shipped_models():
+        m = load_model(name)
+        row = f"{name:<22}"
+        for _, files, imu in cols:
+            if any(_trained_on(m, f) for f in files):
+                row += f"{'train':>{w}}"
+                continue
+            r = contact_eval(files, model=name, reduced_model=None, foot_imu=imu)
+            stems = list(r.datasets)
+            if len(stems) == 1:
+                row += f"{_rates_cell(r.datasets[stems[0]]['lcd']):>{w}}"
+            else:
+                p = pooled(r, stems, "lcd")
+                row += f"{_pct(p['sc_recall'])}/{_pct(p['uc_recall'])}/{_pct(p['slip_recall'])} ({_pct(p['uc_at_sc95'])})".rjust(w)
+        lines.append(row)
+    return "\n".join(lines)
+
+
+NOISE_LEVELS = (0.0, 0.02, 0.04, 0.08)
+
+
+def noise_table(talos_logs, seed: int = 0) -> str:
+    """Per shipped model: the share of loaded stance samples called stable on the TALOS walks (feet and walks
+    pooled) with the foot IMU gyro noise raised to each of NOISE_LEVELS (and the accelerometer's by 5 x that
+    in m/s^2), and with the virtual foot IMU (no noise added)."""
+    from dataclasses import replace
+
+    from serow_lcd.contact import get_source
+    from serow_lcd.contact.model import shipped_models
+    from serow_lcd.contact.robustness import loaded_stance_share, with_foot_imu_noise
+    from serow_lcd.io import read_log
+    from serow_lcd.robot import Robot
+
+    rb = Robot("talos")
+    logs = [read_log(p, config="talos") for p in talos_logs]
+    cols = [f"gyro +{s:g}" for s in NOISE_LEVELS] + ["virtual IMU"]
+    lines = [f"{'model':<22}" + "".join(f"{c:>14}" for c in cols) + f"{'samples':>10}", "-" * (32 + 14 * len(cols))]
+    for name in shipped_models():
+        row, n = f"{name:<22}", 0
+        variants = [[with_foot_imu_noise(lg, sd, 5 * sd, seed=seed + k) for k, lg in enumerate(logs)] for sd in NOISE_LEVELS]
+        variants.append([replace(lg, foot_imu={}) for lg in logs])
+        for v in variants:
+            res = [loaded_stance_share(get_source("lcd", rb, model=name).batch(lg), orig, rb.weight_n)
+                   for lg, orig in zip(v, logs)]
+            n = sum(k for _, k in res)
+            row += f"{100 * sum(s * k for s, k in res) / n:14.1f}"
+        lines.append(row + f"{n:>10}")
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data-dir", default=os.environ.get("SEROW_LCD_DATA", "data/lcd"),
@@ -243,7 +316,12 @@ def main() -> None:
         return
 
     from serow_lcd.contact.evaluate import contact_eval
-    from serow_lcd.contact.model import load_model, shipped_models
+    from serow_lcd.contact.model import (
+        DEFAULT_MODEL,
+        DEFAULT_REDUCED_MODEL,
+        load_model,
+        shipped_models,
+    )
     from serow_lcd.contact.train import train_lcd
 
     d = Path(args.data_dir)
@@ -270,6 +348,21 @@ def main() -> None:
     print("\n== equal SC recall, calibration scaling\n")
     print(sc95_table(rc, ["NAO_13k_mixedFriction"]))
 
+    if DEFAULT_MODEL != "lcd-atlas":
+        print(f"\n== the same table for the default model {DEFAULT_MODEL} (trained on "
+              + ", ".join(f["name"] for f in load_model(DEFAULT_MODEL).meta["training"]["files"]) + ")\n")
+        print(paper_table({s: contact_eval(data, model=DEFAULT_MODEL, scaling=s, reduced_model=DEFAULT_REDUCED_MODEL)
+                           for s in ("per-dataset", "model")}))
+
+    print("\n== every shipped model on every data set, leak-free (model scaling): SC / UC / slip at p >= 0.5 "
+          "(UC @SC95); 'train' = the model was trained on it\n")
+    print(shipped_table([str(d / f) for f in ["ATLAS_21k_02ground.csv"] + ATLAS_TEST + ["NAO_05ground.csv"] + NAO_TEST],
+                        list(args.talos_test)))
+    if args.talos_test:
+        print("\n== loaded stance called stable (stable label, Fz >= W/2, p >= 0.5; every 500 Hz sample) on the TALOS "
+              "test walks, foot IMU gyro noise raised (white, std rad/s), and with the virtual foot IMU\n")
+        print(noise_table(list(args.talos_test)))
+
     if args.no_matrix:
         return
     # cross-robot matrix
@@ -279,12 +372,7 @@ def main() -> None:
     if not nao_model.with_suffix(".json").is_file():
         train_lcd([ROOT / "data" / "lcd" / "NAO_05ground.csv"], nao_model, seed=0, name="lcd-nao")
     models = {"ATLAS (lcd-atlas)": "lcd-atlas", "NAO (NAO_05ground)": str(nao_model) + ".json"}
-    if "lcd-talos" in shipped_models():
-        models["TALOS sim (lcd-talos)"] = "lcd-talos"
-    if "lcd-talos-atlas" in shipped_models():
-        models["TALOS sim + ATLAS"] = "lcd-talos-atlas"
-    if "lcd-atlas-nao05" in shipped_models():
-        models["ATLAS, NAO-calibrated"] = "lcd-atlas-nao05"
+    models.update({name: name for name in shipped_models() if name != "lcd-atlas"})
     tests = {"ATLAS": [str(d / f) for f in ATLAS_TEST], "NAO mixed": [str(d / f) for f in NAO_TEST]}
     if args.talos_test:
         tests["TALOS sim mixed"] = list(args.talos_test)

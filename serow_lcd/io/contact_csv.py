@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LogError
-from .lcd_csv import COLUMNS
+from .lcd_csv import COLUMNS, parse_rows
 
 CHANNELS = COLUMNS[:12]
 _LOWER = {c.lower(): c for c in CHANNELS}
@@ -90,21 +90,8 @@ def read_contact_csv(path) -> ContactCsv:
         body = lines
     if not body:
         raise LogError(f"{path}: no data rows")
-    rows = []
     start = 2 if header else 1
-    for i, line in enumerate(body, start=start):
-        parts = line.split(",")
-        if len(parts) != len(cols):
-            raise LogError(f"{path}: line {i}: expected {len(cols)} columns ({' '.join(cols)}), found {len(parts)}")
-        try:
-            rows.append([float(x) for x in parts])
-        except ValueError:
-            raise LogError(f"{path}: line {i}: a value is not a number") from None
-    a = np.asarray(rows, dtype=np.float64)
-    bad = ~np.isfinite(a)
-    if bad.any():
-        i, j = np.argwhere(bad)[0]
-        raise LogError(f"{path}: line {i + start}: column {cols[j]} is not finite")
+    a = parse_rows(path, body, cols, first_line=start)
     X = np.zeros((len(a), 12))
     present = tuple(c for c in CHANNELS if c in cols)
     for c in present:

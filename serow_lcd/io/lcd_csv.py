@@ -28,29 +28,38 @@ def read_lcd_csv(path) -> tuple[np.ndarray, np.ndarray]:
         raise LogError(f"{path}: cannot read as text: {e}") from None
     if not text.strip():
         raise LogError(f"{path}: empty file")
-    rows = []
-    for i, line in enumerate(text.splitlines(), start=1):
-        if not line.strip():
-            continue
-        parts = line.split(",")
-        if len(parts) != 13:
-            raise LogError(f"{path}: line {i}: expected 13 comma-separated columns "
-                           f"({' '.join(COLUMNS)}), found {len(parts)}")
-        try:
-            rows.append([float(x) for x in parts])
-        except ValueError:
-            raise LogError(f"{path}: line {i}: a value is not a number") from None
-    a = np.asarray(rows, dtype=np.float64)
-    bad = ~np.isfinite(a)
-    if bad.any():
-        i, j = np.argwhere(bad)[0]
-        raise LogError(f"{path}: line {i + 1}: column {COLUMNS[j]} is not finite")
+    a = parse_rows(path, text.splitlines(), COLUMNS)
     lab = a[:, 12]
     wrong = (lab != np.round(lab)) | (lab < 0) | (lab > 2)
     if wrong.any():
         i = int(np.argmax(wrong))
         raise LogError(f"{path}: line {i + 1}: column label must be 0, 1 or 2, found {lab[i]}")
     return a[:, :12].copy(), lab.astype(np.int8)
+
+
+def parse_rows(path, lines, columns, first_line: int = 1) -> np.ndarray:
+    """Comma-separated numeric ``lines`` (blank ones skipped; ``first_line`` is the file line number of the
+    first) with one value per name in ``columns`` -> (N, len(columns)) float64, every value finite; else a
+    one-line LogError naming the line and column."""
+    rows, where = [], []
+    for i, line in enumerate(lines, start=first_line):
+        if not line.strip():
+            continue
+        parts = line.split(",")
+        if len(parts) != len(columns):
+            raise LogError(f"{path}: line {i}: expected {len(columns)} comma-separated columns "
+                           f"({' '.join(columns)}), found {len(parts)}")
+        try:
+            rows.append([float(x) for x in parts])
+        except ValueError:
+            raise LogError(f"{path}: line {i}: a value is not a number") from None
+        where.append(i)
+    a = np.asarray(rows, dtype=np.float64).reshape(len(rows), len(columns))
+    bad = ~np.isfinite(a)
+    if bad.any():
+        i, j = np.argwhere(bad)[0]
+        raise LogError(f"{path}: line {where[i]}: column {columns[j]} is not finite")
+    return a
 
 
 def write_lcd_csv(path, X: np.ndarray, y: np.ndarray) -> Path:
