@@ -13,7 +13,8 @@ recording of that robot. Printed, mean +- std over the training seeds:
   first 60 % of the test file itself, scored on its last 40 %: how separable the file is, not a protocol).
 * The calibrated model on another robot (ATLAS_10k_05ground, when present in --data-dir).
 * TALOS (with --talos-cal and --talos-test): lcd-atlas calibrated on one simulated TALOS walk, tested on
-  held-out simulated mixed-friction walks, beside lcd-atlas and lcd-talos (trained from scratch on 4 walks).
+  held-out simulated mixed-friction walks, beside lcd-atlas and lcd-robust (the default: trained from scratch on
+  4 TALOS walks, ATLAS_21k_02ground and NAO_05ground, with sensor augmentation).
 
     python bench/eval_calibration.py [--data-dir data/lcd-or-shared] [--seeds 0,1,2]
         [--talos-cal walk.bag --talos-test test1.bag test2.bag ...]
@@ -38,7 +39,8 @@ from serow_lcd.contact.model import load_model, shipped_models
 from serow_lcd.contact.train import fit_lcd
 
 EPOCHS = (2, 5, 10, 20)
-BASES = ("lcd-atlas", "lcd-talos", "lcd-talos-atlas")
+BASES = ("lcd-atlas",)   # lcd-robust already trained on the NAO calibration walk: its row is the uncalibrated one
+SEEN_NAO05 = ("lcd-robust",)
 KEYS = ("sc", "uc", "slip", "auc", "uc95", "slip95")
 
 
@@ -159,6 +161,9 @@ def main() -> int:
             print(row(f"  + calibrated, {e} epochs", runs[e]))
         if base == "lcd-atlas" and (0, 5) in shas:
             shipped_sha = shas[(0, 5)]
+    for name in SEEN_NAO05:
+        if name in shipped_models():
+            print(row(f"{name} (trained with the walk)", [scores(predict(load_model(name), test_streams), y_test)]))
     for line in baselines(cal, test_streams):
         print(line)
     if "lcd-atlas-nao05" in shipped_models() and shipped_sha is not None:
@@ -196,13 +201,14 @@ def main() -> int:
         print(f"\nTALOS calibration walk: {Path(args.talos_cal).name} ({len(ytc)} rows at 100 Hz, both feet); "
               f"test: {' '.join(Path(f).name for f in args.talos_test)} ({len(ytt)} rows, "
               f"{100 * np.mean(ytt == 2):.1f} % slip)")
-        print(header("TALOS (simulated): lcd-atlas calibrated on one walk, against lcd-talos (4 walks)"))
+        print(header("TALOS (simulated): lcd-atlas calibrated on one walk, against lcd-robust (4 walks + ATLAS + NAO)"))
         init, runs, _ = calibrated_runs("lcd-atlas", Xtc, ytc, [len(s.y) for s in tc_streams], tt_streams, ytt,
                                         seeds, epochs=(5,))
         print(row("lcd-atlas", [scores(predict(init, tt_streams), ytt)]))
         print(row("  + calibrated, 5 epochs", runs[5]))
-        if "lcd-talos" in shipped_models():
-            print(row("lcd-talos (from scratch, 4 walks)", [scores(predict(load_model("lcd-talos"), tt_streams), ytt)]))
+        if "lcd-robust" in shipped_models():
+            print(row("lcd-robust (from scratch, 4 walks + ATLAS + NAO)",
+                      [scores(predict(load_model("lcd-robust"), tt_streams), ytt)]))
         for line in baselines(args.talos_cal, tt_streams):
             print(line)
     return 0

@@ -7,7 +7,8 @@ comparison with the tuned baselines, and the cross-robot matrix (ATLAS, NAO, sim
 (the TALOS test walks: ``serow-lcd simulate --scenario mixed-friction --duration 30 --seed 11 --out
 talos_mixed_s11.bag``, the same with seed 12, and ``--duration 40 --seed 13``)
 
-Models: the shipped lcd-atlas / lcd-atlas-reduced / lcd-talos (if present) and, for the matrix's NAO row, a
+Models: every shipped model (the tables "every shipped model on every data set" and "loaded stance called
+stable" under foot IMU noise, the latter with --talos-test) and, for the matrix's NAO row, a
 model trained here on NAO_05ground with the same recipe (seed 0, cached in --work). Protocol: models train
 only on their training walks; every other file is test only; every row is evaluated. Values in %.
 

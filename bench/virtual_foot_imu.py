@@ -29,7 +29,7 @@ def _default_logs() -> list[Path]:
     if not SIM.is_file():
         SIM.parent.mkdir(parents=True, exist_ok=True)
         subprocess.run([sys.executable, "-m", "serow_lcd", "simulate", "--scenario", "mixed-friction", "--duration",
-                        "20", "--seed", "7", "--out", str(SIM)], check=True, cwd=ROOT)
+                        "20", "--seed", "7", "--out", str(SIM)], check=True, cwd=ROOT, capture_output=True)
     return [ROOT / "data" / "talos_mixed_friction_20s.bag", SIM]
 
 

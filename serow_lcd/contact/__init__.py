@@ -3,7 +3,8 @@
 ``get_source(name, robot, model=None, **options)`` builds one of :data:`CONTACT_SOURCES`:
 
 * ``lcd`` / ``lcd-reduced``: the LCD MLP (12 / 7 inputs); ``model`` is a shipped model name
-  (``lcd-atlas`` default, ``lcd-atlas-reduced``, ``lcd-talos``) or a model file path;
+  (``lcd-robust`` default, ``lcd-robust-reduced``, ``lcd-atlas``, ...) or a model file path; a log without foot
+  IMUs gets the virtual foot IMU (``foot_imu="auto"``), a log with normal-force-only F/T the normal-force model;
 * ``threshold`` / ``schmitt``: vertical-force baselines, thresholds from the options or the robot config;
 * ``fcm``: fuzzy c-means over F/T and foot IMU (unsupervised, fuzziness 1.2, batches of 20);
 * ``truth``: the log's labels (batch only, or ``step(..., label=L)``).

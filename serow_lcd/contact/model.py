@@ -4,7 +4,8 @@ its numpy forward pass (streaming one sample, or batched).
 On disk a model is two files side by side: ``<name>.json`` (the metadata) and ``<name>.npz`` (the weights,
 ``W0..W4`` (in, out) and ``b0..b4``; numpy format, no pickles). The metadata records the weights' sha256,
 so a corrupt or swapped weights file is refused. Shipped models live in the repository's ``models/``
-directory and are addressed by name (``lcd-atlas``, the default, ``lcd-atlas-reduced``, ``lcd-talos``);
+directory and are addressed by name (``lcd-robust``, the default, ``lcd-robust-reduced``, ``lcd-robust-fz``,
+``lcd-atlas``, ``lcd-atlas-reduced``, ``lcd-atlas-nao05``);
 any other argument is a path to a ``.json`` (or its stem).
 
 The network (the paper's): inputs -> 128 -> 128 -> dropout 0.3 -> 64 -> 128 -> 2, ReLU hidden layers and
@@ -38,8 +39,8 @@ from .features import (
 
 MODEL_FORMAT = "serow-lcd-model"
 MODEL_FORMAT_VERSION = 1
-DEFAULT_MODEL = "lcd-atlas"
-DEFAULT_REDUCED_MODEL = "lcd-atlas-reduced"     # the default for F/T that carry the normal force only
+DEFAULT_MODEL = "lcd-robust"                    # one model across robots, trained for real sensors
+DEFAULT_REDUCED_MODEL = "lcd-robust-reduced"     # the default for F/T that carry the normal force only
 DEFAULT_FZ_MODEL = "lcd-robust-fz"              # the default for the normal force alone (CSVs without IMU)
 HIDDEN = (128, 128, 64, 128)
 N_LAYERS = len(HIDDEN) + 1

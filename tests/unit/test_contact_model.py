@@ -104,19 +104,18 @@ def test_missing_and_unknown(tmp_path):
         load_model("lcd-atlas", expect_features=REDUCED_FEATURES)
 
 
-def test_shipped_talos_model_provenance():
-    m = load_model("lcd-talos", expect_features=FEATURES)
-    files = m.meta["training"]["files"]
-    seeds = {(f["log_meta"]["scenario"], f["log_meta"]["seed"]) for f in files}
-    assert seeds == {("mixed-friction", 21), ("mixed-friction", 23), ("single-friction", 22), ("ice", 24)}
-    # disjoint from the held-out walks: contact tests (seeds 11-13) and estimator figures (seeds 1-3)
-    assert not {seed for _, seed in seeds} & {1, 2, 3, 11, 12, 13}
-    assert all(f["robot"] == "talos" and len(f["sha256"]) == 64 for f in files)
-    assert m.meta["metrics"]["train"]["uc_recall"] > 0.9
-
-
-def test_shipped_two_robot_model_provenance():
-    m = load_model("lcd-talos-atlas", expect_features=FEATURES)
-    robots = sorted(f["robot"] for f in m.meta["training"]["files"])
-    assert robots == ["atlas", "talos", "talos", "talos", "talos"]
-    assert not any("NAO" in f["name"] for f in m.meta["training"]["files"])
+def test_shipped_robust_models_provenance():
+    # the defaults: every labelled robot (ATLAS, NAO, simulated TALOS walks with seeds disjoint from the
+    # held-out walks: contact tests 11-13, estimator figures 1-3, the virtual-IMU bench 7), never a test file
+    for name, feats in (("lcd-robust", FEATURES), ("lcd-robust-reduced", REDUCED_FEATURES), ("lcd-robust-fz", ("fz",))):
+        m = load_model(name, expect_features=feats)
+        files = m.meta["training"]["files"]
+        assert sorted({f["robot"] for f in files}) == ["atlas", "nao", "talos"]
+        assert {f["name"] for f in files if f["robot"] != "talos"} == {"ATLAS_21k_02ground.csv", "NAO_05ground.csv"}
+        seeds = {(f["log_meta"]["scenario"], f["log_meta"]["seed"]) for f in files if f["robot"] == "talos"}
+        assert seeds == {("mixed-friction", 21), ("mixed-friction", 23), ("single-friction", 22), ("ice", 24)}
+        assert not {seed for _, seed in seeds} & {1, 2, 3, 7, 11, 12, 13}
+        aug = m.meta["recipe"]["augmentation"]
+        assert aug["gyro_noise_max"] == 0.08 and aug["mass_rel"] == 0.1 and aug["p_clean"] == 0.25
+        assert m.meta["metrics"]["train"]["sc_recall"] > 0.9
+        assert (models_dir() / f"{name}.npz").stat().st_size < 300_000
