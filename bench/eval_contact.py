@@ -239,29 +239,25 @@ def _rates_cell(m) -> str:
 def shipped_table(csvs, talos_logs) -> str:
     """Rows: shipped models; columns: each LCD CSV, the TALOS test walks pooled with their real foot IMU and
     with the virtual one. Leak-free (model scaling); a data set a model was trained on shows 'train'."""
-    from serow_lcd.contact.evaluate import contact_eval
+    from serow_lcd.contact.datasets import load_streams
+    from serow_lcd.contact.evaluate import default_baselines, evaluate_methods
     from serow_lcd.contact.model import load_model, shipped_models
 
+    fixed = default_baselines()
+    models = {name: load_model(name) for name in shipped_models()}
     cols = [(Path(c).stem[:22], [c], "auto") for c in csvs]
     if talos_logs:
         cols += [("TALOS sim (real IMU)", talos_logs, "real"), ("TALOS sim (virtual IMU)", talos_logs, "virtual")]
+    cells = {}
+    for label, files, imu in cols:
+        streams = [(st.X_units, st.y) for f in files for st in load_streams(f, foot_imu=imu)]
+        res, _ = evaluate_methods(streams, "model", models, fixed)
+        for name, m in models.items():
+            cells[name, label] = "train" if any(_trained_on(m, f) for f in files) else _rates_cell(res[name])
     w = 27
     lines = [f"{'model':<22}" + "".join(f"{c[0]:>{w}}" for c in cols), "-" * (22 + w * len(cols))]
-    for name in shipped_models():
-        m = load_model(name)
-        row = f"{name:<22}"
-        for _, files, imu in cols:
-            if any(_trained_on(m, f) for f in files):
-                row += f"{'train':>{w}}"
-                continue
-            r = contact_eval(files, model=name, reduced_model=None, foot_imu=imu)
-            stems = list(r.datasets)
-            if len(stems) == 1:
-                row += f"{_rates_cell(r.datasets[stems[0]]['lcd']):>{w}}"
-            else:
-                p = pooled(r, stems, "lcd")
-                row += f"{_pct(p['sc_recall'])}/{_pct(p['uc_recall'])}/{_pct(p['slip_recall'])} ({_pct(p['uc_at_sc95'])})".rjust(w)
-        lines.append(row)
+    for name in models:
+        lines.append(f"{name:<22}" + "".join(f"{cells[name, c[0]]:>{w}}" for c in cols))
     return "\n".join(lines)
 
 
@@ -272,22 +268,21 @@ def noise_table(talos_logs, seed: int = 0) -> str:
     """Per shipped model: the share of loaded stance samples called stable on the TALOS walks (feet and walks
     pooled) with the foot IMU gyro noise raised to each of NOISE_LEVELS (and the accelerometer's by 5 x that
     in m/s^2), and with the virtual foot IMU (no noise added)."""
-    from dataclasses import replace
-
     from serow_lcd.contact import get_source
     from serow_lcd.contact.model import shipped_models
     from serow_lcd.contact.robustness import loaded_stance_share, with_foot_imu_noise
+    from serow_lcd.contact.virtual_imu import with_foot_imu
     from serow_lcd.io import read_log
     from serow_lcd.robot import Robot
 
     rb = Robot("talos")
     logs = [read_log(p, config="talos") for p in talos_logs]
+    variants = [[with_foot_imu_noise(lg, sd, 5 * sd, seed=seed + k) for k, lg in enumerate(logs)] for sd in NOISE_LEVELS]
+    variants.append([with_foot_imu(lg, rb, "virtual") for lg in logs])
     cols = [f"gyro +{s:g}" for s in NOISE_LEVELS] + ["virtual IMU"]
     lines = [f"{'model':<22}" + "".join(f"{c:>14}" for c in cols) + f"{'samples':>10}", "-" * (32 + 14 * len(cols))]
     for name in shipped_models():
         row, n = f"{name:<22}", 0
-        variants = [[with_foot_imu_noise(lg, sd, 5 * sd, seed=seed + k) for k, lg in enumerate(logs)] for sd in NOISE_LEVELS]
-        variants.append([replace(lg, foot_imu={}) for lg in logs])
         for v in variants:
             res = [loaded_stance_share(get_source("lcd", rb, model=name).batch(lg), orig, rb.weight_n)
                    for lg, orig in zip(v, logs)]

@@ -43,9 +43,9 @@ def register(sub) -> None:
     p.add_argument("--outliers-on", choices=("features", "channels"), default=None,
                    help="3-sigma outlier rows found on the model's features or on the 12 raw channels (default: "
                         "features for raw channels, the paper's recipe; channels for derived ratios)")
-    p.add_argument("--foot-imu", choices=("auto", "real", "virtual"), default="auto",
+    p.add_argument("--foot-imu", choices=("auto", "real", "virtual", "both"), default="auto",
                    help="foot IMU of logs: auto (real, or virtual from the base IMU and leg kinematics for feet "
-                        "without one; the default), real, or virtual for every foot")
+                        "without one; the default), real, virtual for every foot, or both (each log twice)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_train)
 

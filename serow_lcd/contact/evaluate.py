@@ -155,6 +155,15 @@ def tune_baselines(files, robot=None) -> dict:
             "schmitt_high_weight_fraction": hi}
 
 
+def default_baselines() -> dict:
+    """The threshold and Schmitt weight fractions of the robot-config defaults (no tuning)."""
+    from .thresholds import DEFAULT_SCHMITT_FRACTIONS, DEFAULT_THRESHOLD_FRACTION
+
+    return {"threshold_weight_fraction": DEFAULT_THRESHOLD_FRACTION,
+            "schmitt_low_weight_fraction": DEFAULT_SCHMITT_FRACTIONS[0],
+            "schmitt_high_weight_fraction": DEFAULT_SCHMITT_FRACTIONS[1]}
+
+
 def evaluate_methods(streams, scaling: str, models: dict, tuned: dict | None, min_sc: float = 0.95,
                      X_cal: np.ndarray | None = None) -> tuple[dict, dict]:
     """All methods on one data set: ``streams``, a list of (channels in robot units (N,12), labels (N,)),
@@ -239,13 +248,7 @@ def contact_eval(data, model: str | None = None, scaling: str = "model", reduced
         if files:
             tuned, tuned_on = tune_baselines(files, robot), [f.name for f in files]
         else:
-            from .thresholds import (
-                DEFAULT_SCHMITT_FRACTIONS,
-                DEFAULT_THRESHOLD_FRACTION,
-            )
-            tuned = {"threshold_weight_fraction": DEFAULT_THRESHOLD_FRACTION,
-                     "schmitt_low_weight_fraction": DEFAULT_SCHMITT_FRACTIONS[0],
-                     "schmitt_high_weight_fraction": DEFAULT_SCHMITT_FRACTIONS[1]}
+            tuned = default_baselines()
             tuned_on = ["defaults (training files not found)"]
     datasets, paper, settings = {}, {}, {}
     for f in data:

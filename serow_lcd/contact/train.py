@@ -227,7 +227,8 @@ class TrainResult(Result):
 
 def load_training_files(files, robot=None, foot_imu: str = "auto") -> tuple[np.ndarray, np.ndarray, list, list]:
     """Concatenate labelled files (LCD CSVs or logs; :mod:`serow_lcd.contact.datasets`; ``foot_imu`` the logs'
-    foot IMU mode) in robot units. Returns ``(X_units, y, file infos (name, sha256, rows, robot, units), stream lengths)``."""
+    foot IMU mode, or ``both``: each log's streams with its real foot IMU and again with the virtual one) in
+    robot units. Returns ``(X_units, y, file infos (name, sha256, rows, robot, units), stream lengths)``."""
     from .datasets import file_info, is_log, load_streams
     from .profiles import FIXED_UNITS, robot_of_file
 
@@ -241,12 +242,17 @@ def load_training_files(files, robot=None, foot_imu: str = "auto") -> tuple[np.n
                                  f"every file; leave --robot out (logs default to talos, CSVs use their name prefix)")
     Xs, ys, info, seg = [], [], [], []
     for f in files:
-        streams = load_streams(f, robot, foot_imu=foot_imu)
+        if foot_imu == "both" and is_log(f):     # every log twice: its real foot IMU and the virtual one
+            streams = load_streams(f, robot, foot_imu="real") + load_streams(f, robot, foot_imu="virtual")
+        else:
+            streams = load_streams(f, robot, foot_imu="auto" if foot_imu == "both" else foot_imu)
         for s in streams:
             Xs.append(s.X_units)
             ys.append(s.y)
             seg.append(len(s.y))
         info.append(file_info(f, streams))
+        if foot_imu == "both" and is_log(f):
+            info[-1]["foot_imu"] = "real and virtual (each foot stream twice)"
     return np.vstack(Xs), np.concatenate(ys), info, seg
 
 
