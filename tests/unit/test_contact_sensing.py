@@ -7,9 +7,19 @@ import pytest
 
 from serow_lcd.cli import main
 from serow_lcd.contact.augment import Augmentation
-from serow_lcd.contact.model import DEFAULT_FZ_MODEL, DEFAULT_MODEL, DEFAULT_REDUCED_MODEL, load_model
+from serow_lcd.contact.model import (
+    DEFAULT_FZ_MODEL,
+    DEFAULT_MODEL,
+    DEFAULT_REDUCED_MODEL,
+    load_model,
+)
 from serow_lcd.contact.profiles import FIXED_UNITS
-from serow_lcd.contact.sensing import default_model_for, log_channels, model_for, normal_force_only
+from serow_lcd.contact.sensing import (
+    default_model_for,
+    log_channels,
+    model_for,
+    normal_force_only,
+)
 from serow_lcd.errors import SerowError
 from serow_lcd.io.contact_csv import read_contact_csv
 from serow_lcd.io.lcd_csv import read_lcd_csv

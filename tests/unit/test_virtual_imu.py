@@ -79,7 +79,7 @@ def test_virtual_imu_is_causal(bundled, robot):
 
 
 def test_lcd_uses_the_virtual_imu_when_the_log_has_none(bundled, robot):
-    log, virt = bundled
+    log, _ = bundled
     short = log.between(0, 4_000_000_000)
     no_imu = replace(short, foot_imu={})
     p_auto = get_source("lcd", robot).batch(no_imu)
