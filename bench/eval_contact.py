@@ -7,7 +7,8 @@ comparison with the tuned baselines, and the cross-robot matrix (ATLAS, NAO, sim
 (the TALOS test walks: ``serow-lcd simulate --scenario mixed-friction --duration 30 --seed 11 --out
 talos_mixed_s11.bag``, the same with seed 12, and ``--duration 40 --seed 13``)
 
-Models: the shipped lcd-atlas / lcd-atlas-reduced / lcd-talos (if present) and, for the matrix's NAO row, a
+Models: every shipped model (the tables "every shipped model on every data set" and "loaded stance called
+stable" under foot IMU noise, the latter with --talos-test) and, for the matrix's NAO row, a
 model trained here on NAO_05ground with the same recipe (seed 0, cached in --work). Protocol: models train
 only on their training walks; every other file is test only; every row is evaluated. Values in %.
 
@@ -223,6 +224,74 @@ def seed_spread(seeds, data_dir: Path, work: Path, scalings=("per-dataset", "mod
     return "\n".join(lines)
 
 
+def _trained_on(model, path) -> bool:
+    from serow_lcd.contact.model import sha256_file
+
+    digest = sha256_file(path) if Path(path).is_file() else None
+    return any(f.get("sha256") == digest for f in model.meta.get("training", {}).get("files", []))
+
+
+def _rates_cell(m) -> str:
+    return (f"{_pct(m['sc_recall'])}/{_pct(m['uc_recall'])}/{_pct(m['slip_recall'])} "
+            f"({_pct(m['at_sc95']['uc_recall'])})")
+
+
+def shipped_table(csvs, talos_logs) -> str:
+    """Rows: shipped models; columns: each LCD CSV, the TALOS test walks pooled with their real foot IMU and
+    with the virtual one. Leak-free (model scaling); a data set a model was trained on shows 'train'."""
+    from serow_lcd.contact.datasets import load_streams
+    from serow_lcd.contact.evaluate import default_baselines, evaluate_methods
+    from serow_lcd.contact.model import load_model, shipped_models
+
+    fixed = default_baselines()
+    models = {name: load_model(name) for name in shipped_models()}
+    cols = [(Path(c).stem[:22], [c], "auto") for c in csvs]
+    if talos_logs:
+        cols += [("TALOS sim (real IMU)", talos_logs, "real"), ("TALOS sim (virtual IMU)", talos_logs, "virtual")]
+    cells = {}
+    for label, files, imu in cols:
+        streams = [(st.X_units, st.y) for f in files for st in load_streams(f, foot_imu=imu)]
+        res, _ = evaluate_methods(streams, "model", models, fixed)
+        for name, m in models.items():
+            cells[name, label] = "train" if any(_trained_on(m, f) for f in files) else _rates_cell(res[name])
+    w = 27
+    lines = [f"{'model':<22}" + "".join(f"{c[0]:>{w}}" for c in cols), "-" * (22 + w * len(cols))]
+    for name in models:
+        lines.append(f"{name:<22}" + "".join(f"{cells[name, c[0]]:>{w}}" for c in cols))
+    return "\n".join(lines)
+
+
+NOISE_LEVELS = (0.0, 0.02, 0.04, 0.08)
+
+
+def noise_table(talos_logs, seed: int = 0) -> str:
+    """Per shipped model: the share of loaded stance samples called stable on the TALOS walks (feet and walks
+    pooled) with the foot IMU gyro noise raised to each of NOISE_LEVELS (and the accelerometer's by 5 x that
+    in m/s^2), and with the virtual foot IMU (no noise added)."""
+    from serow_lcd.contact import get_source
+    from serow_lcd.contact.model import shipped_models
+    from serow_lcd.contact.robustness import loaded_stance_share, with_foot_imu_noise
+    from serow_lcd.contact.virtual_imu import with_foot_imu
+    from serow_lcd.io import read_log
+    from serow_lcd.robot import Robot
+
+    rb = Robot("talos")
+    logs = [read_log(p, config="talos") for p in talos_logs]
+    variants = [[with_foot_imu_noise(lg, sd, 5 * sd, seed=seed + k) for k, lg in enumerate(logs)] for sd in NOISE_LEVELS]
+    variants.append([with_foot_imu(lg, rb, "virtual") for lg in logs])
+    cols = [f"gyro +{s:g}" for s in NOISE_LEVELS] + ["virtual IMU"]
+    lines = [f"{'model':<22}" + "".join(f"{c:>14}" for c in cols) + f"{'samples':>10}", "-" * (32 + 14 * len(cols))]
+    for name in shipped_models():
+        row, n = f"{name:<22}", 0
+        for v in variants:
+            res = [loaded_stance_share(get_source("lcd", rb, model=name).batch(lg), orig, rb.weight_n)
+                   for lg, orig in zip(v, logs)]
+            n = sum(k for _, k in res)
+            row += f"{100 * sum(s * k for s, k in res) / n:14.1f}"
+        lines.append(row + f"{n:>10}")
+    return "\n".join(lines)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data-dir", default=os.environ.get("SEROW_LCD_DATA", "data/lcd"),
@@ -243,7 +312,12 @@ def main() -> None:
         return
 
     from serow_lcd.contact.evaluate import contact_eval
-    from serow_lcd.contact.model import load_model, shipped_models
+    from serow_lcd.contact.model import (
+        DEFAULT_MODEL,
+        DEFAULT_REDUCED_MODEL,
+        load_model,
+        shipped_models,
+    )
     from serow_lcd.contact.train import train_lcd
 
     d = Path(args.data_dir)
@@ -270,6 +344,21 @@ def main() -> None:
     print("\n== equal SC recall, calibration scaling\n")
     print(sc95_table(rc, ["NAO_13k_mixedFriction"]))
 
+    if DEFAULT_MODEL != "lcd-atlas":
+        print(f"\n== the same table for the default model {DEFAULT_MODEL} (trained on "
+              + ", ".join(f["name"] for f in load_model(DEFAULT_MODEL).meta["training"]["files"]) + ")\n")
+        print(paper_table({s: contact_eval(data, model=DEFAULT_MODEL, scaling=s, reduced_model=DEFAULT_REDUCED_MODEL)
+                           for s in ("per-dataset", "model")}))
+
+    print("\n== every shipped model on every data set, leak-free (model scaling): SC / UC / slip at p >= 0.5 "
+          "(UC @SC95); 'train' = the model was trained on it\n")
+    print(shipped_table([str(d / f) for f in ["ATLAS_21k_02ground.csv"] + ATLAS_TEST + ["NAO_05ground.csv"] + NAO_TEST],
+                        list(args.talos_test)))
+    if args.talos_test:
+        print("\n== loaded stance called stable (stable label, Fz >= W/2, p >= 0.5; every 500 Hz sample) on the TALOS "
+              "test walks, foot IMU gyro noise raised (white, std rad/s), and with the virtual foot IMU\n")
+        print(noise_table(list(args.talos_test)))
+
     if args.no_matrix:
         return
     # cross-robot matrix
@@ -279,12 +368,7 @@ def main() -> None:
     if not nao_model.with_suffix(".json").is_file():
         train_lcd([ROOT / "data" / "lcd" / "NAO_05ground.csv"], nao_model, seed=0, name="lcd-nao")
     models = {"ATLAS (lcd-atlas)": "lcd-atlas", "NAO (NAO_05ground)": str(nao_model) + ".json"}
-    if "lcd-talos" in shipped_models():
-        models["TALOS sim (lcd-talos)"] = "lcd-talos"
-    if "lcd-talos-atlas" in shipped_models():
-        models["TALOS sim + ATLAS"] = "lcd-talos-atlas"
-    if "lcd-atlas-nao05" in shipped_models():
-        models["ATLAS, NAO-calibrated"] = "lcd-atlas-nao05"
+    models.update({name: name for name in shipped_models() if name != "lcd-atlas"})
     tests = {"ATLAS": [str(d / f) for f in ATLAS_TEST], "NAO mixed": [str(d / f) for f in NAO_TEST]}
     if args.talos_test:
         tests["TALOS sim mixed"] = list(args.talos_test)

@@ -1,7 +1,7 @@
 """Accuracy on the real iCub log (both feet still, CoM sway, Vicon): every estimator with the force-based
 contact sources, the leg-odometry baseline beside them, and what each cause of error costs.
 
-    python bench/real_icub.py [--log /work/shared/datasets/icub-real/com_sinusoid.bag] [--robot icub_genova04]
+    python bench/real_icub.py [--log ../shared/datasets/icub-real/com_sinusoid.bag] [--robot icub_genova04]
 
 Without the shared log it runs on the bundled 6 s excerpt (data/icub_com_sinusoid_6s.bag). Deterministic
 (no random numbers; the estimators are deterministic). Prints two Markdown tables:
@@ -27,7 +27,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-SHARED = Path("/work/shared/datasets/icub-real/com_sinusoid.bag")
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "icub-real" / "com_sinusoid.bag"
 EXCERPT = ROOT / "data" / "icub_com_sinusoid_6s.bag"
 ESTIMATORS = ("ekf", "graph", "graph-fixed-lag", "leg-odometry")
 NOISE_KEYS = ("accel_noise_m_s2_sqrt_hz", "gyro_noise_rad_s_sqrt_hz", "encoder_noise_rad")

@@ -1,7 +1,7 @@
 """False alarms and detections of the EKF slip gate on walks with and without slips, and on the real iCub log.
 
     python bench/slip_gate.py [--dir $SEROW_LCD_BENCH_LOGS] [--duration 20] [--seed 3]
-                              [--icub /work/shared/datasets/icub-real/com_sinusoid.bag]
+                              [--icub ../shared/datasets/icub-real/com_sinusoid.bag]
 
 Logs: simulated TALOS walks ``DIR/{scenario}_{duration}s_seed{seed}.bag`` for ``flat``, ``mixed-friction`` and
 ``ice`` (simulated first when missing, ~10 s each), the bundled 20 s mixed-friction walk, and the real iCub
@@ -27,7 +27,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-ICUB = Path("/work/shared/datasets/icub-real/com_sinusoid.bag")
+ICUB = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "icub-real" / "com_sinusoid.bag"
 
 from eval_estimators import _simulate  # bench/ is on the path when a script runs
 

@@ -20,6 +20,9 @@ def register(sub) -> None:
     p.add_argument("--weighting", default="prob", choices=WEIGHTINGS,
                    help="prob: P(stable) scales the contact covariances (default); binary: it gates at 0.5")
     p.add_argument("--model", default=None, help="LCD model name or file for --contact lcd/lcd-reduced")
+    p.add_argument("--foot-imu", choices=("auto", "real", "virtual"), default="auto",
+                   help="--contact lcd/lcd-reduced: foot IMU real, virtual (base IMU + leg kinematics) or auto "
+                        "(real where the log has one; the default)")
     p.add_argument("--robot", default="talos", help="robot name or config file (default: talos)")
     p.add_argument("--out", default=None, help="output directory (trajectory.tum/.bag, covariance.csv, metrics.json)")
     p.add_argument("--kin-update-hz", type=float, default=None,
@@ -118,7 +121,8 @@ def _run(args) -> int:
         res = run(args.log, estimator=args.estimator, contact=args.contact, weighting=args.weighting, out=args.out,
                   robot=args.robot, model=args.model, estimator_options=opts, strict=args.strict,
                   checks=not args.no_checks, time_offsets_s=offsets, stamps=args.stamps,
-                  deltas=["1s", "1m", *[d.strip() for d in args.delta.split(",") if d.strip()]])
+                  deltas=["1s", "1m", *[d.strip() for d in args.delta.split(",") if d.strip()]],
+                  contact_options={"foot_imu": args.foot_imu} if args.foot_imu != "auto" else None)
     print_warnings(res.warnings)
     print(res.to_json() if args.json else res.summary())
     return 0

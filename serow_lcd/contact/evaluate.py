@@ -124,10 +124,10 @@ def find_training_files(model: LcdModel, search=(DATA_DIR,)) -> list[Path]:
     return out
 
 
-def _streams(path, robot=None):
+def _streams(path, robot=None, foot_imu: str = "auto"):
     from .datasets import load_streams
 
-    return load_streams(path, robot)
+    return load_streams(path, robot, foot_imu=foot_imu)
 
 
 def reference_code_rows(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -153,6 +153,15 @@ def tune_baselines(files, robot=None) -> dict:
     lo, hi = tune_schmitt(fz, lab, 1.0)
     return {"threshold_weight_fraction": tune_threshold(fz, lab, 1.0), "schmitt_low_weight_fraction": lo,
             "schmitt_high_weight_fraction": hi}
+
+
+def default_baselines() -> dict:
+    """The threshold and Schmitt weight fractions of the robot-config defaults (no tuning)."""
+    from .thresholds import DEFAULT_SCHMITT_FRACTIONS, DEFAULT_THRESHOLD_FRACTION
+
+    return {"threshold_weight_fraction": DEFAULT_THRESHOLD_FRACTION,
+            "schmitt_low_weight_fraction": DEFAULT_SCHMITT_FRACTIONS[0],
+            "schmitt_high_weight_fraction": DEFAULT_SCHMITT_FRACTIONS[1]}
 
 
 def evaluate_methods(streams, scaling: str, models: dict, tuned: dict | None, min_sc: float = 0.95,
@@ -207,13 +216,14 @@ _UNIT = RobotUnits(weight_n=1.0, foot_length_m=1.0)
 
 def contact_eval(data, model: str | None = None, scaling: str = "model", reduced_model: str | None = "lcd-atlas-reduced",
                  tune_on=None, robot=None, min_sc_recall: float = 0.95, calibration=None,
-                 per_stream: bool = False) -> ContactEvalResult:
+                 per_stream: bool = False, foot_imu: str = "auto") -> ContactEvalResult:
     """Evaluate ``model`` (a shipped name or path; ``lcd-atlas`` by default) and the baselines on labelled
     LCD CSV files ``data``. ``reduced_model`` adds the 7-input model as ``lcd-reduced`` (None: leave it out).
     ``tune_on``: files for the T/ST thresholds under ``model`` scaling (default: the model's training files,
     found in data/lcd/ by name and checksum; the robot config's fractions if they are not found).
     ``calibration``: calibration walks for ``scaling="calibration"`` (robot = name prefix; labels unused).
-    One data set per file (a log's feet pooled), or per foot stream with ``per_stream``."""
+    One data set per file (a log's feet pooled), or per foot stream with ``per_stream``. ``foot_imu``: the
+    foot IMU of the test logs (``auto``, ``real`` or ``virtual``; :mod:`serow_lcd.contact.virtual_imu`)."""
     if scaling not in SCALINGS:
         raise ConfigError(f"unknown scaling '{scaling}' (known: {', '.join(SCALINGS)})")
     if not data:
@@ -238,17 +248,11 @@ def contact_eval(data, model: str | None = None, scaling: str = "model", reduced
         if files:
             tuned, tuned_on = tune_baselines(files, robot), [f.name for f in files]
         else:
-            from .thresholds import (
-                DEFAULT_SCHMITT_FRACTIONS,
-                DEFAULT_THRESHOLD_FRACTION,
-            )
-            tuned = {"threshold_weight_fraction": DEFAULT_THRESHOLD_FRACTION,
-                     "schmitt_low_weight_fraction": DEFAULT_SCHMITT_FRACTIONS[0],
-                     "schmitt_high_weight_fraction": DEFAULT_SCHMITT_FRACTIONS[1]}
+            tuned = default_baselines()
             tuned_on = ["defaults (training files not found)"]
     datasets, paper, settings = {}, {}, {}
     for f in data:
-        streams = _streams(f, robot)
+        streams = _streams(f, robot, foot_imu)
         groups = [(st.name, [st]) for st in streams] if per_stream else [(Path(f).stem, streams)]
         for name, group in groups:
             X_cal = None

@@ -259,7 +259,7 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
         model: str | None = None, p_scale: float = 1.0, estimator_options: dict | None = None,
         strict: bool = False, checks: bool = True, require_metrics: bool = False, record_out=None,
         deltas=("1s", "1m"),
-        time_offsets_s: dict | str | None = None, stamps: str = "repair") -> RunResult:
+        time_offsets_s: dict | str | None = None, stamps: str = "repair", contact_options: dict | None = None) -> RunResult:
     """Run ``estimator`` on ``log`` (a path or a :class:`Log`) with the contact source ``contact``:
     :func:`load_log`, the input checks, :func:`contact_probabilities`, the estimator, the metrics,
     :func:`write_outputs`.
@@ -278,7 +278,8 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
     anything else (:func:`compensate_time_offsets`; e.g. ``{"joint_states": 0.03}``); recorded in the result
     (run.json). ``stamps``: ``repair`` (default) re-times the samples of bursts of stamps after gaps and drops
     repeated (stale) IMU readings (:mod:`serow_lcd.io.stamps`; regular logs are left as they are), ``keep``
-    uses the log as written; ``info["stamps_repaired"]`` counts both. Warnings (optional topics skipped, a reference on another clock, an estimator's fallback) are in
+    uses the log as written; ``info["stamps_repaired"]`` counts both. ``contact_options``: options of the contact
+    source (e.g. ``{"foot_imu": "virtual"}`` for ``lcd``). Warnings (optional topics skipped, a reference on another clock, an estimator's fallback) are in
     ``result.warnings``; the CLI prints each once."""
     deltas = [parse_delta(d) for d in deltas]  # a bad delta fails before any work
     if out is not None:
@@ -303,7 +304,7 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
     report = preflight(log, rob, strict=strict, enforce=checks, source=log_name)
     t_start = time.perf_counter()
     with _about(log_name):
-        probs = contact_probabilities(log, rob, contact, model=model, p_scale=p_scale)
+        probs = contact_probabilities(log, rob, contact, model=model, p_scale=p_scale, **(contact_options or {}))
     t_contact = time.perf_counter()
     with _about(log_name):
         inputs = prepare_inputs(log, rob, probs)

@@ -12,7 +12,7 @@ from serow_lcd.io import read_log, write_log
 
 ROOT = Path(__file__).resolve().parents[2]
 BUNDLED = ROOT / "data" / "talos_mixed_friction_20s.bag"
-ICUB = Path("/work/shared/datasets/icub-real")
+ICUB = Path(__file__).resolve().parents[3] / "shared" / "datasets" / "icub-real"  # shared/ beside the checkout
 
 
 @pytest.fixture(scope="module")

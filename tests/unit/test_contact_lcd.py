@@ -86,7 +86,7 @@ def test_lcd_on_log_recovers_labels(atlas_rows):
     X, y = atlas_rows
     atlas_units = units_for_file("ATLAS_x.csv")
     log = _log_from_rows(X, y, imu_rate_factor=2)
-    src = get_source("lcd", None, units=atlas_units)
+    src = get_source("lcd", None, model="lcd-atlas", units=atlas_units)
     res = src.batch(log)
     direct = load_model("lcd-atlas").predict_units(to_robot_units(X, atlas_units))
     agree = np.mean((res.p_stable["left"] >= 0.5) == (direct >= 0.5))
@@ -100,7 +100,7 @@ def test_lcd_needs_imu_and_matching_model(talos, atlas_rows):
     log = _log_from_rows(X[:50], y[:50])
     log.foot_imu = {}
     with pytest.raises(SerowError, match="no foot IMU stream for foot 'left'"):
-        get_source("lcd", talos).batch(log)
+        get_source("lcd", talos, foot_imu="real").batch(log)
     with pytest.raises(SerowError, match="needs the foot IMU"):
         get_source("lcd", talos).step("left", 0, np.zeros(3), np.zeros(3))
     with pytest.raises(SerowError, match="lcd-reduced' needs a model with the features"):

@@ -1,4 +1,4 @@
-# iCub "iCubGenova04" (IIT), the real robot of /work/shared/datasets/icub-real (com_sinusoid.bag).
+# iCub "iCubGenova04" (IIT), the real robot of ../shared/datasets/icub-real (com_sinusoid.bag).
 # Model: icub_genova04/icub_genova04.urdf, the model.urdf that ships with the data of
 # github.com/ami-iit/paper_ramadoss_2021_icra_proprioceptive-base-estimator (commit c81846f), BSD-3-Clause
 # (icub_genova04/LICENSE, icub_genova04/README.md). Paths are relative to this file.
