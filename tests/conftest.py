@@ -1,7 +1,16 @@
 import numpy as np
 import pytest
 
-from serow_lcd.log import BaseStateStream, ImuStream, JointStream, LabelStream, Log, PoseStream, WrenchStream
+from serow_lcd.log import (
+    BaseStateStream,
+    ImuStream,
+    JointStream,
+    LabelStream,
+    Log,
+    PoseStream,
+    WrenchStream,
+)
+from serow_lcd.pipeline.common import load_robot
 
 
 @pytest.fixture(autouse=True)
@@ -53,9 +62,8 @@ def make_log():
 @pytest.fixture(scope="session")
 def robot():
     """The TALOS model, built once for the whole run (tests must not change it)."""
-    from serow_lcd.robot import Robot
 
-    return Robot("talos")
+    return load_robot("talos")
 
 
 def truth_inputs(robot, log):

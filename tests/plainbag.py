@@ -107,3 +107,43 @@ def plain_topics(log, ros1: bool, label_type="std_msgs/msg/UInt8", truth_type="g
         topics["/mocap/base_pose"] = (mocap_type, [(t, m.pose(mocap_type, t, i, mc.p_wb[i], mc.quat_wb[i]))
                                                    for i, t in enumerate(mc.t_ns)])
     return topics
+
+
+def foreign_topics(ros1: bool, n=50, joints=None, imu_type="sensor_msgs/msg/Imu", nan_at=None,
+                   stamps=None, drop=()):
+    ts = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
+    if joints is None:  # TALOS's joints, in the model's order
+        from serow_lcd.pipeline.common import load_robot
+
+        joints = tuple(load_robot("talos").joint_names)
+    T = ts.types
+    t_ns = stamps if stamps is not None else [10**9 + i * 2_000_000 for i in range(n)]
+
+    def hdr(t, i, frame="x"):
+        st = T["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9)
+        return T["std_msgs/msg/Header"](seq=i, stamp=st, frame_id=frame) if ros1 else T["std_msgs/msg/Header"](stamp=st, frame_id=frame)
+
+    V = lambda x, y, z: T["geometry_msgs/msg/Vector3"](x=x, y=y, z=z)  # noqa: E731
+    imu, ft_l, ft_r, js = [], [], [], []
+    for i, t in enumerate(t_ns):
+        rx = 10**9 + i * 2_000_000 if stamps is None or sorted(stamps) != list(stamps) else t  # receive time
+        az = float("nan") if nan_at == i else -9.81
+        imu.append((rx, T["sensor_msgs/msg/Imu"](
+            header=hdr(t, i, "imu_link"), orientation=T["geometry_msgs/msg/Quaternion"](x=0, y=0, z=0, w=1),
+            orientation_covariance=np.zeros(9), angular_velocity=V(0.01, 0.0, 0.0), angular_velocity_covariance=np.zeros(9),
+            linear_acceleration=V(0.0, 0.0, az), linear_acceleration_covariance=np.zeros(9))))
+        for lst in (ft_l, ft_r):
+            lst.append((rx, T["geometry_msgs/msg/WrenchStamped"](header=hdr(t, i), wrench=T["geometry_msgs/msg/Wrench"](
+                force=V(1.0, 2.0, 440.0), torque=V(0.1, 0.2, 0.3)))))
+        # a real robot's driver: positions only, velocity and effort left empty
+        js.append((rx, T["sensor_msgs/msg/JointState"](header=hdr(t, i), name=list(joints),
+                                                      position=np.full(len(joints), 0.1), velocity=np.zeros(0),
+                                                      effort=np.zeros(0))))
+    if imu_type != "sensor_msgs/msg/Imu":
+        imu = ft_l
+    topics = {"/base_imu": (imu_type, imu), "/left_ankle_ft": ("geometry_msgs/msg/WrenchStamped", ft_l),
+              "/right_ankle_ft": ("geometry_msgs/msg/WrenchStamped", ft_r),
+              "/joint_states": ("sensor_msgs/msg/JointState", js)}
+    for d in drop:
+        topics.pop(d)
+    return topics

@@ -17,7 +17,8 @@ from serow_lcd.cli import main
 from serow_lcd.contact.model import models_dir
 from serow_lcd.estimation.synthetic import synthetic_log
 from serow_lcd.io import write_log
-from serow_lcd.robot import CONFIG_DIR, Robot
+from serow_lcd.pipeline.common import load_robot
+from serow_lcd.robot import CONFIG_DIR
 
 TALOS = yaml.safe_load((CONFIG_DIR / "talos.yaml").read_text())
 NOT_XML = "this is not xml"
@@ -28,7 +29,7 @@ BAD_JOINT = ("<robot name='x'><link name='a'/><link name='b'/><joint name='j' ty
 @pytest.fixture(scope="module")
 def bag(tmp_path_factory):
     path = tmp_path_factory.mktemp("log") / "short.bag"
-    return write_log(synthetic_log(Robot("talos"), "sway", duration_s=0.5), path)
+    return write_log(synthetic_log(load_robot("talos"), "sway", duration_s=0.5), path)
 
 
 def _error(capfd, argv) -> str:

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from serow_lcd.cli import main
 from serow_lcd import faults as F
+from serow_lcd.cli import main
 from serow_lcd.io import read_log, write_log
 
 ROOT = Path(__file__).resolve().parents[2]

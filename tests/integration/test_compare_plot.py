@@ -10,14 +10,14 @@ import pytest
 from serow_lcd.cli import main
 from serow_lcd.estimation.synthetic import synthetic_log
 from serow_lcd.io import write_log
-from serow_lcd.robot import Robot
+from serow_lcd.pipeline.common import load_robot
 
 
 @pytest.fixture(scope="module")
 def compared(tmp_path_factory):
     """Two different logs with the same file name in two folders, and the first given twice."""
     d = tmp_path_factory.mktemp("cmp")
-    robot = Robot("talos")
+    robot = load_robot("talos")
     logs = []
     for folder, sc in (("a", "slip"), ("b", "step")):
         (d / folder).mkdir()

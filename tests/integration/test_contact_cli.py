@@ -8,6 +8,7 @@ import pytest
 from serow_lcd.cli import main
 from serow_lcd.contact.model import load_model, sha256_file
 from serow_lcd.io.lcd_csv import read_lcd_csv, write_lcd_csv
+from serow_lcd.pipeline.common import load_robot
 
 DATA = Path(__file__).resolve().parents[2] / "data" / "lcd"
 
@@ -74,9 +75,8 @@ def _bag_from_rows(path, X, y):
     to the foot IMU, written as a ROS1 bag."""
     from serow_lcd.io import write_log
     from serow_lcd.log import ImuStream, JointStream, LabelStream, Log, WrenchStream
-    from serow_lcd.robot import Robot
 
-    robot = Robot("talos")
+    robot = load_robot("talos")
     k = robot.weight_n / (175.0 * 9.81)           # ATLAS rows -> TALOS forces
     n = len(y)
     t = (np.arange(n) * 10_000_000).astype(np.int64)

@@ -8,12 +8,12 @@ from serow_lcd.cli import main
 from serow_lcd.estimation.synthetic import synthetic_log
 from serow_lcd.io import write_log
 from serow_lcd.io.trajectory import read_trajectory_bag, read_tum
-from serow_lcd.robot import Robot
+from serow_lcd.pipeline.common import load_robot
 
 
 @pytest.fixture(scope="module")
 def bag(tmp_path_factory):
-    robot = Robot("talos")
+    robot = load_robot("talos")
     log = synthetic_log(robot, "slip", duration_s=2.0, seed=4)
     path = tmp_path_factory.mktemp("logs") / "slip.bag"
     write_log(log, path)

@@ -12,14 +12,14 @@ from serow_lcd.contact.profiles import units_for_file
 from serow_lcd.errors import SerowError
 from serow_lcd.io.lcd_csv import read_lcd_csv
 from serow_lcd.log import ImuStream, JointStream, LabelStream, Log, WrenchStream
-from serow_lcd.robot import Robot
+from serow_lcd.pipeline.common import load_robot
 
 DATA = Path(__file__).resolve().parents[2] / "data" / "lcd"
 
 
 @pytest.fixture(scope="module")
 def talos():
-    return Robot("talos")
+    return load_robot("talos")
 
 
 @pytest.fixture(scope="module")

@@ -5,8 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from serow_lcd.contact import foot_samples
 from serow_lcd.cli.contact import _features
+from serow_lcd.contact import foot_samples
 from serow_lcd.contact.features import (
     RATIO_FEATURES,
     RobotUnits,

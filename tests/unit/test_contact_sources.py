@@ -6,7 +6,7 @@ from serow_lcd.contact import CONTACT_SOURCES, ContactProbabilities, get_source
 from serow_lcd.contact.thresholds import schmitt_filter, tune_schmitt, tune_threshold
 from serow_lcd.errors import SerowError
 from serow_lcd.log import ImuStream, JointStream, LabelStream, Log, WrenchStream
-from serow_lcd.robot import Robot
+from serow_lcd.pipeline.common import load_robot
 
 _ROBOT = None
 
@@ -15,7 +15,7 @@ def _Robot():
     """The TALOS robot (weight 885.6 N; config contact fractions 0.25 / 0.1 / 0.35)."""
     global _ROBOT
     if _ROBOT is None:
-        _ROBOT = Robot("talos")
+        _ROBOT = load_robot("talos")
     return _ROBOT
 
 

@@ -5,8 +5,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from serow_lcd.diagnostics import CheckError, check_log, preflight
 from serow_lcd import faults as F
+from serow_lcd.diagnostics import CheckError, check_log, preflight
 from serow_lcd.geometry import so3
 from serow_lcd.io import read_log
 

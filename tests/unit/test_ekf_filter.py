@@ -7,7 +7,6 @@ import pytest
 from serow_lcd.contact import get_source
 from serow_lcd.contact.base import ContactProbabilities
 from serow_lcd.errors import LogError, SerowError
-from serow_lcd.geometry import so3
 from serow_lcd.estimation.base import (
     ImuSample,
     KinematicsSample,
@@ -20,6 +19,7 @@ from serow_lcd.estimation.ekf import ContactEKF
 from serow_lcd.estimation.models import contact_scale
 from serow_lcd.estimation.synthetic import synthetic_log
 from serow_lcd.evaluation import evaluate
+from serow_lcd.geometry import so3
 from serow_lcd.robot import Robot
 
 

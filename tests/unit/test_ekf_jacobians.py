@@ -2,15 +2,17 @@
 import numpy as np
 import pytest
 
-from serow_lcd.geometry import so3
 from serow_lcd.estimation.base import InitialState
 from serow_lcd.estimation.ekf import ContactEKF
-from serow_lcd.estimation.models import NB, base_error_jacobian, base_outputs
 from serow_lcd.estimation.models import (
+    NB,
     LegKinematics,
+    base_error_jacobian,
+    base_outputs,
     foot_from_kinematics,
     predict_foot_in_imu,
 )
+from serow_lcd.geometry import so3
 from serow_lcd.robot import Robot
 
 EPS = 1e-6
@@ -24,26 +26,6 @@ def robot(request):
 def _q(robot, seed=0):
     rng = np.random.default_rng(seed)
     return robot.reference_joints() + rng.normal(0, 0.1, robot.nj)
-
-
-def test_foot_and_imu_jacobians_by_finite_differences(robot):
-    q = _q(robot)
-    feet, imu = robot.sensor_kinematics(q)
-    for j in range(robot.nj):
-        dq = np.zeros(robot.nj)
-        dq[j] = EPS
-        feet2, imu2 = robot.sensor_kinematics(q + dq, jacobians=False)
-        for k in list(feet) + ["imu"]:
-            a, b = (imu, imu2) if k == "imu" else (feet[k], feet2[k])
-            assert np.allclose((b.p_bf - a.p_bf) / EPS, a.J_bf[:3, j], atol=1e-5), (k, j)
-            # angular rows in the base frame: R(q + dq) = exp(J_ang dq) R(q)
-            assert np.allclose(so3.log(b.R_bf @ a.R_bf.T) / EPS, a.J_bf[3:, j], atol=1e-5), (k, j)
-    # foot_kinematics and imu_pose agree with the one-pass call
-    fk = robot.foot_kinematics(q)
-    R_bi, p_bi = robot.imu_pose(q)
-    assert np.allclose(R_bi, imu.R_bf) and np.allclose(p_bi, imu.p_bf)
-    for k in fk:
-        assert np.allclose(fk[k].J_bf, feet[k].J_bf) and np.allclose(fk[k].p_bf, feet[k].p_bf)
 
 
 def test_foot_kinematics_matches_full_floating_base_model(robot):

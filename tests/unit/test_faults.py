@@ -5,11 +5,11 @@ import json
 import numpy as np
 import pytest
 
+from serow_lcd import faults as F
 from serow_lcd.errors import ConfigError
 from serow_lcd.estimation.degraded import FaultParams, saturated_samples
 from serow_lcd.log import ImuStream, shift_stamps, stream_roles
 from serow_lcd.robot import CONFIG_DIR, RobotConfig
-from serow_lcd import faults as F
 
 
 def test_faults_transform_a_log_into_a_new_log(make_log):

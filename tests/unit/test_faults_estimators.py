@@ -6,13 +6,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from serow_lcd import faults as F
 from serow_lcd.contact import get_source
 from serow_lcd.errors import SerowWarning
 from serow_lcd.estimation.base import prepare_inputs
 from serow_lcd.estimation.ekf import ContactEKF
 from serow_lcd.estimation.graph import BatchGraph, FixedLagGraph
 from serow_lcd.evaluation.metrics import evaluate
-from serow_lcd import faults as F
 
 BAG = Path(__file__).resolve().parents[2] / "data" / "talos_mixed_friction_20s.bag"
 

@@ -5,7 +5,6 @@ import numpy as np
 import pytest
 
 from serow_lcd.errors import ConfigError
-from serow_lcd.geometry import so3
 from serow_lcd.estimation.base import get_estimator, prepare_inputs
 from serow_lcd.estimation.graph import (
     BatchGraph,
@@ -13,6 +12,7 @@ from serow_lcd.estimation.graph import (
     kinematic_covariance_gtsam,
 )
 from serow_lcd.estimation.synthetic import synthetic_log
+from serow_lcd.geometry import so3
 
 gtsam = pytest.importorskip("gtsam")
 

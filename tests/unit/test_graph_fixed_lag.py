@@ -2,11 +2,11 @@
 lag longer than the log, the same solution as the batch graph at the last keyframe."""
 import numpy as np
 import pytest
+from conftest import truth_inputs
 
 from serow_lcd.errors import ConfigError
 from serow_lcd.estimation.graph import BatchGraph, FixedLagGraph
 from serow_lcd.estimation.synthetic import synthetic_log
-from conftest import truth_inputs
 
 pytest.importorskip("gtsam")
 

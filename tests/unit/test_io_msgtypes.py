@@ -16,9 +16,9 @@ from serow_lcd.io.msgtypes import (
     pose_rates,
     row,
 )
-from serow_lcd.robot import Robot
+from serow_lcd.pipeline.common import load_robot
 
-TALOS_JOINTS = tuple(Robot("talos").joint_names)
+TALOS_JOINTS = tuple(load_robot("talos").joint_names)
 STORAGES = pytest.mark.parametrize("ros1", [True, False], ids=["ros1", "mcap"])
 
 

@@ -1,6 +1,6 @@
 import numpy as np
-
 from conftest import random_log
+
 from serow_lcd.log import interp_to
 
 

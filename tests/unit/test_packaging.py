@@ -2,8 +2,9 @@
 (.ci/run builds the wheel, installs it without -e into a fresh venv and runs the main job from there.)"""
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
+
+import tomllib
 
 ROOT = Path(__file__).resolve().parents[2]
 

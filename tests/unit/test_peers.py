@@ -2,12 +2,12 @@
 the robot (with two feet and the full-contact initialiser off)."""
 import numpy as np
 import pytest
+from conftest import truth_inputs
 
 from serow_lcd.errors import ConfigError
 from serow_lcd.estimation.base import get_estimator, prepare_inputs
 from serow_lcd.estimation.peers import GtsamFixedLagSmoother, GtsamInvariantEKF
 from serow_lcd.estimation.synthetic import synthetic_log
-from conftest import truth_inputs
 
 gtsam = pytest.importorskip("gtsam")
 

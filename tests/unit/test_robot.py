@@ -3,12 +3,13 @@ import pinocchio as pin
 import pytest
 
 from serow_lcd.errors import ConfigError
+from serow_lcd.pipeline.common import load_robot
 from serow_lcd.robot import Robot, RobotConfig
 
 
 @pytest.fixture(scope="module")
 def talos():
-    return Robot("talos")
+    return load_robot("talos")
 
 
 def test_talos_model_facts(talos):
@@ -43,8 +44,10 @@ def _finite_diff_jacobian(robot, q_j, foot, eps=1e-6):
 
 
 @pytest.mark.parametrize("name", ["talos", "icub"])
-def test_foot_jacobians_match_finite_differences(name):
-    robot = Robot(name)
+def test_foot_and_imu_jacobians_match_finite_differences(name):
+    """The one finite-difference check of the sole and IMU Jacobians (relative to the base frame), and the
+    one-pass sensor_kinematics against foot_kinematics and imu_pose."""
+    robot = load_robot(name)
     rng = np.random.default_rng(3)
     for _ in range(3):
         q_j = robot.reference_joints() + rng.normal(scale=0.2, size=robot.nj)
@@ -52,6 +55,18 @@ def test_foot_jacobians_match_finite_differences(name):
         for foot in robot.feet:
             J_fd = _finite_diff_jacobian(robot, q_j, foot)
             assert np.allclose(kin[foot].J_bf, J_fd, atol=1e-5), (name, foot)
+        feet, imu = robot.sensor_kinematics(q_j)
+        R_bi, p_bi = robot.imu_pose(q_j)
+        assert np.allclose(R_bi, imu.R_bf) and np.allclose(p_bi, imu.p_bf)
+        for foot in robot.feet:
+            assert np.allclose(kin[foot].J_bf, feet[foot].J_bf) and np.allclose(kin[foot].p_bf, feet[foot].p_bf)
+        eps = 1e-6
+        for j in range(robot.nj):
+            dq = np.zeros(robot.nj)
+            dq[j] = eps
+            _, imu2 = robot.sensor_kinematics(q_j + dq, jacobians=False)
+            assert np.allclose((imu2.p_bf - imu.p_bf) / eps, imu.J_bf[:3, j], atol=1e-5), (name, "imu", j)
+            assert np.allclose(pin.log3(imu2.R_bf @ imu.R_bf.T) / eps, imu.J_bf[3:, j], atol=1e-5), (name, "imu", j)
 
 
 def test_jacobian_with_base_frame_off_the_root_joint():

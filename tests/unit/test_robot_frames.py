@@ -8,6 +8,7 @@ from serow_lcd.errors import ConfigError, LogError
 from serow_lcd.estimation.base import prepare_inputs
 from serow_lcd.estimation.synthetic import synthetic_log
 from serow_lcd.log import JointStream
+from serow_lcd.pipeline.common import load_robot
 from serow_lcd.robot import CONFIG_DIR, Robot, RobotConfig
 from serow_lcd.robot.frames import urdf_sensors
 
@@ -142,5 +143,5 @@ def test_required_joints_are_the_chains_from_the_base():
     icub = Robot("icub_genova04")  # IMU on the base: no torso joint is needed
     need = icub.required_joints()
     assert len(need) == 12 and all(n[:2] in ("l_", "r_") for n in need)
-    talos = Robot("talos")  # IMU on the torso: the torso joints are needed
+    talos = load_robot("talos")  # IMU on the torso: the torso joints are needed
     assert {"torso_1_joint", "torso_2_joint"} <= set(talos.required_joints())

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from serow_lcd.log import LABEL_SLIP
-from serow_lcd.robot import Robot
+from serow_lcd.pipeline.common import load_robot
 from serow_lcd.sim.api import simulate
 from serow_lcd.sim.scenario import list_scenarios
 
@@ -43,4 +43,4 @@ def test_ice_slips_under_load():
     fz = np.concatenate([r.log.labels[k].f_normal for k in r.log.labels])
     on_ice = (lab == LABEL_SLIP) & (mu <= 0.1)
     assert on_ice.sum() > 200
-    assert np.median(fz[on_ice]) > 0.3 * Robot("talos").weight_n
+    assert np.median(fz[on_ice]) > 0.3 * load_robot("talos").weight_n
