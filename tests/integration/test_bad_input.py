@@ -229,7 +229,7 @@ CASES = [
       "leg_right_3_joint"),
     C("run-zero-accel", "run {zero_accel} --contact threshold --out {T}/o", "{zero_accel}", "gravity"),
     C("run-truth-no-labels", "run {no_labels} --contact truth --out {T}/o", "{no_labels}", "label"),
-    C("run-reduced-no-foot-imu", "run {no_foot_imu} --contact lcd-reduced --out {T}/o", "{no_foot_imu}",
+    C("run-reduced-no-foot-imu", "run {no_foot_imu} --contact lcd-reduced --foot-imu real --out {T}/o", "{no_foot_imu}",
       "foot IMU"),
     C("info-no-joints", "info {no_joints}", "{no_joints}", "/joint_states"),
     C("info-nan-imu", "info {nan_imu}", "{nan_imu}", "/base_imu"),

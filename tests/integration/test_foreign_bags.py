@@ -50,7 +50,7 @@ def test_plain_ros1_bag_with_uint8_labels_and_posestamped_ground_truth_runs(walk
         assert np.sqrt(np.mean((got - want) ** 2)) < tol * np.sqrt(np.mean(want ** 2))
 
     m, printed, err = _run(capfd, plain, tmp_path / "plain")
-    assert m["reference"] == "ground_truth" and "against ground_truth" in printed and err == ""
+    assert m["reference"] == "ground_truth" and "against ground truth" in printed and err == ""
     assert m["ate_m"]["initial"] < 0.01
     ours = write_log(dataclasses.replace(walk, mocap=None), tmp_path / "ours.bag")
     _same_accuracy(m, _run(capfd, ours, tmp_path / "ours")[0])
