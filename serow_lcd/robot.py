@@ -284,6 +284,22 @@ class _KinModel:
             R = R @ R_post
         return FootKinematics(R_bf=R, p_bf=p, J_bf=J)
 
+    def sensor_frames(self, q_j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pinocchio's poses ``(1 + n_feet, 4, 4)`` and LOCAL_WORLD_ALIGNED Jacobians ``(1 + n_feet, 6, nr)``
+        (reduced joints, :attr:`cols`) of the IMU frame (without the mounting rotation), then every sole, in
+        the root frame; the base frame only when :attr:`base_fixed`. The hot path of the compiled leg
+        kinematics: the arrays are reused by the next call."""
+        if not hasattr(self, "_HM"):
+            self._fids = [self.imu_id] + list(self.sole_ids.values())
+            self._HM = np.empty((len(self._fids), 4, 4))
+            self._JJ = np.empty((len(self._fids), 6, self.model.nv))
+        m, d, HM, JJ = self.model, self.data, self._HM, self._JJ
+        pin.computeJointJacobians(m, d, q_j[self.cols])
+        for k, fid in enumerate(self._fids):
+            HM[k] = pin.updateFramePlacement(m, d, fid).homogeneous
+            JJ[k] = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
+        return HM, JJ
+
     def compute(self, q_j: np.ndarray, jacobians: bool, imu: bool, feet: bool = True):
         if q_j.shape != (self.nj,):
             raise ValueError(f"q_j has shape {q_j.shape}, expected ({self.nj},)")

@@ -7,6 +7,9 @@ removed causally by :class:`serow_lcd.contact.features.StanceDebias` (running me
 Channels go into robot-independent units with the robot's weight and that foot's length, then
 |x| / the model's training scale. ``step`` (streaming) and ``batch`` (vectorised) compute the same thing.
 Set ``debias_imu=False`` when the foot IMU has gravity and bias already removed (the paper's CSVs).
+``backend`` (``numpy`` | ``numba``, default :func:`serow_lcd.jit.resolve_backend`): the ``numba`` step is
+one compiled call per sample (serow_lcd/contact/kernels.py) for models on raw channels; models with derived
+ratio features always step in numpy. It keeps its own per-foot state; ``reset()`` clears both.
 ``calibration=[walks]`` replaces the model's training scale by the per-feature max of calibration walks
 of the same robot (Logs or log paths; labels unused). Temporal models (metadata ``window`` > 1) take the current and the previous window-1 samples of the foot;
 before a foot has that many samples, its first sample is repeated.
@@ -16,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..errors import ConfigError, SerowError
+from ..jit import resolve_backend
 from ..log import Log
 from .base import ContactProbabilities, ContactSource, foot_samples
 from .features import (
@@ -37,7 +41,7 @@ class LcdSource(ContactSource):
 
     def __init__(self, robot=None, model: str | LcdModel | None = None, reduced: bool = False,
                  debias_imu: bool = True, stance_weight_fraction: float = 0.3, units: RobotUnits | None = None,
-                 calibration=None):
+                 calibration=None, backend: str | None = None):
         super().__init__(robot)
         self.name = "lcd-reduced" if reduced else "lcd"
         if isinstance(model, LcdModel):
@@ -63,6 +67,15 @@ class LcdSource(ContactSource):
         self.scale = self.model.scale
         if calibration is not None:
             self.scale = self.calibrate(calibration)
+        self.backend = resolve_backend(backend)
+        self._kern = None
+        if self.backend == "numba" and self._raw:
+            from . import kernels
+
+            self._kern = kernels
+            self._params = kernels.pack_model(self.model.W, self.model.b)
+            self._dims = kernels.dims(self.model.W, self._window, self._idx, self.debias_imu)
+        self._kst: dict = {}
 
     # ----- per-foot constants and state
     def units(self, foot: str) -> RobotUnits:
@@ -88,6 +101,7 @@ class LcdSource(ContactSource):
     def reset(self) -> None:
         self._debias = {}
         self._win = {}
+        self._kst = {}
 
     def _debiaser(self, foot: str) -> StanceDebias:
         d = self._debias.get(foot)
@@ -100,6 +114,16 @@ class LcdSource(ContactSource):
         if accel_foot is None or omega_foot is None:
             raise SerowError(f"contact source '{self.name}' needs the foot IMU (accel_foot, omega_foot) of "
                              f"foot '{foot}'")
+        if self._kern is not None:
+            st = self._kst.get(foot)
+            if st is None:
+                st = self._kst[foot] = self._kern.foot_state(
+                    self.stance_weight_fraction * self.units(foot).weight_n, self._div[foot], self._window,
+                    float(StanceDebias._A0[2]))
+            if not (f_ft.__class__ is tau_ft.__class__ is accel_foot.__class__ is omega_foot.__class__ is np.ndarray):
+                f_ft, tau_ft, accel_foot, omega_foot = (np.asarray(v, dtype=np.float64)
+                                                        for v in (f_ft, tau_ft, accel_foot, omega_foot))
+            return self._kern.lcd_step(f_ft, tau_ft, accel_foot, omega_foot, st, self._params, self._dims)
         if foot not in self._div:
             self.units(foot)
         x = self._x
@@ -166,6 +190,7 @@ class LcdSource(ContactSource):
             raise SerowError("lcd calibration: no calibration data")
         self._div = {}
         self._units = {}
+        self._kst = {}
         return per_dataset_scale(self.model.feature_values(np.vstack(chans)))
 
     def batch(self, log: Log) -> ContactProbabilities:

@@ -19,6 +19,12 @@ and additive errors elsewhere.
 * Joseph-form update; the covariance is symmetrised and checked positive definite (Cholesky) after every
   update, and every input is checked finite before it touches the state.
 
+Compute back ends (``backend=``, :mod:`serow_lcd.jit`): ``numpy``, the reference written below, and ``numba``,
+the same maths in compiled kernels (:mod:`serow_lcd.estimation.kernels`: the prediction substeps, the
+update with injection and checks, the estimate), the two equal to 1e-9 (tests/unit/test_backends.py). Both
+keep the nominal state and the covariance in one packed vector; ``R``, ``p``, ``v``, ``bg``, ``ba``,
+``Pc`` and the feet's ``pf[f]``, ``Rf[f]`` are views into it (assigning one writes into its view).
+
 filterpy: its KalmanFilter adds the correction to the state (``x <- x + K y``) and has no hook for an SO(3)
 injection or reset, so it cannot hold this filter's nominal state. It does fit the *error state*, which is a
 vector space with zero prior mean at every step: the covariance propagation (``filterpy.kalman.predict``)
@@ -29,6 +35,7 @@ does not fit.
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,6 +43,7 @@ from filterpy.kalman import update as kf_update
 
 from ..errors import ConfigError, LogError
 from ..geometry import so3
+from ..jit import resolve_backend
 from .base import (
     EstimationError,
     Estimator,
@@ -49,9 +57,28 @@ from .base import (
     register_estimator,
 )
 from ..geometry.frames import GRAVITY_W
+from .layout import O_BA, O_BG, O_COV, O_OM, O_P, O_PIBD, O_R, O_V, layout
 from .models import BA, BG, NB, TH, P, V, LegKinematics, NoiseParams, base_outputs, contact_random_walk_var, contact_scale, initial_imu_state
 
 _I3, _I15 = np.eye(3), np.eye(NB)  # copied, never written
+
+
+def _state_view(name: str, doc: str) -> property:
+    """An attribute that is a fixed view into the packed state: reading gives the view, assigning writes
+    into it (so the compiled kernels, which work on the packed vector, always see the current value)."""
+    attr = "_v_" + name
+
+    def set_(self, value):
+        getattr(self, attr)[...] = value
+
+    return property(operator.attrgetter(attr), set_, doc=doc)
+
+
+class _Views(dict):
+    """{foot: fixed view into the packed state}; assigning an item writes into its view."""
+
+    def __setitem__(self, key, value):
+        dict.__getitem__(self, key)[...] = value
 
 
 @dataclass
@@ -79,6 +106,8 @@ class ContactEKF(Estimator):
     sample). On the 60 s simulated walks 100 Hz is both faster and slightly more accurate than every 500 Hz
     joint sample: the kinematic errors are correlated in time, and treating 500 independent measurements a
     second as such makes the filter over-confident (bench/eval_estimators.py, docs/estimation.md).
+    ``backend``: ``numpy`` (the reference) or ``numba`` (compiled kernels); default
+    :func:`serow_lcd.jit.resolve_backend` (``$SEROW_LCD_BACKEND``, else numba when installed).
     Slip gate (:meth:`_gate`): ``gate`` its chi-square level (default 0.999; None: off), ``gate_release`` the
     level a gated foot must fall below to rejoin (default 0.9), ``slip_speed_floor_m_s`` the velocity-model
     floor (default 0.02 m/s), ``max_all_gated_s`` the longest time every trusted foot may be gated at once
@@ -86,19 +115,28 @@ class ContactEKF(Estimator):
     """
 
     name = "ekf"
+    R = _state_view("R", "R_wi (3,3), the IMU orientation in the world")
+    p = _state_view("p", "p_wi (3,) m")
+    v = _state_view("v", "v_wi (3,) m/s (world)")
+    bg = _state_view("bg", "gyro bias b_g (3,) rad/s (IMU frame)")
+    ba = _state_view("ba", "accel bias b_a (3,) m/s^2 (IMU frame)")
+    _omega = _state_view("_omega", "the latest bias-free angular rate omega_i (3,) rad/s (IMU frame)")
+    _p_ib_dot = _state_view("_p_ib_dot", "dp_ib/dt (3,) m/s, the IMU mount's velocity in the IMU frame")
+    Pc = _state_view("Pc", "the error-state covariance (n,n)")
 
     def __init__(self, robot, weighting: str = "prob", noise: NoiseParams | None = None, use_mocap_init: bool = True,
                  sigma_bg0_rad_s: float = 0.005, sigma_ba0_m_s2: float = 0.05, max_substep_s: float = 0.005,
                  check_spd: bool = True, kin_update_hz: float | None = 100.0, gate: float | None = 0.999,
                  slip_speed_floor_m_s: float = 0.02, gate_release: float = 0.9,
-                 max_all_gated_s: float = 0.1, **options):
+                 max_all_gated_s: float = 0.1, backend: str | None = None, **options):
         if kin_update_hz is not None and not kin_update_hz > 0:
             raise ConfigError(f"ekf: kin_update_hz must be positive, got {kin_update_hz}")
         if gate is not None and not 0.0 < gate < 1.0:
             raise ConfigError(f"ekf: gate must be a probability in (0, 1) or None (off), got {gate}")
         super().__init__(robot, weighting, **options)
         self.noise = noise or NoiseParams.from_robot(robot)
-        self.kin = LegKinematics(robot, self.noise)
+        self.backend = resolve_backend(backend)
+        self.kin = LegKinematics(robot, self.noise, backend=self.backend)
         self.use_mocap_init = use_mocap_init
         self.sigma_bg0, self.sigma_ba0 = sigma_bg0_rad_s, sigma_ba0_m_s2
         self.max_substep_s = max_substep_s
@@ -125,7 +163,28 @@ class ContactEKF(Estimator):
         self._q_key, self._qd = None, None
         self._H = None
         self._zero_x = np.zeros(n)
+        self._init_storage()
         self._initialized = False
+
+    # ----- state storage: one packed vector, named views into it
+    def _init_storage(self) -> None:
+        nf, n = len(self.feet), self.n
+        self._L, size = layout(n, [self.off[f] for f in self.feet], [self.flat[f] for f in self.feet])
+        self._S = S = np.zeros(size)
+        self._v_R, self._v_p, self._v_v = S[O_R:O_R + 9].reshape(3, 3), S[O_P:O_P + 3], S[O_V:O_V + 3]
+        self._v_bg, self._v_ba, self._v__omega = S[O_BG:O_BG + 3], S[O_BA:O_BA + 3], S[O_OM:O_OM + 3]
+        self._v__p_ib_dot, self._v_Pc = S[O_PIBD:O_PIBD + 3], S[O_COV:O_COV + n * n].reshape(n, n)
+        o_pf, o_rf = int(self._L[3]), int(self._L[4])
+        self.pf = _Views({f: S[o_pf + 3 * i:o_pf + 3 * i + 3] for i, f in enumerate(self.feet)})
+        self.Rf = _Views({f: S[o_rf + 9 * i:o_rf + 9 * i + 9].reshape(3, 3)
+                          for i, f in enumerate(self.feet) if self.flat[f]})
+        self._k = None
+        if self.backend == "numba":
+            from . import kernels as k
+
+            self._k = k
+            self._work = np.zeros(k.work_size(self.n, nf))
+            self._scale = np.ones(nf)
 
     # ----- initialisation
     def initialize(self, init: InitialState, b_a=None, omega_i=None) -> None:
@@ -146,7 +205,6 @@ class ContactEKF(Estimator):
         self.Pc[V, V] = np.eye(3) * init.sigma_v_m_s ** 2
         self.Pc[BG, BG] = np.eye(3) * self.sigma_bg0 ** 2
         self.Pc[BA, BA] = np.eye(3) * self.sigma_ba0 ** 2
-        self.Rf, self.pf = {}, {}
         self.w = {f: 1.0 for f in self.feet}
         for f in self.feet:
             self._anchor(f, frame.feet[f], 1.0)
@@ -235,12 +293,22 @@ class ContactEKF(Estimator):
         self.counters["kin_updates"] += 1
 
     # ----- prediction
-    def _propagate(self, t_ns: int, w_m: np.ndarray, a_m: np.ndarray) -> None:
+    def _propagate(self, t_ns: int, w_m: np.ndarray, a_m: np.ndarray, q_extra: np.ndarray | None = None) -> None:
+        """Predict from the filter time to ``t_ns`` with the readings ``w_m`` rad/s, ``a_m`` m/s^2 held, in
+        substeps of at most ``max_substep_s``. ``q_extra`` (n,): extra process-noise variance per second on
+        the error-state diagonal (e.g. inflated IMU noise around a saturated reading), added over each
+        substep as ``q_extra * dt``."""
         dt_total = (t_ns - self.t) * 1e-9
         nsub = max(1, math.ceil(dt_total / self.max_substep_s - 1e-9))
         dt = dt_total / nsub
-        for _ in range(nsub):
-            self._predict(dt, w_m, a_m)
+        if self._k is not None:
+            qd = self._process_noise(dt)
+            if q_extra is not None:
+                qd = qd + np.asarray(q_extra, dtype=float) * dt
+            self._k.predict(self._S, self._L, qd, nsub, dt, w_m, a_m)
+        else:
+            for _ in range(nsub):
+                self._predict(dt, w_m, a_m, q_extra)
         self.t = int(t_ns)
 
     @staticmethod
@@ -270,15 +338,12 @@ class ContactEKF(Estimator):
         F[V, BA] = -dt * R0
         return F
 
-    def _predict(self, dt: float, w_m: np.ndarray, a_m: np.ndarray) -> None:
-        nz = self.noise
-        F = self.transition(dt, w_m, a_m)
-        self.R, self.p, self.v = self.nominal_step(self.R, self.p, self.v, self.bg, self.ba, dt, w_m, a_m)
-        Pm = self.Pc
-        Pm[:NB, :] = F @ Pm[:NB, :]
-        Pm[:, :NB] = Pm[:, :NB] @ F.T
+    def _process_noise(self, dt: float) -> np.ndarray:
+        """The process-noise variances (n,) added to P's diagonal over one step of ``dt`` s at the current
+        contact weights (cached while dt and the weights do not change)."""
         key = (dt, tuple(self.w.values()))
         if key != self._q_key:
+            nz = self.noise
             qd = np.zeros(self.n)
             qd[TH] = nz.gyro_noise_rad_s_sqrt_hz ** 2 * dt
             qd[V] = nz.accel_noise_m_s2_sqrt_hz ** 2 * dt
@@ -291,7 +356,22 @@ class ContactEKF(Estimator):
                 if self.flat[f]:
                     qd[o + 3:o + 6] = var_r
             self._q_key, self._qd = key, qd
-        Pm[self._diag, self._diag] += self._qd
+        return self._qd
+
+    def _predict(self, dt: float, w_m: np.ndarray, a_m: np.ndarray, q_extra: np.ndarray | None = None) -> None:
+        """One prediction step of ``dt`` s (``q_extra``: see :meth:`_propagate`)."""
+        qd = self._process_noise(dt)
+        if q_extra is not None:
+            qd = qd + np.asarray(q_extra, dtype=float) * dt
+        if self._k is not None:
+            self._k.predict(self._S, self._L, qd, 1, dt, w_m, a_m)
+            return
+        F = self.transition(dt, w_m, a_m)
+        self.R, self.p, self.v = self.nominal_step(self.R, self.p, self.v, self.bg, self.ba, dt, w_m, a_m)
+        Pm = self.Pc
+        Pm[:NB, :] = F @ Pm[:NB, :]
+        Pm[:, :NB] = Pm[:, :NB] @ F.T
+        Pm[self._diag, self._diag] += qd
         Pm += Pm.T
         Pm *= 0.5
 
@@ -362,6 +442,15 @@ class ContactEKF(Estimator):
             self._H, self._Rn, self._r = np.zeros((i, self.n)), np.zeros((i, i)), np.zeros(i)
         H, Rn, r = self._H, self._Rn, self._r
         gated = self._gate(frame, weights) if self.gate is not None else ()
+        if self._k is not None:
+            sc = self._scale
+            for i, f in enumerate(self.feet):
+                # a gated foot was just re-anchored at this very measurement: it carries no information now
+                sc[i] = 1e6 if f in gated else 1.0 / weights[f]
+            status = self._k.update(self._S, self._L, frame.packed_feet(self.feet), sc, self._work, self.check_spd)
+            if status:
+                self._raise_status(status)
+            return
         for f in self.feet:
             m, sl = frame.feet[f], self._rows[f]
             h_R, h_p, _ = self.measurement_jacobian(f, out=H[sl])
@@ -454,6 +543,15 @@ class ContactEKF(Estimator):
         if self.check_spd:
             self._assert_spd()
 
+    def _raise_status(self, status: int) -> None:
+        k = self._k
+        if status == k.STATUS_NONFINITE:
+            raise EstimationError(f"ekf: non-finite correction at t = {self.t} ns")
+        if status == k.STATUS_NOT_SPD:
+            raise EstimationError(f"ekf: covariance is not positive definite at t = {self.t} ns")
+        raise EstimationError(f"ekf: innovation covariance of the kinematic update is not positive definite "
+                              f"at t = {self.t} ns")
+
     def _assert_spd(self) -> None:
         try:
             np.linalg.cholesky(self.Pc)
@@ -492,6 +590,11 @@ class ContactEKF(Estimator):
         """The current base estimate (pose, velocity, covariance diagonal, biases): :func:`base_outputs` for
         one row, written out for a single sample (the batch rows, computed vectorised, are checked equal to
         it in tests/unit/test_ekf_filter.py)."""
+        if self._k is not None:
+            out = np.empty((1, 36))
+            self._k.estimate(self._S, self._L, self._frame.R_bi, self._frame.p_bi, out, 0)
+            o = out[0]
+            return BaseEstimate(self.t, o[0:9].reshape(3, 3), o[9:12], o[12:15], o[15:30], o[30:33], o[33:36])
         R_wi, p_wi, v_wi, w, R_bi, p_bi, p_ib_dot, P15 = self._raw()
         R_ib = R_bi.T
         p_ib = -(R_ib @ p_bi)
@@ -522,7 +625,7 @@ class ContactEKF(Estimator):
                            for j in range(3)])
         self.initialize(init, omega_i=omega0)
         n_rows = int(np.count_nonzero(inputs.imu.t_ns >= t0))
-        buf = _RowBuffer(n_rows)
+        buf = _RowBuffer(n_rows) if self._k is None else _KernelRows(n_rows)
         pending = None
         for s in iter_samples(inputs):  # samples before t0 only give the first IMU reading
             if pending is not None and s.t_ns > pending:
@@ -539,6 +642,26 @@ class ContactEKF(Estimator):
                                     contact_source=inputs.contact_source))
         traj.check_finite()
         return traj
+
+
+class _KernelRows:
+    """The batch rows of the numba back end: the estimate kernel writes each row in place."""
+
+    def __init__(self, n_rows: int):
+        self.t = np.empty(n_rows, dtype=np.int64)
+        self.out = np.empty((n_rows, 36))
+        self.row = 0
+
+    def add(self, ekf: ContactEKF) -> None:
+        i = self.row
+        self.t[i] = ekf.t
+        ekf._k.estimate(ekf._S, ekf._L, ekf._frame.R_bi, ekf._frame.p_bi, self.out, i)
+        self.row = i + 1
+
+    def finish(self):
+        o = self.out[:self.row]
+        return (self.t[:self.row], o[:, 0:9].reshape(-1, 3, 3), o[:, 9:12], o[:, 12:15], o[:, 15:30],
+                o[:, 30:33], o[:, 33:36])
 
 
 class _RowBuffer:

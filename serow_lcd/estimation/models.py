@@ -32,6 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..geometry import so3
+from ..jit import resolve_backend
 from ..geometry.frames import base_to_imu, imu_to_base  # noqa: F401  (re-exported: the mount maths)
 
 WEIGHTINGS = ("prob", "binary")
@@ -101,17 +102,27 @@ class FootMeasurement:
 @dataclass
 class KinematicsFrame:
     """Everything the estimators take from one joint sample: the IMU mount ``R_bi``, ``p_bi`` m (IMU sensor
-    frame in the base frame) and per foot a :class:`FootMeasurement`."""
+    frame in the base frame) and per foot a :class:`FootMeasurement`. ``packed``: the feet's ``p_if``,
+    ``R_if`` and ``Sigma`` as one (n_feet, 48) array (:meth:`packed_feet`; the compiled measurement writes
+    it, and the feet's fields are views into it)."""
 
     R_bi: np.ndarray
     p_bi: np.ndarray
     feet: dict = field(default_factory=dict)
+    packed: np.ndarray | None = None
+
+    def packed_feet(self, feet) -> np.ndarray:
+        """(n_feet, 48) in the order ``feet``: per foot ``p_if`` (3), ``R_if`` (9, row-major), ``Sigma`` (36)."""
+        if self.packed is None:
+            self.packed = np.stack([np.concatenate([m.p_if, np.ravel(m.R_if), np.ravel(m.Sigma)])
+                                    for m in (self.feet[f] for f in feet)])
+        return self.packed
 
 
 class LegKinematics:
     """Leg-kinematics measurement model for a :class:`serow_lcd.robot.Robot` (see the module docstring)."""
 
-    def __init__(self, robot, noise: NoiseParams | None = None):
+    def __init__(self, robot, noise: NoiseParams | None = None, backend: str | None = None):
         self.robot = robot
         self.noise = noise or NoiseParams.from_robot(robot)
         self.feet = list(robot.feet)
@@ -119,10 +130,21 @@ class LegKinematics:
         n = self.noise
         self._floor = np.diag([n.kin_floor_position_m ** 2] * 3 + [n.kin_floor_orientation_rad ** 2] * 3)
         self._var_q = n.encoder_noise_rad ** 2
+        self.backend = resolve_backend(backend)
+        self._k = None
+        km = robot._kin() if self.backend == "numba" else None
+        if km is not None and km.base_fixed and list(km.sole_ids) == self.feet:
+            from . import kernels
+
+            self._k, self._km = kernels, km
+            self._cols = np.ascontiguousarray(km.cols, dtype=np.int64)
+            self._R_frame_imu = np.ascontiguousarray(km.R_frame_imu, dtype=np.float64)
 
     def measure(self, q_j: np.ndarray) -> KinematicsFrame:
         """The IMU mount and every foot's pose relative to the IMU frame, for joint positions ``q_j`` (nj,)
         rad in ``robot.joint_names`` order."""
+        if self._k is not None:
+            return self._measure_compiled(q_j)
         feet_k, imu = self.robot.sensor_kinematics(q_j, jacobians=True)
         R_bi, p_bi = imu.R_bf, imu.p_bf
         R_ib = R_bi.T
@@ -138,6 +160,23 @@ class LegKinematics:
             Sigma = self._var_q * (J @ J.T) + self._floor
             out[k] = FootMeasurement(R_if=R_if, p_if=p_if, Sigma=Sigma, flat=self.flat[k], J_q=J)
         return KinematicsFrame(R_bi=R_bi, p_bi=p_bi, feet=out)
+
+    def _measure_compiled(self, q_j: np.ndarray) -> KinematicsFrame:
+        """:meth:`measure` with Pinocchio's poses and Jacobians turned into the measurements by one compiled
+        kernel (:func:`serow_lcd.estimation.kernels.leg_kinematics`); every array a view of one buffer."""
+        q_j = np.asarray(q_j, dtype=np.float64)
+        nj, nf = self.robot.nj, len(self.feet)
+        if q_j.shape != (nj,):
+            raise ValueError(f"q_j has shape {q_j.shape}, expected ({nj},)")
+        HM, JJ = self._km.sensor_frames(q_j)
+        out = np.empty(self._k.kin_out_size(nf, nj))
+        self._k.leg_kinematics(HM, JJ, self._cols, nj, self._R_frame_imu, self._var_q, self._floor, out)
+        packed = out[12:12 + 48 * nf].reshape(nf, 48)
+        J = out[12 + 48 * nf:].reshape(nf, 6, nj)
+        feet = {k: FootMeasurement(R_if=packed[i, 3:12].reshape(3, 3), p_if=packed[i, 0:3],
+                                   Sigma=packed[i, 12:48].reshape(6, 6), flat=self.flat[k], J_q=J[i])
+                for i, k in enumerate(self.feet)}
+        return KinematicsFrame(R_bi=out[0:9].reshape(3, 3), p_bi=out[9:12], feet=feet, packed=packed)
 
     @staticmethod
     def relative_pose(robot, q_j: np.ndarray) -> dict:

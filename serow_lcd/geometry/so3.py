@@ -69,7 +69,7 @@ def log(R: np.ndarray) -> np.ndarray:
 
 def right_jacobian(phi) -> np.ndarray:
     """Right Jacobian Jr(phi): ``exp(phi + d) ~= exp(phi) @ exp(Jr(phi) @ d)`` for small d."""
-    phi = np.asarray(phi, dtype=float)
+    phi = np.asarray(phi, dtype=np.float64)  # np.float64, not float: numba compiles this function too
     t2 = float(phi @ phi)
     K = skew(phi)
     if t2 < 1e-10:
