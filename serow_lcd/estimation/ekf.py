@@ -474,7 +474,6 @@ class ContactEKF(Estimator):
         ``max_all_gated_s`` (0.1 s, longer than a real slip of the support foot); past that the foot with
         the smallest test ratio is kept, because a gate that may reject every measurement loses lock once
         the velocity is off and dead-reckons from then on. Returns the gated feet."""
-        P = self.Pc
         prev = self._kin_prev
         trusted, tests = 0, {}
         for f in self.feet:
@@ -487,13 +486,7 @@ class ContactEKF(Estimator):
             trusted += 1
             if pf is None or self.t <= pf[0] or self.t - pf[0] > 3 * max(self._kin_period_ns, 2_000_000):
                 continue
-            dt = (self.t - pf[0]) * 1e-9
-            v_f = self.v + self.R @ (so3.cross(self._omega, m.p_if) + (m.p_if - pf[1]) / dt)
-            J = m.J_q[:3]
-            S_i = (2.0 * self.noise.encoder_noise_rad ** 2 / dt ** 2) * (J @ J.T)
-            S_i[np.diag_indices(3)] += self.slip_speed_floor ** 2
-            S = P[V, V] + self.R @ S_i @ self.R.T
-            d2 = float(v_f @ np.linalg.solve(S, v_f))
+            d2 = self._slip_d2(m, pf[1], (self.t - pf[0]) * 1e-9)
             limit = self._release_d2 if self._slipping.get(f) else self._gate_d2
             tests[f] = d2 / limit
         slipping = [f for f, ratio in tests.items() if ratio > 1.0]
@@ -513,6 +506,19 @@ class ContactEKF(Estimator):
             self._anchor(f, frame.feet[f], 1.0)
         self.counters["gated"] += len(slipping)
         return slipping
+
+    def _slip_d2(self, m, p_if_prev: np.ndarray, dt: float) -> float:
+        """The slip gate's statistic ``v_f^T S^-1 v_f`` of one foot (see :meth:`_gate`): ``m`` its kinematic
+        measurement now, ``p_if_prev`` m its position in the IMU frame ``dt`` s before."""
+        if self._k is not None:
+            return self._k.slip_d2(self._S, self._L, m.p_if, p_if_prev, m.J_q, dt, self.noise.encoder_noise_rad ** 2,
+                                   self.slip_speed_floor ** 2)
+        v_f = self.v + self.R @ (so3.cross(self._omega, m.p_if) + (m.p_if - p_if_prev) / dt)
+        J = m.J_q[:3]
+        S_i = (2.0 * self.noise.encoder_noise_rad ** 2 / dt ** 2) * (J @ J.T)
+        S_i[np.diag_indices(3)] += self.slip_speed_floor ** 2
+        S = self.Pc[V, V] + self.R @ S_i @ self.R.T
+        return float(v_f @ np.linalg.solve(S, v_f))
 
     def _inject(self, dx: np.ndarray, Pn: np.ndarray) -> None:
         if not np.all(np.isfinite(dx)):
@@ -615,15 +621,22 @@ class ContactEKF(Estimator):
         return self.Pc.copy()
 
     # ----- batch
-    def run(self, inputs: EstimatorInputs, init: InitialState | None = None) -> Trajectory:
-        """Batch run over a log's inputs: the streaming :meth:`step` in a loop, one trajectory row per IMU
-        stamp (the estimate after every sample with that stamp; :meth:`estimate` gives the same row)."""
+    def start(self, inputs: EstimatorInputs, init: InitialState | None = None) -> InitialState:
+        """Initialise on a log's inputs: at ``init`` (default :func:`initial_state`, from mocap when
+        ``use_mocap_init``), with the gyro reading interpolated at its time for the lever arm. Returns it."""
         if init is None:
             init = initial_state(inputs, self.robot, use_mocap=self.use_mocap_init)
         t0 = int(init.t_ns)
         omega0 = np.array([np.interp(float(t0), inputs.imu.t_ns.astype(np.float64), inputs.imu.omega[:, j])
                            for j in range(3)])
         self.initialize(init, omega_i=omega0)
+        return init
+
+    def run(self, inputs: EstimatorInputs, init: InitialState | None = None) -> Trajectory:
+        """Batch run over a log's inputs: the streaming :meth:`step` in a loop, one trajectory row per IMU
+        stamp (the estimate after every sample with that stamp; :meth:`estimate` gives the same row)."""
+        init = self.start(inputs, init)
+        t0 = int(init.t_ns)
         n_rows = int(np.count_nonzero(inputs.imu.t_ns >= t0))
         buf = _RowBuffer(n_rows) if self._k is None else _KernelRows(n_rows)
         pending = None

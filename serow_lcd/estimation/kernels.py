@@ -39,43 +39,72 @@ STATUS_OK, STATUS_NONFINITE, STATUS_NOT_SPD, STATUS_S_NOT_SPD = 0, 1, 2, 3
 
 def work_size(n: int, nf: int) -> int:
     m = 6 * nf
-    return 15 * 15 + 15 + m * n + m + m * m * 3 + 3 * n * m + n + m + n * n
+    return m * n + m + 3 * m * m + 3 * m * n + n + 2 * n * n
 
 
 @njit
+def _mm(A, B):
+    """A @ B for (3,3) matrices, written out (no BLAS call for a 3x3)."""
+    C = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            C[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+    return C
+
+
+@njit
+def _mtm(A, B):
+    """A^T @ B for (3,3) matrices."""
+    C = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            C[i, j] = A[0, i] * B[0, j] + A[1, i] * B[1, j] + A[2, i] * B[2, j]
+    return C
+
+
+@njit
+def _mv(A, x):
+    """A @ x for a (3,3) matrix and a 3-vector."""
+    y = np.empty(3)
+    for i in range(3):
+        y[i] = A[i, 0] * x[0] + A[i, 1] * x[1] + A[i, 2] * x[2]
+    return y
+
+
+@njit(fastmath={"reassoc", "contract"})
 def _cholesky_ok(A, n, Lw) -> bool:
-    """Cholesky of the symmetric (n,n) ``A`` into ``Lw`` (lower); False if A is not positive definite."""
-    for j in range(n):
-        s = A[j, j]
-        for k in range(j):
-            s -= Lw[j, k] * Lw[j, k]
-        if not s > 0.0:
-            return False
-        d = math.sqrt(s)
-        Lw[j, j] = d
-        for i in range(j + 1, n):
+    """Cholesky of the symmetric (n,n) ``A`` into ``Lw`` (lower, row-major inner products); False if A is
+    not positive definite (a check only: the factor is not used, so reassociated sums are fine)."""
+    for i in range(n):
+        for j in range(i + 1):
             s = A[i, j]
             for k in range(j):
                 s -= Lw[i, k] * Lw[j, k]
-            Lw[i, j] = s / d
+            if i == j:
+                if not s > 0.0:
+                    return False
+                Lw[i, i] = math.sqrt(s)
+            else:
+                Lw[i, j] = s / Lw[j, j]
     return True
 
 
 @njit
-def _f_apply(F, y, dt):
-    """z = F y for the base error-state transition (15,) in place (F's nonzero pattern: see predict)."""
-    z0 = np.empty(15)
-    for i in range(3):
-        z0[i] = (F[i, 0] * y[0] + F[i, 1] * y[1] + F[i, 2] * y[2]
-                 + F[i, 9] * y[9] + F[i, 10] * y[10] + F[i, 11] * y[11])
-        j = 3 + i
-        z0[j] = (y[j] + dt * y[6 + i] + F[j, 0] * y[0] + F[j, 1] * y[1] + F[j, 2] * y[2]
-                 + F[j, 12] * y[12] + F[j, 13] * y[13] + F[j, 14] * y[14])
-        j = 6 + i
-        z0[j] = (y[j] + F[j, 0] * y[0] + F[j, 1] * y[1] + F[j, 2] * y[2]
-                 + F[j, 12] * y[12] + F[j, 13] * y[13] + F[j, 14] * y[14])
+def _f_rows(F, P, n, T):
+    """Rows 0..8 of ``P`` <- rows 0..8 of F P, F the base transition (identity outside rows 0..8; its
+    nonzeros in those rows: theta/bias-g columns for the theta rows, theta/p/v/bias-a columns for the p and
+    v rows), as axpys over contiguous rows; ``T`` (9, n) scratch."""
     for i in range(9):
-        y[i] = z0[i]
+        for j in range(n):
+            T[i, j] = 0.0
+        for k in range(15):
+            f = F[i, k]
+            if f != 0.0:
+                for j in range(n):
+                    T[i, j] += f * P[k, j]
+    for i in range(9):
+        for j in range(n):
+            P[i, j] = T[i, j]
 
 
 @njit
@@ -86,10 +115,15 @@ def predict(S, L, qd, nsub, dt, w_m, a_m):
     R = S[O_R:O_R + 9].reshape(3, 3)
     P = S[L[2]:L[2] + n * n].reshape(n, n)
     F = np.zeros((15, 15))
-    y = np.empty(15)
+    B = np.empty((n, n))
+    T = np.empty((9, n))
     w = np.empty(3)
     a = np.empty(3)
     hdt2 = -0.5 * dt * dt
+    for i in range(15):
+        F[i, i] = 1.0
+    for i in range(3):
+        F[3 + i, 6 + i] = dt
     for _ in range(nsub):
         for k in range(3):
             w[k] = w_m[k] - S[O_BG + k]
@@ -97,9 +131,9 @@ def predict(S, L, qd, nsub, dt, w_m, a_m):
         phi = w * dt
         E = _exp(phi)
         Jr = _rjac(phi)
-        Ra = R @ _skew(a)
-        # F (ContactEKF.transition): TH rows [E^T, 0, 0, -dt Jr, 0]; P rows [hdt2 Ra, I, dt I, 0, hdt2 R];
-        # V rows [-dt Ra, 0, I, 0, -dt R]; bias rows identity
+        Ra = _mm(R, _skew(a))
+        # F (ContactEKF.transition): theta rows [E^T, 0, 0, -dt Jr, 0]; p rows [hdt2 Ra, I, dt I, 0, hdt2 R];
+        # v rows [-dt Ra, 0, I, 0, -dt R]; bias rows identity
         for i in range(3):
             for k in range(3):
                 F[i, k] = E[k, i]
@@ -109,32 +143,23 @@ def predict(S, L, qd, nsub, dt, w_m, a_m):
                 F[6 + i, k] = -dt * Ra[i, k]
                 F[6 + i, 12 + k] = -dt * R[i, k]
         # nominal strapdown step (ContactEKF.nominal_step)
-        acc = R @ a + _G
+        acc = _mv(R, a) + _G
         for k in range(3):
             S[O_P + k] += S[O_V + k] * dt + 0.5 * dt * dt * acc[k]
             S[O_V + k] += acc[k] * dt
-        Rn = R @ E
-        R[:, :] = Rn
-        # P <- F P F^T (rows, then columns), + Q, symmetrised
-        for j in range(n):
-            for k in range(15):
-                y[k] = P[k, j]
-            _f_apply(F, y, dt)
-            for k in range(9):
-                P[k, j] = y[k]
+        R[:, :] = _mm(R, E)
+        # P <- sym(F P F^T + Q): A = F P on the rows; sym(A F^T) = sym(F A^T), so transpose A and apply F
+        # to the rows again
+        _f_rows(F, P, n, T)
         for i in range(n):
-            for k in range(15):
-                y[k] = P[i, k]
-            _f_apply(F, y, dt)
-            for k in range(9):
-                P[i, k] = y[k]
+            for j in range(n):
+                B[i, j] = P[j, i]
+        _f_rows(F, B, n, T)
         for i in range(n):
-            P[i, i] += qd[i]
+            B[i, i] += qd[i]
         for i in range(n):
-            for j in range(i + 1, n):
-                s = 0.5 * (P[i, j] + P[j, i])
-                P[i, j] = s
-                P[j, i] = s
+            for j in range(n):
+                P[i, j] = 0.5 * (B[i, j] + B[j, i])
 
 
 @njit
@@ -143,14 +168,14 @@ def update(S, L, M, scale, Wk, check_spd):
     covariance ``Sigma`` (36) of ``[p_if; theta_if]``; ``scale`` (n_feet,) multiplies each foot's Sigma
     (1/w(p), or 1e6 for a gated foot); ``Wk`` a work array (:func:`work_size`). Returns a status:
     0 ok, 1 non-finite correction (nothing changed), 2 P not positive definite after the update, 3 the
-    innovation covariance not positive definite (nothing changed)."""
+    innovation covariance not positive definite (nothing changed). Products are written as axpys over
+    contiguous rows (P is symmetric, so its columns are its rows); U^T = H P, K^T = S^-1 U^T."""
     n, nf, op, opf, orf = L[0], L[1], L[2], L[3], L[4]
     R = S[O_R:O_R + 9].reshape(3, 3)
     P = S[op:op + n * n].reshape(n, n)
     m = 0
     for i in range(nf):
         m += 6 if L[5 + nf + i] else 3
-    # work arrays
     q = 0
     H = Wk[q:q + m * n].reshape(m, n)
     q += m * n
@@ -162,42 +187,43 @@ def update(S, L, M, scale, Wk, check_spd):
     q += m * m
     Lc = Wk[q:q + m * m].reshape(m, m)
     q += m * m
-    U = Wk[q:q + n * m].reshape(n, m)
-    q += n * m
-    K = Wk[q:q + n * m].reshape(n, m)
-    q += n * m
-    E = Wk[q:q + n * m].reshape(n, m)
-    q += n * m
+    UT = Wk[q:q + m * n].reshape(m, n)
+    q += m * n
+    KT = Wk[q:q + m * n].reshape(m, n)
+    q += m * n
+    ET = Wk[q:q + m * n].reshape(m, n)
+    q += m * n
     dx = Wk[q:q + n]
     q += n
     H[:, :] = 0.0
     Rn[:, :] = 0.0
-    RT = R.T.copy()
-    # sparse columns of H: rows of foot i touch columns 0..5 (theta, p) and the foot's own block
     cstart = np.empty(m, dtype=np.int64)
     clen = np.empty(m, dtype=np.int64)
+    pd = np.empty(3)
     r0 = 0
     for i in range(nf):
         o = L[5 + i]
         flat = L[5 + nf + i]
         mf = 6 if flat else 3
-        pf = S[opf + 3 * i:opf + 3 * i + 3]
-        h_p = RT @ (pf - S[O_P:O_P + 3])
+        for k in range(3):
+            pd[k] = S[opf + 3 * i + k] - S[O_P + k]
+        h_p = np.empty(3)
+        for a in range(3):
+            h_p[a] = R[0, a] * pd[0] + R[1, a] * pd[1] + R[2, a] * pd[2]
         Sk = _skew(h_p)
         for a in range(3):
             for b in range(3):
                 H[r0 + a, b] = Sk[a, b]
-                H[r0 + a, 3 + b] = -RT[a, b]
-                H[r0 + a, o + b] = RT[a, b]
+                H[r0 + a, 3 + b] = -R[b, a]
+                H[r0 + a, o + b] = R[b, a]
             r[r0 + a] = M[i, a] - h_p[a]
         if flat:
-            Rf = S[orf + 9 * i:orf + 9 * i + 9].reshape(3, 3)
-            h_R = RT @ Rf
+            h_R = _mtm(R, S[orf + 9 * i:orf + 9 * i + 9].reshape(3, 3))
             R_if = np.empty((3, 3))
             for a in range(3):
                 for b in range(3):
                     R_if[a, b] = M[i, 3 + 3 * a + b]
-            e = _log(h_R.T @ R_if)
+            e = _log(_mtm(h_R, R_if))
             for a in range(3):
                 for b in range(3):
                     H[r0 + 3 + a, b] = -h_R[b, a]
@@ -206,73 +232,79 @@ def update(S, L, M, scale, Wk, check_spd):
         for a in range(mf):
             for b in range(mf):
                 Rn[r0 + a, r0 + b] = M[i, 12 + 6 * a + b] * scale[i]
-        for a in range(mf):
             cstart[r0 + a] = o
             clen[r0 + a] = mf
         r0 += mf
-    # U = P H^T (H's nonzeros: columns 0..5 and the foot's own block)
-    for a in range(n):
-        for k in range(m):
-            s = 0.0
-            for c in range(6):
-                s += P[a, c] * H[k, c]
-            o = cstart[k]
-            for c in range(o, o + clen[k]):
-                s += P[a, c] * H[k, c]
-            U[a, k] = s
-    # S = H U + Rn (symmetric: the lower triangle, mirrored)
+    # U^T = H P: row k is a combination of P's rows (H's nonzeros: columns 0..5 and the foot's block)
+    for k in range(m):
+        for j in range(n):
+            UT[k, j] = 0.0
+        o = cstart[k]
+        for c in range(o + clen[k]):
+            if c >= 6 and c < o:
+                continue
+            h = H[k, c]
+            if h != 0.0:
+                for j in range(n):
+                    UT[k, j] += h * P[c, j]
+    # S = H U + Rn, symmetric: the lower triangle, mirrored
     for k1 in range(m):
         o = cstart[k1]
         for k2 in range(k1 + 1):
-            s = 0.0
-            for c in range(6):
-                s += H[k1, c] * U[c, k2]
-            for c in range(o, o + clen[k1]):
-                s += H[k1, c] * U[c, k2]
-            s += Rn[k1, k2]
+            s = Rn[k1, k2]
+            for c in range(o + clen[k1]):
+                if c >= 6 and c < o:
+                    continue
+                s += H[k1, c] * UT[k2, c]
             Sm[k1, k2] = s
             Sm[k2, k1] = s
     if not _cholesky_ok(Sm, m, Lc):
         return STATUS_S_NOT_SPD
-    # K = U S^-1: solve S K^T = U^T row by row of U (forward, then backward substitution)
-    for a in range(n):
-        for k in range(m):
-            s = U[a, k]
-            for j in range(k):
-                s -= Lc[k, j] * K[a, j]
-            K[a, k] = s / Lc[k, k]
-        for k in range(m - 1, -1, -1):
-            s = K[a, k]
-            for j in range(k + 1, m):
-                s -= Lc[j, k] * K[a, j]
-            K[a, k] = s / Lc[k, k]
-    for a in range(n):
-        s = 0.0
-        for k in range(m):
-            s += K[a, k] * r[k]
-        dx[a] = s
-        if not math.isfinite(s):
+    # K^T = S^-1 U^T (S = Lc Lc^T): forward then backward substitution, on rows of length n
+    for k in range(m):
+        for j in range(n):
+            KT[k, j] = UT[k, j]
+        for i in range(k):
+            c = Lc[k, i]
+            for j in range(n):
+                KT[k, j] -= c * KT[i, j]
+        d = 1.0 / Lc[k, k]
+        for j in range(n):
+            KT[k, j] *= d
+    for k in range(m - 1, -1, -1):
+        for i in range(k + 1, m):
+            c = Lc[i, k]
+            for j in range(n):
+                KT[k, j] -= c * KT[i, j]
+        d = 1.0 / Lc[k, k]
+        for j in range(n):
+            KT[k, j] *= d
+    for j in range(n):
+        dx[j] = 0.0
+    for k in range(m):
+        rk = r[k]
+        for j in range(n):
+            dx[j] += rk * KT[k, j]
+    for j in range(n):
+        if not math.isfinite(dx[j]):
             return STATUS_NONFINITE
     # Joseph form (I - K H) P (I - K H)^T + K Rn K^T = P - K U^T - U K^T + K S K^T
-    #   = P - K U^T - (U - K S) K^T, symmetric for any gain K (U = P H^T, H P = U^T as P is symmetric)
-    for a in range(n):
-        for k in range(m):
-            s = U[a, k]
-            for j in range(m):
-                s -= K[a, j] * Sm[j, k]
-            E[a, k] = s
-    for a in range(n):
-        for b in range(a, n):
-            s = P[a, b]
-            for k in range(m):
-                s -= K[a, k] * U[b, k] + E[a, k] * K[b, k]
-            P[a, b] = s
-    for a in range(n):
-        for b in range(a + 1, n):
-            P[b, a] = P[a, b]
+    #   = P - K U^T - E K^T with E = U - K S (~ 0: the gain's own error), for any gain K
+    for k in range(m):
+        for j in range(n):
+            ET[k, j] = UT[k, j]
+        for i in range(m):
+            c = Sm[k, i]
+            for j in range(n):
+                ET[k, j] -= c * KT[i, j]
+    for k in range(m):
+        for a in range(n):
+            ka, ea = KT[k, a], ET[k, a]
+            for b in range(n):
+                P[a, b] -= ka * UT[k, b] + ea * KT[k, b]
     # injection x <- x (+) dx, then the reset of the right-perturbed SO(3) blocks, P <- G P G^T with
     # G = I - [dtheta_k/2]x on each orientation block (skipped below 1e-7, as in the numpy path)
-    R[:, :] = R @ _exp(dx[0:3])
+    R[:, :] = _mm(R, _exp(dx[0:3]))
     for k in range(3):
         S[O_P + k] += dx[3 + k]
         S[O_V + k] += dx[6 + k]
@@ -285,7 +317,7 @@ def update(S, L, M, scale, Wk, check_spd):
             S[opf + 3 * i + k] += dx[o + k]
         if L[5 + nf + i]:
             Rf = S[orf + 9 * i:orf + 9 * i + 9].reshape(3, 3)
-            Rf[:, :] = Rf @ _exp(dx[o + 3:o + 6])
+            Rf[:, :] = _mm(Rf, _exp(dx[o + 3:o + 6]))
             _reset_block(P, n, dx, o + 3)
     for a in range(n):
         for b in range(a + 1, n):
@@ -305,17 +337,17 @@ def _reset_block(P, n, dx, o):
     if abs(d0) + abs(d1) + abs(d2) < 1e-7:
         return
     G = np.eye(3) - 0.5 * _skew(dx[o:o + 3])
-    tmp = np.empty(3)
-    for j in range(n):
-        for a in range(3):
-            tmp[a] = G[a, 0] * P[o, j] + G[a, 1] * P[o + 1, j] + G[a, 2] * P[o + 2, j]
-        for a in range(3):
-            P[o + a, j] = tmp[a]
+    tmp = np.empty((3, n))
+    for a in range(3):
+        for j in range(n):
+            tmp[a, j] = G[a, 0] * P[o, j] + G[a, 1] * P[o + 1, j] + G[a, 2] * P[o + 2, j]
+    for a in range(3):
+        for j in range(n):
+            P[o + a, j] = tmp[a, j]
     for i in range(n):
+        x0, x1, x2 = P[i, o], P[i, o + 1], P[i, o + 2]
         for a in range(3):
-            tmp[a] = P[i, o] * G[a, 0] + P[i, o + 1] * G[a, 1] + P[i, o + 2] * G[a, 2]
-        for a in range(3):
-            P[i, o + a] = tmp[a]
+            P[i, o + a] = x0 * G[a, 0] + x1 * G[a, 1] + x2 * G[a, 2]
 
 
 @njit
@@ -326,21 +358,23 @@ def estimate(S, L, R_bi, p_bi, out, row):
     R = S[O_R:O_R + 9].reshape(3, 3)
     P = S[L[2]:L[2] + n * n].reshape(n, n)
     o = out[row]
-    R_ib = R_bi.T
-    p_ib = -(R_ib @ p_bi)
-    R_wb = R @ R_ib
+    p_ib = np.empty(3)
+    for a in range(3):
+        p_ib[a] = -(R_bi[0, a] * p_bi[0] + R_bi[1, a] * p_bi[1] + R_bi[2, a] * p_bi[2])
     lever = _cross(S[O_OM:O_OM + 3], p_ib) + S[O_PIBD:O_PIBD + 3]
-    Rl = R @ lever
+    Rl = _mv(R, lever)
+    Rp = _mv(R, p_ib)
     for a in range(3):
         for b in range(3):
-            o[3 * a + b] = R_wb[a, b]
-    for a in range(3):
-        o[9 + a] = S[O_P + a] + (R[a, 0] * p_ib[0] + R[a, 1] * p_ib[1] + R[a, 2] * p_ib[2])
+            o[3 * a + b] = R[a, 0] * R_bi[b, 0] + R[a, 1] * R_bi[b, 1] + R[a, 2] * R_bi[b, 2]
+        o[9 + a] = S[O_P + a] + Rp[a]
         o[12 + a] = S[O_V + a] + Rl[a]
-    # T: the base-state error from the IMU-state error (models.base_error_jacobian)
-    T = np.eye(15)
-    Sp = R @ _skew(p_ib)
-    Sl = R @ _skew(lever)
+    # T: the base-state error from the IMU-state error (models.base_error_jacobian); diag(T P15 T^T)
+    T = np.zeros((15, 15))
+    Sp = _mm(R, _skew(p_ib))
+    Sl = _mm(R, _skew(lever))
+    for a in range(15):
+        T[a, a] = 1.0
     for a in range(3):
         for b in range(3):
             T[a, b] = R_bi[a, b]
@@ -362,6 +396,45 @@ def estimate(S, L, R_bi, p_bi, out, row):
         o[33 + a] = S[O_BA + a]
 
 
+@njit
+def slip_d2(S, L, p_if, p_if_prev, J_q, dt, var_enc, floor2):
+    """The slip gate's statistic of one foot (``ContactEKF._slip_d2``): ``v_f^T S^-1 v_f`` with
+    ``v_f = v_wi + R_wi (omega_i x p_if + (p_if - p_if_prev) / dt)`` and
+    ``S = P_vv + R_wi (2 var_enc / dt^2 J J^T + floor2 I) R_wi^T``, J the position rows of ``J_q``."""
+    n = L[0]
+    R = S[O_R:O_R + 9].reshape(3, 3)
+    P = S[L[2]:L[2] + n * n].reshape(n, n)
+    c = _cross(S[O_OM:O_OM + 3], p_if)
+    u = np.empty(3)
+    for k in range(3):
+        u[k] = c[k] + (p_if[k] - p_if_prev[k]) / dt
+    v = _mv(R, u)
+    for k in range(3):
+        v[k] += S[O_V + k]
+    g = 2.0 * var_enc / (dt * dt)
+    Si = np.empty((3, 3))
+    nj = J_q.shape[1]
+    for a in range(3):
+        for b in range(3):
+            s = 0.0
+            for j in range(nj):
+                s += J_q[a, j] * J_q[b, j]
+            Si[a, b] = g * s + (floor2 if a == b else 0.0)
+    A = _mm(_mm(R, Si), R.T.copy())
+    for a in range(3):
+        for b in range(3):
+            A[a, b] += P[6 + a, 6 + b]
+    # v^T A^-1 v with the adjugate of the 3x3 A
+    c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
+    c01 = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
+    c02 = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
+    det = A[0, 0] * c00 + A[0, 1] * c01 + A[0, 2] * c02
+    x0 = c00 * v[0] + (A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]) * v[1] + (A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]) * v[2]
+    x1 = c01 * v[0] + (A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]) * v[1] + (A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]) * v[2]
+    x2 = c02 * v[0] + (A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]) * v[1] + (A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]) * v[2]
+    return (v[0] * x0 + v[1] * x1 + v[2] * x2) / det
+
+
 def kin_out_size(n_feet: int, nj: int) -> int:
     """Size of :func:`leg_kinematics`' output: the mount (12), per foot 48 (``p_if``, ``R_if``, ``Sigma``),
     then per foot ``J_q`` (6 nj)."""
@@ -377,25 +450,33 @@ def leg_kinematics(HM, JJ, cols, nj, R_frame_imu, var_q, floor, out):
     ``p_bi`` (3); per foot ``p_if`` (3), ``R_if`` (9), ``Sigma`` (36); per foot ``J_q`` (6, nj)."""
     nf = HM.shape[0] - 1
     nr = JJ.shape[2]
-    R_bi = HM[0, :3, :3].copy() @ R_frame_imu
+    R_bi = _mm(HM[0, :3, :3], R_frame_imu)
     p_bi = HM[0, :3, 3].copy()
     for a in range(3):
         for b in range(3):
             out[3 * a + b] = R_bi[a, b]
         out[9 + a] = p_bi[a]
-    R_ib = R_bi.T.copy()
     Ji = JJ[0]
     J = np.empty((6, nr))
     for f in range(nf):
         o = 12 + 48 * f
-        R_bf = HM[f + 1, :3, :3].copy()
+        R_bf = HM[f + 1, :3, :3]
         d = HM[f + 1, :3, 3] - p_bi
-        p_if = R_ib @ d
-        R_if = R_ib @ R_bf
+        p_if = np.empty(3)
+        for a in range(3):
+            p_if[a] = R_bi[0, a] * d[0] + R_bi[1, a] * d[1] + R_bi[2, a] * d[2]
+        R_if = _mtm(R_bi, R_bf)
         Jf = JJ[f + 1]
         # J[:3] = R_ib (J_f,lin - J_i,lin + [d]x J_i,ang);  J[3:] = R_bf^T (J_f,ang - J_i,ang)
-        J[:3] = R_ib @ (Jf[:3] - Ji[:3] + _skew(d) @ Ji[3:])
-        J[3:] = R_bf.T @ (Jf[3:] - Ji[3:])
+        for c in range(nr):
+            wx, wy, wz = Ji[3, c], Ji[4, c], Ji[5, c]
+            l0 = Jf[0, c] - Ji[0, c] + (d[1] * wz - d[2] * wy)
+            l1 = Jf[1, c] - Ji[1, c] + (d[2] * wx - d[0] * wz)
+            l2 = Jf[2, c] - Ji[2, c] + (d[0] * wy - d[1] * wx)
+            g0, g1, g2 = Jf[3, c] - wx, Jf[4, c] - wy, Jf[5, c] - wz
+            for a in range(3):
+                J[a, c] = R_bi[0, a] * l0 + R_bi[1, a] * l1 + R_bi[2, a] * l2
+                J[3 + a, c] = R_bf[0, a] * g0 + R_bf[1, a] * g1 + R_bf[2, a] * g2
         for a in range(3):
             out[o + a] = p_if[a]
             for b in range(3):

@@ -173,9 +173,8 @@ class LegKinematics:
         self._k.leg_kinematics(HM, JJ, self._cols, nj, self._R_frame_imu, self._var_q, self._floor, out)
         packed = out[12:12 + 48 * nf].reshape(nf, 48)
         J = out[12 + 48 * nf:].reshape(nf, 6, nj)
-        feet = {k: FootMeasurement(R_if=packed[i, 3:12].reshape(3, 3), p_if=packed[i, 0:3],
-                                   Sigma=packed[i, 12:48].reshape(6, 6), flat=self.flat[k], J_q=J[i])
-                for i, k in enumerate(self.feet)}
+        p, R, Sig = packed[:, 0:3], packed[:, 3:12].reshape(nf, 3, 3), packed[:, 12:48].reshape(nf, 6, 6)
+        feet = {k: FootMeasurement(R[i], p[i], Sig[i], self.flat[k], J[i]) for i, k in enumerate(self.feet)}
         return KinematicsFrame(R_bi=out[0:9].reshape(3, 3), p_bi=out[9:12], feet=feet, packed=packed)
 
     @staticmethod
