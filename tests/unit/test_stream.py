@@ -1,0 +1,65 @@
+"""The streaming driver (contact step + EKF step, sample by sample) against the batch run."""
+import numpy as np
+import pytest
+
+from serow_lcd.errors import SerowError
+from serow_lcd.estimation.base import initial_state, prepare_inputs
+from serow_lcd.estimation.synthetic import synthetic_log
+from serow_lcd.pipeline.run import run
+from serow_lcd.pipeline.stream import StreamingEstimator, stream_log
+
+
+@pytest.fixture(scope="module")
+def log(robot):
+    return synthetic_log(robot, "step", duration_s=2.0, seed=5)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_stream_equals_batch_exact_source(robot, log, backend):
+    """With a memoryless threshold source the two paths compute the same numbers: equal to round-off."""
+    if backend == "numba":
+        pytest.importorskip("numba")
+    b = run(log, contact="schmitt", robot=robot, estimator_options={"backend": backend}).trajectory
+    res = stream_log(log, robot=robot, contact="schmitt", backend=backend)
+    s = res.trajectory
+    assert np.array_equal(s.t_ns, b.t_ns) and s.info == b.info
+    assert np.allclose(s.p_wb, b.p_wb, atol=1e-12, rtol=0)
+    assert np.allclose(s.quat_wb, b.quat_wb, atol=1e-12, rtol=0)
+    assert np.allclose(s.v_wb, b.v_wb, atol=1e-12, rtol=0)
+    assert np.allclose(s.cov_diag, b.cov_diag, rtol=1e-9, atol=1e-18)
+    assert res.n_imu == len(log.base_imu) and res.timings_s["cpu_s"] > 0
+    assert s.info["kin_updates"] > 50 and s.info["reanchors"] >= 1  # the foot lifts and lands
+
+
+def test_stream_equals_batch_lcd(robot, log):
+    """LCD: the batch runs its network in float32 (logits within ~1e-5 of float64), the streaming step in
+    float64; the trajectories agree to well below a micrometre."""
+    b = run(log, contact="lcd", robot=robot).trajectory
+    s = stream_log(log, robot=robot, contact="lcd").trajectory
+    assert np.array_equal(s.t_ns, b.t_ns)
+    assert s.info["reanchors"] == b.info["reanchors"] and s.info["kin_updates"] == b.info["kin_updates"]
+    assert np.abs(s.p_wb - b.p_wb).max() < 1e-6
+
+
+def test_streaming_estimator_by_hand(robot, log):
+    """The online API: the same calls by hand give the stream_log rows; truth cannot stream."""
+    est = StreamingEstimator(robot, contact="threshold", kin_update_hz=None)
+    inputs = prepare_inputs(log, robot, None)
+    init = initial_state(inputs, robot)
+    omega0 = [np.interp(init.t_ns, inputs.imu.t_ns, inputs.imu.omega[:, j]) for j in range(3)]
+    est.initialize(init, omega_i=np.array(omega0))
+    ft = log.ft
+    for i in range(200):
+        t = int(inputs.imu.t_ns[i])
+        est.imu(t, inputs.imu.omega[i], inputs.imu.accel[i])
+        for f in robot.feet:
+            p = est.foot(f, int(ft[f].t_ns[i]), ft[f].force[i], ft[f].torque[i])
+            assert 0.0 <= p <= 1.0
+        est.joints(int(inputs.t_kin_ns[i]), inputs.q_j[i])
+    x = est.estimate()
+    ref = stream_log(log.between(int(log.base_imu.t_ns[0]), int(log.base_imu.t_ns[199]) + 1), robot=robot,
+                     contact="threshold", kin_update_hz=None, init=init).trajectory
+    assert x.t_ns == ref.t_ns[-1]
+    assert np.allclose(x.p_wb, ref.p_wb[-1], atol=1e-12)
+    with pytest.raises(SerowError, match="truth"):
+        StreamingEstimator(robot, contact="truth").foot("left", 0, np.zeros(3), np.zeros(3))
