@@ -1,14 +1,15 @@
 """Speed of the contact-aware EKF: time per 500 Hz IMU sample including kinematics and contact inference,
 and the real-time factor on a 60 s log, on one core; with a cProfile of the streaming loop.
 
-    python bench/bench_ekf.py [--log PATH] [--contact lcd] [--seconds 60] [--profile 15]
+    PYTHONPATH=. python bench/bench_ekf.py [--log PATH] [--contact lcd] [--seconds 60] [--profile 15]
+                                           [--backend numpy|numba]
 
 Without ``--log`` it builds a kinematically consistent synthetic ``step`` log (fixed seed 0) of ``--seconds``.
 Two paths are timed:
 
-* streaming: what a robot runs online. For every joint sample, each foot's contact source ``step`` on that
-  foot's F/T and foot IMU, then ``ekf.step`` with the kinematics; ``ekf.step`` for every IMU sample; the
-  estimate read after every IMU sample.
+* streaming: what a robot runs online (``serow_lcd.pipeline.stream.stream_log``). For every joint sample,
+  each foot's contact source ``step`` on that foot's F/T and foot IMU, then ``ekf.step`` with the
+  kinematics; ``ekf.step`` for every IMU sample; the estimate read after every IMU stamp.
 * batch: ``serow_lcd.pipeline.run.run`` (vectorised contact batch, then the same EKF loop).
 
 Wall-clock and CPU (process) times are both printed with the load average: the machine is shared.
@@ -26,9 +27,6 @@ import io
 import pstats
 import sys
 import time
-from pathlib import Path
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def _log(args, robot):
@@ -42,48 +40,12 @@ def _log(args, robot):
 
 
 def streaming(log, robot, contact: str, model=None, **ekf_options):
-    """The online loop; returns (wall s, cpu s, n IMU samples, estimator)."""
-    from serow_lcd.contact import get_source
-    from serow_lcd.contact.base import foot_samples
-    from serow_lcd.estimation.base import (
-        ImuSample,
-        KinematicsSample,
-        initial_state,
-        prepare_inputs,
-    )
-    from serow_lcd.estimation.ekf import ContactEKF
+    """The online loop, :func:`serow_lcd.pipeline.stream.stream_log`; returns (wall s, cpu s, n IMU samples,
+    its result)."""
+    from serow_lcd.pipeline.stream import stream_log
 
-    inputs = prepare_inputs(log, robot, None)
-    src = get_source(contact, robot, model=model)
-    feet = robot.feet
-    fs = {f: foot_samples(log, f) for f in feet}
-    t_imu, om, ac = log.base_imu.t_ns, log.base_imu.omega, log.base_imu.accel
-    t_kin, q = inputs.t_kin_ns, inputs.q_j
-    ekf = ContactEKF(robot, **ekf_options)
-    ekf.initialize(initial_state(inputs, robot))
-    p = {f: 1.0 for f in feet}
-    j = {f: 0 for f in feet}
-    ni, nk = len(t_imu), len(t_kin)
-    t0w, t0c = time.perf_counter(), time.process_time()
-    i = k = 0
-    while i < ni or k < nk:
-        if k >= nk or (i < ni and t_imu[i] <= t_kin[k]):
-            ekf.step(ImuSample(int(t_imu[i]), om[i], ac[i]))
-            ekf.estimate()
-            i += 1
-        else:
-            tk = t_kin[k]
-            for f in feet:  # contact inference on every F/T sample up to this joint stamp
-                s = fs[f]
-                while j[f] < len(s.t_ns) and s.t_ns[j[f]] <= tk:
-                    jj = j[f]
-                    p[f] = src.step(f, int(s.t_ns[jj]), s.f_ft[jj], s.tau_ft[jj],
-                                    None if s.accel_foot is None else s.accel_foot[jj],
-                                    None if s.omega_foot is None else s.omega_foot[jj])
-                    j[f] += 1
-            ekf.step(KinematicsSample(int(tk), q[k], dict(p)))
-            k += 1
-    return time.perf_counter() - t0w, time.process_time() - t0c, ni, ekf
+    res = stream_log(log, robot=robot, contact=contact, model=model, **ekf_options)
+    return res.timings_s["wall_s"], res.timings_s["cpu_s"], res.n_imu, res
 
 
 def main(argv=None) -> int:
@@ -93,6 +55,7 @@ def main(argv=None) -> int:
     ap.add_argument("--contact", default="lcd", help="contact source (default lcd)")
     ap.add_argument("--model", default=None)
     ap.add_argument("--profile", type=int, default=15, help="cProfile entries to print (0: none)")
+    ap.add_argument("--backend", default=None, help="numpy | numba (default: $SEROW_LCD_BACKEND, else numba)")
     ap.add_argument("--kin-rates", type=lambda x: [float(v) for v in x.split(",")], default=[100.0, 250.0, 0.0],
                     help="kinematic update rates to time, Hz, 0 = every joint sample (default 100,250,0)")
     args = ap.parse_args(argv)
@@ -115,6 +78,8 @@ def main(argv=None) -> int:
     cases = [(hz, True) for hz in args.kin_rates] + [(args.kin_rates[0], False)]  # last: the slip gate off
     for hz, gate in cases:
         opts = {"kin_update_hz": None} if hz == 0 else {"kin_update_hz": hz}
+        if args.backend:
+            opts["backend"] = args.backend
         rate = "every joint sample" if hz == 0 else f"kinematics at {hz:g} Hz"
         if not gate:
             opts["gate"] = None
@@ -138,7 +103,7 @@ def main(argv=None) -> int:
         pr = cProfile.Profile()
         pr.enable()
         streaming(log.between(log.time_span_ns()[0], log.time_span_ns()[0] + 10_000_000_000), robot,
-                  args.contact, args.model)
+                  args.contact, args.model, **({"backend": args.backend} if args.backend else {}))
         pr.disable()
         s = io.StringIO()
         pstats.Stats(pr, stream=s).sort_stats("tottime").print_stats(args.profile)

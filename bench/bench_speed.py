@@ -57,8 +57,8 @@ def _batch_rows(log, contact, model, hz):
 
     out, traj = {}, {}
     for be in BACKENDS:
-        r, wall, cpu = _timed(lambda: run(log, contact=contact, model=model,
-                                          estimator_options={"backend": be, "kin_update_hz": hz}))
+        opts = {"backend": be, "kin_update_hz": hz}
+        r, wall, cpu = _timed(lambda o=opts: run(log, contact=contact, model=model, estimator_options=o))
         n = len(log.base_imu)  # the whole run: contact batch (the same numpy code for both), EKF loop
         out[be] = (cpu / n * 1e6, wall / n * 1e6)
         traj[be] = r.trajectory
@@ -78,7 +78,7 @@ def _lcd_step_rows(log, robot, model, n_max=4000):
         src.reset()
         vals = np.empty(len(calls))
 
-        def loop():
+        def loop(src=src, calls=calls, vals=vals):
             for c, (f, s, i) in enumerate(calls):
                 vals[c] = src.step(f, int(s.t_ns[i]), s.f_ft[i], s.tau_ft[i], s.accel_foot[i], s.omega_foot[i])
 
@@ -101,7 +101,7 @@ def _kin_rows(log, robot, n_max=4000):
     for be in BACKENDS:
         kin = LegKinematics(robot, backend=be)
         kin.measure(q[0])
-        res, wall, cpu = _timed(lambda: [kin.measure(x) for x in q])
+        res, wall, cpu = _timed(lambda kin=kin: [kin.measure(x) for x in q])
         out[be] = (cpu / len(q) * 1e6, wall / len(q) * 1e6)
         frames[be] = res
     d = max(float(np.abs(a.feet[f].Sigma - b.feet[f].Sigma).max() / np.abs(a.feet[f].Sigma).max())

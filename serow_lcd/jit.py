@@ -49,7 +49,7 @@ def njit(fn=None, **kw):
     numpy reference to round-off). Only called from the kernel modules, which import numba themselves."""
     import numba
 
-    opts = dict(cache=True, nogil=True, error_model="numpy")
+    opts = {"cache": True, "nogil": True, "error_model": "numpy"}
     opts.update(kw)
     if fn is None:
         return lambda f: numba.njit(**opts)(f)

@@ -25,7 +25,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..estimation.base import ImuSample, InitialState, KinematicsSample, Trajectory, prepare_inputs
+from ..estimation.base import (
+    ImuSample,
+    InitialState,
+    KinematicsSample,
+    Trajectory,
+    prepare_inputs,
+)
 from ..geometry import so3
 from ..log import Log
 from ..results import Result

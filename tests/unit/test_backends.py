@@ -1,6 +1,8 @@
 """The compiled (numba) back end against the numpy reference: SO(3) maps, leg kinematics, the LCD step and
 the whole EKF, to 1e-9 on short synthetic logs; errors raised the same way. (The first run on a machine
 compiles the kernels, ~20-30 s; numba caches them on disk for later runs.)"""
+import itertools
+
 import numpy as np
 import pytest
 
@@ -69,7 +71,7 @@ def _window_model(window=3, seed=2):
     rng = np.random.default_rng(seed)
     d = len(base.features) * window
     sizes = [d, 128, 128, 64, 128, 2]
-    W = [rng.normal(0, 0.3, (a, b)) for a, b in zip(sizes[:-1], sizes[1:])]
+    W = [rng.normal(0, 0.3, (a, b)) for a, b in itertools.pairwise(sizes)]
     b = [rng.normal(0, 0.1, n) for n in sizes[1:]]
     return LcdModel(W, b, dict(base.meta, window=window, name="window3"))
 
