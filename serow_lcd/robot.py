@@ -255,6 +255,7 @@ class _KinModel:
         self.R_frame_imu = np.asarray(cfg.R_frame_imu, dtype=float)
         # the base frame is usually the root link (fixed in this model): then world == base frame
         self.base_fixed = self.model.frames[self.base_id].parentJoint == 0
+        self._frame_ids = [self.imu_id] + list(self.sole_ids.values())
 
     def _frame(self, fid: int, jacobians: bool, R_post=None) -> "FootKinematics":
         d = self.data
@@ -284,21 +285,15 @@ class _KinModel:
             R = R @ R_post
         return FootKinematics(R_bf=R, p_bf=p, J_bf=J)
 
-    def sensor_frames(self, q_j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Pinocchio's poses ``(1 + n_feet, 4, 4)`` and LOCAL_WORLD_ALIGNED Jacobians ``(1 + n_feet, 6, nr)``
-        (reduced joints, :attr:`cols`) of the IMU frame (without the mounting rotation), then every sole, in
-        the root frame; the base frame only when :attr:`base_fixed`. The hot path of the compiled leg
-        kinematics: the arrays are reused by the next call."""
-        if not hasattr(self, "_HM"):
-            self._fids = [self.imu_id] + list(self.sole_ids.values())
-            self._HM = np.empty((len(self._fids), 4, 4))
-            self._JJ = np.empty((len(self._fids), 6, self.model.nv))
-        m, d, HM, JJ = self.model, self.data, self._HM, self._JJ
+    def sensor_frames(self, q_j: np.ndarray) -> tuple[tuple, tuple]:
+        """Pinocchio's poses (4,4) and LOCAL_WORLD_ALIGNED Jacobians (6, nr) (reduced joints, :attr:`cols`)
+        of the IMU frame (without the mounting rotation), then every sole, in the root frame (the base frame
+        only when :attr:`base_fixed`): the hot path of the compiled leg kinematics."""
+        m, d = self.model, self.data
         pin.computeJointJacobians(m, d, q_j[self.cols])
-        for k, fid in enumerate(self._fids):
-            HM[k] = pin.updateFramePlacement(m, d, fid).homogeneous
-            JJ[k] = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
-        return HM, JJ
+        fids = self._frame_ids
+        return (tuple(pin.updateFramePlacement(m, d, f).homogeneous for f in fids),
+                tuple(pin.getFrameJacobian(m, d, f, pin.LOCAL_WORLD_ALIGNED) for f in fids))
 
     def compute(self, q_j: np.ndarray, jacobians: bool, imu: bool, feet: bool = True):
         if q_j.shape != (self.nj,):

@@ -115,8 +115,8 @@ def predict(S, L, qd, nsub, dt, w_m, a_m):
     R = S[O_R:O_R + 9].reshape(3, 3)
     P = S[L[2]:L[2] + n * n].reshape(n, n)
     F = np.zeros((15, 15))
-    B = np.empty((n, n))
     T = np.empty((9, n))
+    y = np.empty(15)
     w = np.empty(3)
     a = np.empty(3)
     hdt2 = -0.5 * dt * dt
@@ -148,18 +148,22 @@ def predict(S, L, qd, nsub, dt, w_m, a_m):
             S[O_P + k] += S[O_V + k] * dt + 0.5 * dt * dt * acc[k]
             S[O_V + k] += acc[k] * dt
         R[:, :] = _mm(R, E)
-        # P <- sym(F P F^T + Q): A = F P on the rows; sym(A F^T) = sym(F A^T), so transpose A and apply F
-        # to the rows again
+        # P <- sym(F P F^T + Q): rows 0..8 of F P as axpys, then each row's first 15 entries times F^T
         _f_rows(F, P, n, T)
         for i in range(n):
-            for j in range(n):
-                B[i, j] = P[j, i]
-        _f_rows(F, B, n, T)
+            for k in range(15):
+                y[k] = P[i, k]
+            for c in range(9):
+                s = 0.0
+                for k in range(15):
+                    s += F[c, k] * y[k]
+                P[i, c] = s
         for i in range(n):
-            B[i, i] += qd[i]
-        for i in range(n):
-            for j in range(n):
-                P[i, j] = 0.5 * (B[i, j] + B[j, i])
+            P[i, i] += qd[i]
+            for j in range(i + 1, n):
+                v = 0.5 * (P[i, j] + P[j, i])
+                P[i, j] = v
+                P[j, i] = v
 
 
 @njit
@@ -297,11 +301,14 @@ def update(S, L, M, scale, Wk, check_spd):
             c = Sm[k, i]
             for j in range(n):
                 ET[k, j] -= c * KT[i, j]
-    for k in range(m):
+    for k in range(m):  # the upper triangle (the result is symmetric), mirrored below
         for a in range(n):
             ka, ea = KT[k, a], ET[k, a]
-            for b in range(n):
+            for b in range(a, n):
                 P[a, b] -= ka * UT[k, b] + ea * KT[k, b]
+    for a in range(n):
+        for b in range(a + 1, n):
+            P[b, a] = P[a, b]
     # injection x <- x (+) dx, then the reset of the right-perturbed SO(3) blocks, P <- G P G^T with
     # G = I - [dtheta_k/2]x on each orientation block (skipped below 1e-7, as in the numpy path)
     R[:, :] = _mm(R, _exp(dx[0:3]))
@@ -443,15 +450,15 @@ def kin_out_size(n_feet: int, nj: int) -> int:
 
 @njit
 def leg_kinematics(HM, JJ, cols, nj, R_frame_imu, var_q, floor, out):
-    """Every foot relative to the IMU frame from Pinocchio's frame poses ``HM`` (1 + n_feet, 4, 4) and
-    LOCAL_WORLD_ALIGNED Jacobians ``JJ`` (1 + n_feet, 6, nr) in the reduced model's joints (frame 0 the
-    IMU frame, then the soles; all in the base frame, the model's root). ``cols`` maps the reduced joints
+    """Every foot relative to the IMU frame from Pinocchio's frame poses ``HM`` (1 + n_feet arrays (4, 4))
+    and LOCAL_WORLD_ALIGNED Jacobians ``JJ`` (1 + n_feet arrays (6, nr)) in the reduced model's joints
+    (frame 0 the IMU frame, then the soles; all in the base frame, the model's root). ``cols`` maps the reduced joints
     to ``q_j``. Writes ``out`` (:func:`kin_out_size`): ``R_bi`` (9, the mounting rotation applied) and
     ``p_bi`` (3); per foot ``p_if`` (3), ``R_if`` (9), ``Sigma`` (36); per foot ``J_q`` (6, nj)."""
-    nf = HM.shape[0] - 1
-    nr = JJ.shape[2]
-    R_bi = _mm(HM[0, :3, :3], R_frame_imu)
-    p_bi = HM[0, :3, 3].copy()
+    nf = len(HM) - 1
+    nr = JJ[0].shape[1]
+    R_bi = _mm(HM[0][:3, :3], R_frame_imu)
+    p_bi = HM[0][:3, 3].copy()
     for a in range(3):
         for b in range(3):
             out[3 * a + b] = R_bi[a, b]
@@ -460,8 +467,8 @@ def leg_kinematics(HM, JJ, cols, nj, R_frame_imu, var_q, floor, out):
     J = np.empty((6, nr))
     for f in range(nf):
         o = 12 + 48 * f
-        R_bf = HM[f + 1, :3, :3]
-        d = HM[f + 1, :3, 3] - p_bi
+        R_bf = HM[f + 1][:3, :3]
+        d = HM[f + 1][:3, 3] - p_bi
         p_if = np.empty(3)
         for a in range(3):
             p_if[a] = R_bi[0, a] * d[0] + R_bi[1, a] * d[1] + R_bi[2, a] * d[2]
