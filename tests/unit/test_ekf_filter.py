@@ -47,8 +47,7 @@ def test_streaming_equals_batch(robot, logs):
     inputs = prepare_inputs(log, robot, _truth(robot, log))
     traj = ContactEKF(robot).run(inputs)
     ekf = ContactEKF(robot)
-    init = initial_state(inputs, robot)
-    ekf.initialize(init)
+    init = ekf.start(inputs)  # as run() starts: initial_state and the gyro reading then (lever arm)
     rows, pending = [], None
     for s in iter_samples(inputs):
         if pending is not None and s.t_ns > pending:
