@@ -160,7 +160,7 @@ class ContactEKF(Estimator):
             self._gate_d2, self._release_d2 = float(chi2.ppf(gate, 3)), float(chi2.ppf(gate_release, 3))
         self._I3 = np.eye(3)
         self._diag = np.arange(n)
-        self._q_key, self._qd = None, None
+        self._q_key, self._qd, self._q_dt, self._q_w = None, None, None, None
         self._H = None
         self._zero_x = np.zeros(n)
         self._init_storage()
@@ -340,7 +340,11 @@ class ContactEKF(Estimator):
 
     def _process_noise(self, dt: float) -> np.ndarray:
         """The process-noise variances (n,) added to P's diagonal over one step of ``dt`` s at the current
-        contact weights (cached while dt and the weights do not change)."""
+        contact weights (cached while dt and the weights do not change; ``self.w`` is replaced, never
+        changed in place, when the weights change)."""
+        if dt == self._q_dt and self.w is self._q_w:  # same step and the same weights object: cached
+            return self._qd
+        self._q_dt, self._q_w = dt, self.w
         key = (dt, tuple(self.w.values()))
         if key != self._q_key:
             nz = self.noise

@@ -191,12 +191,9 @@ def update(S, L, M, scale, Wk, check_spd):
     q += m * m
     Lc = Wk[q:q + m * m].reshape(m, m)
     q += m * m
-    UT = Wk[q:q + m * n].reshape(m, n)
-    q += m * n
-    KT = Wk[q:q + m * n].reshape(m, n)
-    q += m * n
-    ET = Wk[q:q + m * n].reshape(m, n)
-    q += m * n
+    UKE = Wk[q:q + 3 * m * n].reshape(3 * m, n)  # [U^T; K^T; E^T], adjacent for the Joseph product
+    UT, KT, ET = UKE[0:m], UKE[m:2 * m], UKE[2 * m:3 * m]
+    q += 3 * m * n
     dx = Wk[q:q + n]
     q += n
     H[:, :] = 0.0
@@ -301,12 +298,11 @@ def update(S, L, M, scale, Wk, check_spd):
             c = Sm[k, i]
             for j in range(n):
                 ET[k, j] -= c * KT[i, j]
-    for k in range(m):  # the upper triangle (the result is symmetric), mirrored below
-        for a in range(n):
-            ka, ea = KT[k, a], ET[k, a]
-            for b in range(a, n):
-                P[a, b] -= ka * UT[k, b] + ea * KT[k, b]
+    X = np.dot(UKE[m:3 * m].T, UKE[0:2 * m])  # [K E] [U K]^T = K U^T + E K^T, one BLAS product
     for a in range(n):
+        for b in range(a, n):
+            P[a, b] -= X[a, b]
+    for a in range(n):  # the result is symmetric: the upper triangle, mirrored
         for b in range(a + 1, n):
             P[b, a] = P[a, b]
     # injection x <- x (+) dx, then the reset of the right-perturbed SO(3) blocks, P <- G P G^T with
