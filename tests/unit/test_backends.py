@@ -170,3 +170,20 @@ def test_update_errors(robot, logs, backend):
     ekf.Pc = P
     with pytest.raises(EstimationError, match="not positive definite"):
         ekf._update(frame, {f: 1.0 for f in robot.feet})
+
+
+def test_point_foot_backends_agree():
+    """A robot with one point foot (3-D contact, no orientation rows): both back ends agree."""
+    from serow_lcd.robot import RobotConfig
+
+    cfg = RobotConfig.load("talos")
+    cfg.feet["left"].contact = "point"
+    robot = Robot(cfg)
+    log = synthetic_log(robot, "step", duration_s=1.5, seed=6)
+    inputs = prepare_inputs(log, robot, _truth(robot, log))
+    a, b = ContactEKF(robot, backend="numpy"), ContactEKF(robot, backend="numba")
+    assert a.n == 15 + 3 + 6
+    ta, tb = a.run(inputs), b.run(inputs)
+    assert ta.info == tb.info
+    assert np.allclose(ta.p_wb, tb.p_wb, atol=1e-9, rtol=0) and np.allclose(ta.quat_wb, tb.quat_wb, atol=1e-9)
+    assert np.allclose(a.covariance, b.covariance, rtol=1e-6, atol=1e-15)
