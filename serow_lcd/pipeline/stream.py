@@ -22,9 +22,11 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
+from ..errors import LogError
 from ..estimation.base import (
     ImuSample,
     InitialState,
@@ -107,14 +109,21 @@ class StreamResult(Result):
         return self.timings_s[f"{clock}_s"] / max(self.n_imu, 1) * 1e6
 
 
-def stream_log(log: Log, robot="talos", contact: str = "lcd", model: str | None = None, weighting: str = "prob",
+def stream_log(log, robot="talos", contact: str = "lcd", model: str | None = None, weighting: str = "prob",
                backend: str | None = None, init: InitialState | None = None, **ekf_options) -> StreamResult:
-    """Feed ``log`` through a :class:`StreamingEstimator` sample by sample (see the module docstring)."""
+    """Feed ``log`` (a :class:`~serow_lcd.log.Log` or a log path) through a :class:`StreamingEstimator`
+    sample by sample (see the module docstring)."""
     from ..contact.base import foot_samples
 
     est = StreamingEstimator(robot, contact=contact, model=model, weighting=weighting, backend=backend,
                              **ekf_options)
     rob, ekf = est.robot, est.ekf
+    if not isinstance(log, Log):
+        from ..io import read_log
+
+        if not Path(log).exists():
+            raise LogError(f"{log}: no such log")
+        log = read_log(Path(log), config=rob.config)
     inputs = prepare_inputs(log, rob, None)
     feet = rob.feet
     fs = [foot_samples(log, f, need_imu=est.source.needs_imu) for f in feet]
