@@ -292,8 +292,8 @@ class _KinModel:
         m, d = self.model, self.data
         pin.computeJointJacobians(m, d, q_j[self.cols])
         fids = self._frame_ids
-        return (tuple(pin.updateFramePlacement(m, d, f).homogeneous for f in fids),
-                tuple(pin.getFrameJacobian(m, d, f, pin.LOCAL_WORLD_ALIGNED) for f in fids))
+        return (tuple([pin.updateFramePlacement(m, d, f).homogeneous for f in fids]),
+                tuple([pin.getFrameJacobian(m, d, f, pin.LOCAL_WORLD_ALIGNED) for f in fids]))
 
     def compute(self, q_j: np.ndarray, jacobians: bool, imu: bool, feet: bool = True):
         if q_j.shape != (self.nj,):

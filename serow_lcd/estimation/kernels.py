@@ -153,11 +153,16 @@ def predict(S, L, qd, nsub, dt, w_m, a_m):
         for i in range(n):
             for k in range(15):
                 y[k] = P[i, k]
-            for c in range(9):
-                s = 0.0
-                for k in range(15):
-                    s += F[c, k] * y[k]
-                P[i, c] = s
+            t0, t1, t2 = y[0], y[1], y[2]
+            for c in range(3):  # F's nonzeros in its rows 0..8 (see the F block comment above)
+                P[i, c] = F[c, 0] * t0 + F[c, 1] * t1 + F[c, 2] * t2 + (F[c, 9] * y[9] + F[c, 10] * y[10]
+                                                                       + F[c, 11] * y[11])
+                j = 3 + c
+                P[i, j] = y[j] + dt * y[6 + c] + F[j, 0] * t0 + F[j, 1] * t1 + F[j, 2] * t2 + (
+                    F[j, 12] * y[12] + F[j, 13] * y[13] + F[j, 14] * y[14])
+                j = 6 + c
+                P[i, j] = y[j] + F[j, 0] * t0 + F[j, 1] * t1 + F[j, 2] * t2 + (
+                    F[j, 12] * y[12] + F[j, 13] * y[13] + F[j, 14] * y[14])
         for i in range(n):
             P[i, i] += qd[i]
             for j in range(i + 1, n):
