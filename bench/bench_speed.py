@@ -160,7 +160,7 @@ def main(argv=None) -> int:
     print("| log | path | before: numpy CPU [us] | now: numba CPU [us] | speed-up (CPU) | before wall [us] | "
           "now wall [us] | now x real time (CPU) | max difference |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
-    for path in args.logs.split(","):
+    for path in [p for p in args.logs.split(",") if p]:  # --logs "": only the first-call table
         log = read_log(path, config=robot.config)
         name = os.path.basename(path)
         rate = len(log.base_imu) / log.duration_s
