@@ -32,8 +32,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..geometry import so3
-from ..jit import resolve_backend
 from ..geometry.frames import base_to_imu, imu_to_base  # noqa: F401  (re-exported: the mount maths)
+from ..jit import resolve_backend
 
 WEIGHTINGS = ("prob", "binary")
 TH, P, V, BG, BA = slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15)
