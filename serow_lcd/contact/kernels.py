@@ -1,10 +1,10 @@
 """Compiled (numba) streaming step of the LCD contact source: one call per F/T sample does the foot-IMU
 debiasing (:class:`serow_lcd.contact.features.StanceDebias`), the robot-unit scaling |x| / scale, the
-temporal window and the float64 forward pass of the MLP (``LcdModel.predict_one_scaled``).
+temporal window and the float64 forward pass of the MLP (``LcdModel.predict_one_scaled``; its products
+are BLAS gemv calls, as numpy's).
 
 The ``numba`` back end of :meth:`serow_lcd.contact.lcd.LcdSource.step` for models on raw channels (see
-:mod:`serow_lcd.jit`); checked against the numpy step to 1e-9 in tests/unit/test_backends.py. ReLU zeros
-are skipped in the next layer's product (exact: they add nothing).
+:mod:`serow_lcd.jit`); checked against the numpy step to 1e-9 in tests/unit/test_backends.py.
 
 Parameters ``Pm`` (float64): the weights and biases of the 5 layers in order, ``W_k`` (in, out) row-major
 then ``b_k``; the output layer only its stable unit (column 0). Dims ``I`` (int64): ``[d_in, h1, h2, h3, h4,
@@ -50,19 +50,12 @@ def foot_state(threshold_n: float, div: np.ndarray, window: int, gravity_m_s2: f
 
 @njit
 def _layer(x, nin, Pm, o, nout, h, relu):
-    """h = x @ W + b (W (nin, nout) at Pm[o:], b after it); zero inputs skipped; ReLU if ``relu``.
-    Returns the offset after this layer."""
-    for j in range(nout):
-        h[j] = 0.0
-    for i in range(nin):
-        xi = x[i]
-        if xi != 0.0:
-            base = o + i * nout
-            for j in range(nout):
-                h[j] += xi * Pm[base + j]
+    """h = x @ W + b (W (nin, nout) at Pm[o:], b after it; one BLAS gemv); ReLU if ``relu``. Returns the
+    offset after this layer."""
+    y = np.dot(x[:nin], Pm[o:o + nin * nout].reshape(nin, nout))
     ob = o + nin * nout
     for j in range(nout):
-        v = h[j] + Pm[ob + j]
+        v = y[j] + Pm[ob + j]
         h[j] = v if (v > 0.0 or not relu) else 0.0
     return ob + nout
 
