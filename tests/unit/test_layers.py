@@ -16,7 +16,7 @@ PKG = Path(__file__).resolve().parents[2] / "serow_lcd"
 
 LAYERS = [
     {"errors"},                                                     # the error types every layer raises
-    {"geometry", "results"},                                        # maths, constants; result types
+    {"geometry", "results", "jit"},                                 # maths, constants; result types; compute back ends
     {"log", "robot", "options"},                                    # the Log type; the robot model and its config; options
     {"io", "faults"},                                               # files to and from a Log; faults injected into one
     {"contact", "estimation", "evaluation", "sim", "diagnostics"},  # the domain packages, independent of each other
