@@ -340,6 +340,7 @@ class _KinModel:
         self.R_frame_imu = np.asarray(cfg.R_frame_imu, dtype=float)
         # the base frame is usually the root link (fixed in this model): then world == base frame
         self.base_fixed = self.model.frames[self.base_id].parentJoint == 0
+        self._frame_ids = [self.imu_id] + list(self.sole_ids.values())
 
     def _frame(self, fid: int, jacobians: bool, R_post=None) -> "FootKinematics":
         d = self.data
@@ -368,6 +369,16 @@ class _KinModel:
         if R_post is not None:
             R = R @ R_post
         return FootKinematics(R_bf=R, p_bf=p, J_bf=J)
+
+    def sensor_frames(self, q_j: np.ndarray) -> tuple[tuple, tuple]:
+        """Pinocchio's poses (4,4) and LOCAL_WORLD_ALIGNED Jacobians (6, nr) (reduced joints, :attr:`cols`)
+        of the IMU frame (without the mounting rotation), then every sole, in the root frame (the base frame
+        only when :attr:`base_fixed`): the hot path of the compiled leg kinematics."""
+        m, d = self.model, self.data
+        pin.computeJointJacobians(m, d, q_j[self.cols])
+        fids = self._frame_ids
+        return (tuple([pin.updateFramePlacement(m, d, f).homogeneous for f in fids]),
+                tuple([pin.getFrameJacobian(m, d, f, pin.LOCAL_WORLD_ALIGNED) for f in fids]))
 
     def compute(self, q_j: np.ndarray, jacobians: bool, imu: bool, feet: bool = True):
         if q_j.shape != (self.nj,):
