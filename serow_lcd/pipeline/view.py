@@ -181,19 +181,15 @@ class _Writer:
     def static(self, path: str, *archetypes) -> None:
         for a in archetypes:
             self.rec.log(path, a, static=True)
-        self.rows.setdefault(path, 0)
+        self.rows.setdefault("/" + path.lstrip("/"), 0)
 
     def columns(self, path: str, t_s: np.ndarray, columns) -> None:
         if len(t_s) == 0:
             return
         self.rec.send_columns(path, indexes=[self.rr.TimeColumn(TIMELINE, duration=np.asarray(t_s, dtype=float))],
                               columns=columns)
-        self.rows[path] = self.rows.get(path, 0) + len(t_s)
-
-    def at(self, path: str, t_s: float, archetype) -> None:
-        self.rec.set_time(TIMELINE, duration=float(t_s))
-        self.rec.log(path, archetype)
-        self.rows[path] = self.rows.get(path, 0) + 1
+        key = "/" + path.lstrip("/")
+        self.rows[key] = self.rows.get(key, 0) + len(t_s)
 
 
 def _entity(rr, name: str) -> str:
@@ -311,7 +307,7 @@ def _log_one(rr, w: _Writer, data, robot, root: str, rate_hz: float, base: str, 
         p = f"{root}/force/{_entity(rr, foot)}/fz_N"
         w.static(p, rr.SeriesLines(names=["F_z [N]"], colors=[[50, 50, 50]]))
         w.columns(p, data.seconds(ft.t_ns), rr.Scalars.columns(scalars=ft.force[:, 2]))
-    return {"base": base_what, "contact": contact, "frames": int(len(g))}
+    return {"base": base_what, "contact": contact, "frames": len(g)}
 
 
 def _blueprint(rr, roots: dict):
