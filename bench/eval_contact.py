@@ -105,14 +105,14 @@ def _recipe_key() -> str:
 
 
 def seed_model(seed: int, work: Path) -> Path:
-    """The lcd-atlas recipe (``serow-lcd train --data data/lcd/ATLAS_21k_02ground.csv --seed SEED``) trained
+    """The lcd-atlas recipe (``serow-lcd train --holdout 0 --data data/lcd/ATLAS_21k_02ground.csv --seed SEED``) trained
     with ``seed``, cached in ``work``; returns the model's metadata path."""
     from serow_lcd.contact.train import train_lcd
 
     out = work / f"lcd-atlas-s{seed}-{_recipe_key()}"
     if not out.with_suffix(".json").is_file():
         work.mkdir(parents=True, exist_ok=True)
-        res = train_lcd([ATLAS_TRAIN], out, seed=seed, name=f"lcd-atlas-s{seed}")
+        res = train_lcd([ATLAS_TRAIN], out, seed=seed, name=f"lcd-atlas-s{seed}", holdout=0.0)
         print(f"  trained seed {seed}: {res.train_time_s:.1f} s", flush=True)
     return out.with_suffix(".json")
 
@@ -277,7 +277,7 @@ def main() -> None:
     work.mkdir(parents=True, exist_ok=True)
     nao_model = work / "lcd-nao"
     if not nao_model.with_suffix(".json").is_file():
-        train_lcd([ROOT / "data" / "lcd" / "NAO_05ground.csv"], nao_model, seed=0, name="lcd-nao")
+        train_lcd([ROOT / "data" / "lcd" / "NAO_05ground.csv"], nao_model, seed=0, name="lcd-nao", holdout=0.0)
     models = {"ATLAS (lcd-atlas)": "lcd-atlas", "NAO (NAO_05ground)": str(nao_model) + ".json"}
     if "lcd-talos" in shipped_models():
         models["TALOS sim (lcd-talos)"] = "lcd-talos"

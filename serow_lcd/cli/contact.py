@@ -27,6 +27,10 @@ def register(sub) -> None:
     p.add_argument("--outliers-on", choices=("features", "channels"), default=None,
                    help="3-sigma outlier rows found on the model's features or on the 12 raw channels (default: "
                         "features for raw channels, the paper's recipe; channels for derived ratios)")
+    p.add_argument("--holdout", type=float, default=0.2, metavar="FRACTION",
+                   help="keep the last FRACTION of each file (each foot of a log) out of training and report the "
+                        "held-out recalls on it (default 0.2; 0: train on every row, training-set figures only)")
+    p.add_argument("--no-progress", action="store_true", help="no per-epoch line on stderr")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_train)
 
@@ -71,9 +75,16 @@ def _train(args) -> int:
     feats = None if args.features is None else check_features(_features(args.features))  # unknown names: a clear error
     res = train_lcd(args.data, args.out, features=feats, seed=args.seed, epochs=args.epochs, lr=args.lr,
                     robot=args.robot, name=args.name, description=args.description, window=args.window,
-                    outliers_on=args.outliers_on, init=args.init)
+                    outliers_on=args.outliers_on, init=args.init, holdout=args.holdout,
+                    progress=None if args.no_progress else _epoch_line)
     print(res.to_json() if args.json else res.summary())
     return 0
+
+
+def _epoch_line(epoch: int, epochs: int, loss: float, seconds: float) -> None:
+    import sys
+
+    print(f"epoch {epoch}/{epochs}: training loss {loss:.4f}, {seconds:.1f} s", file=sys.stderr, flush=True)
 
 
 def _eval(args) -> int:

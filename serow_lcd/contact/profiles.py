@@ -9,8 +9,9 @@ The paper's CSV files carry no robot description, so the robots they come from h
 * ``talos`` (and any robot with a config): mass from the URDF (``Robot.mass_kg``), foot length from the
   robot config (``feet.<foot>.length_m``).
 
-A file's robot is the prefix of its name before the first ``_`` (``NAO_13k_mixedFriction`` -> ``nao``)
-unless given explicitly.
+A file's robot is, unless given explicitly, the one its export manifest records (a CSV written by
+``serow-lcd export-lcd``: :func:`serow_lcd.io.lcd_csv.recorded_robot`, with the exact units), else the prefix
+of its name before the first ``_`` (``NAO_13k_mixedFriction`` -> ``nao``).
 """
 from __future__ import annotations
 
@@ -27,7 +28,11 @@ FIXED_UNITS = {
 
 
 def robot_of_file(path) -> str:
-    return Path(path).stem.split("_")[0].lower()
+    """The robot of a data file: the one its export manifest records, else its name prefix (lower case)."""
+    from ..io.lcd_csv import recorded_robot
+
+    rec = recorded_robot(path) if Path(path).suffix == ".csv" else None
+    return rec["robot"].lower() if rec else Path(path).stem.split("_")[0].lower()
 
 
 def units_for_robot(robot) -> RobotUnits:
@@ -49,5 +54,11 @@ def units_for_robot(robot) -> RobotUnits:
 
 
 def units_for_file(path, robot=None) -> RobotUnits:
-    """Robot units for an LCD CSV: ``robot`` (name or Robot) if given, else from the file name prefix."""
+    """Robot units for an LCD CSV: ``robot`` (name or Robot) if given, else those its export manifest
+    records, else the file name prefix's."""
+    from ..io.lcd_csv import recorded_robot
+
+    rec = recorded_robot(path) if robot is None else None
+    if rec:
+        return RobotUnits(weight_n=float(rec["weight_n"]), foot_length_m=float(rec["foot_length_m"]))
     return units_for_robot(robot if robot is not None else robot_of_file(path))

@@ -65,7 +65,8 @@ FINE_TUNE_LR = 1e-4
 
 def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=None, seed: int = 0, epochs: int | None = None,
             batch_size: int = 16, lr: float | None = None, outlier_sigma: float | None = 3.0, window: int | None = None,
-            segments=None, outliers_on: str | None = None, init: LcdModel | None = None) -> tuple[LcdModel, dict]:
+            segments=None, outliers_on: str | None = None, init: LcdModel | None = None,
+            progress=None) -> tuple[LcdModel, dict]:
     """Train on (N,12) channels in robot units and labels (N,). Returns the model (metadata: features,
     scaling, recipe) and a dict of training facts (rows used, time). ``window`` > 1 trains a temporal
     variant whose input stacks the current and the previous window-1 samples; ``segments`` (row counts of
@@ -75,7 +76,8 @@ def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=None, seed: int = 0, ep
     construction, so a 3-sigma test on them would only drop the rare unstable rows, not sensor outliers).
     ``features`` defaults to the 12 channels and ``window`` to 1. ``init``: fine-tune this model (its
     features, window, scale and outlier rule are kept; ``features``, ``window`` and ``outliers_on`` must
-    match it or be left out); ``epochs`` / ``lr`` default to 5 / 1e-4 then, otherwise to the paper's 30 / 1e-3."""
+    match it or be left out); ``epochs`` / ``lr`` default to 5 / 1e-4 then, otherwise to the paper's 30 / 1e-3.
+    ``progress``: called after each epoch as ``progress(epoch, epochs, mean_loss, seconds_so_far)``."""
     import torch
 
     torch.set_num_threads(1)
@@ -123,7 +125,7 @@ def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=None, seed: int = 0, ep
     t0 = time.perf_counter()
     losses = []
     net.train()
-    for _ in range(epochs):
+    for epoch in range(epochs):
         perm = torch.from_numpy(rng.permutation(len(Z)))
         total = torch.zeros(())
         for k in range(0, len(Z), batch_size):
@@ -134,6 +136,8 @@ def fit_lcd(X_units: np.ndarray, y: np.ndarray, features=None, seed: int = 0, ep
             opt.step()
             total += loss.detach() * len(bi)
         losses.append(float(total) / len(Z))
+        if progress is not None:
+            progress(epoch + 1, epochs, losses[-1], time.perf_counter() - t0)
     train_s = time.perf_counter() - t0
     net.eval()
     W, b = torch_weights(net)
@@ -205,18 +209,48 @@ class TrainResult(Result):
     rows_used: int
     train_time_s: float
     seed: int
-    metrics: dict = field(default_factory=dict)
+    metrics: dict = field(default_factory=dict)   # "train": training-set figures; "held_out": on the held-out rows
     fine_tuned_from: str | None = None
+    holdout: dict = field(default_factory=dict)   # fraction, split, rows
 
     def summary(self) -> str:
-        m = self.metrics.get("train", {})
         ft = f"  fine-tuned from: {self.fine_tuned_from}\n" if self.fine_tuned_from else ""
-        return (f"model written: {self.model_path}\n{ft}"
-                f"  features: {' '.join(self.features)}\n"
-                f"  training rows: {self.rows_used} of {self.rows_total} (after 3-sigma outlier removal), "
-                f"seed {self.seed}, {self.train_time_s:.1f} s\n"
-                f"  on all training rows: SC recall {m.get('sc_recall', float('nan')):.3f}, "
-                f"UC recall {m.get('uc_recall', float('nan')):.3f}, slip recall {m.get('slip_recall', float('nan')):.3f}")
+        lines = [f"model written: {self.model_path}\n{ft}  features: {' '.join(self.features)}",
+                 (f"  training rows: {self.rows_used} of {self.rows_total} (held-out rows and 3-sigma outliers left "
+                  f"out), seed {self.seed}, {self.train_time_s:.1f} s"),
+                 f"  training-set recalls (rows it was trained on): {_recalls(self.metrics.get('train', {}))}"]
+        h = self.metrics.get("held_out")
+        if h:
+            lines.append(f"  held-out recalls ({self.holdout['split']}, {self.holdout['rows']} rows, not trained on): "
+                         f"{_recalls(h)}")
+        else:
+            lines.append("  no held-out rows (--holdout 0): training-set figures only, which flatter the model")
+        return "\n".join(lines)
+
+
+def _recalls(m: dict) -> str:
+    def f(k):
+        v = m.get(k)
+        return "n/a" if v is None or not np.isfinite(v) else f"{v:.3f}"
+    return f"SC {f('sc_recall')}, UC {f('uc_recall')}, slip {f('slip_recall')}"
+
+
+HOLDOUT = 0.2
+
+
+def holdout_split(segments, fraction: float) -> tuple[np.ndarray, list, list]:
+    """Rows of concatenated streams (``segments``: row counts) to train on: the first ``1 - fraction`` of
+    each stream (a file, or a foot of a log), the rest held out (contiguous, so that the held-out rows are not
+    neighbours of training rows). Returns ``(train mask, train segments, held-out segments)``."""
+    if not (0.0 <= fraction <= 0.5):
+        raise SerowError(f"--holdout must be in [0, 0.5] (a fraction of each file), got {fraction:g}")
+    mask, tr, ho = [], [], []
+    for n in segments:
+        k = n - round(fraction * n)
+        mask.append(np.arange(n) < k)
+        tr.append(k)
+        ho.append(n - k)
+    return np.concatenate(mask) if mask else np.zeros(0, bool), tr, ho
 
 
 def load_training_files(files, robot=None) -> tuple[np.ndarray, np.ndarray, list, list]:
@@ -246,25 +280,39 @@ def load_training_files(files, robot=None) -> tuple[np.ndarray, np.ndarray, list
 
 def train_lcd(files, out, features=None, seed: int = 0, epochs: int | None = None, batch_size: int = 16,
               lr: float | None = None, robot=None, name: str | None = None, description: str = "",
-              window: int | None = None, outliers_on: str | None = None, init=None) -> TrainResult:
+              window: int | None = None, outliers_on: str | None = None, init=None, holdout: float = HOLDOUT,
+              progress=None) -> TrainResult:
     """Train on labelled files (LCD CSVs, logs) and write ``out`` (``.json`` + ``.npz``). ``robot`` overrides
     the robot of every file (a name with fixed constants or a :class:`Robot`); by default it comes from the
     file name. ``init`` (a model name, path or :class:`LcdModel`) fine-tunes that model instead of training
-    from scratch (per-robot calibration from a short labelled walk)."""
+    from scratch (per-robot calibration from a short labelled walk). ``holdout``: the fraction of each stream
+    (its last rows: :func:`holdout_split`) kept out of training, on which ``metrics["held_out"]`` is measured
+    (0: train on everything; ``metrics["train"]`` is always on the training rows). ``progress``: per epoch,
+    see :func:`fit_lcd`."""
     from .model import load_model, model_files
 
     for p in model_files(out):
         check_output(p, kind="file")
     init_model = init if isinstance(init, LcdModel) or init is None else load_model(init)
     X, y, info, segments = load_training_files(files, robot)
-    model, facts = fit_lcd(X, y, features, seed=seed, epochs=epochs, batch_size=batch_size, lr=lr,
-                           window=window, segments=segments, outliers_on=outliers_on, init=init_model)
-    bounds = np.cumsum([0] + segments)
-    p = np.concatenate([model.predict_units(X[a:b]) for a, b in pairwise(bounds)])
-    metrics = {"train": contact_metrics(p, y)}
+    fit_rows, fit_seg, held_seg = holdout_split(segments, holdout)
+    model, facts = fit_lcd(X[fit_rows], y[fit_rows], features, seed=seed, epochs=epochs, batch_size=batch_size,
+                           lr=lr, window=window, segments=fit_seg, outliers_on=outliers_on, init=init_model,
+                           progress=progress)
+    facts["rows_total"] = len(X)  # every row read; rows_used: trained on (no held-out rows, no outliers)
+
+    def predict(rows, seg):
+        Xs, bounds = X[rows], np.cumsum([0] + seg)
+        return np.concatenate([model.predict_units(Xs[a:b]) for a, b in pairwise(bounds) if b > a] or [np.zeros(0)])
+
+    metrics = {"train": contact_metrics(predict(fit_rows, fit_seg), y[fit_rows])}
+    held = {"fraction": holdout, "split": f"the last {holdout * 100:.0f} % of each file (each foot of a log)",
+            "rows": int(np.count_nonzero(~fit_rows))}
+    if held["rows"]:
+        metrics["held_out"] = contact_metrics(predict(~fit_rows, held_seg), y[~fit_rows])
     model.meta.update(name=name or Path(out).with_suffix("").name, description=description,
-                      training={"files": info, **facts}, metrics=metrics)
+                      training={"files": info, **facts, "held_out": held}, metrics=metrics)
     path = model.save(out)
     return TrainResult(model_path=str(path), features=list(model.features), files=info, rows_total=facts["rows_total"],
                        rows_used=facts["rows_used"], train_time_s=facts["train_time_s"], seed=seed, metrics=metrics,
-                       fine_tuned_from=init_model.name if init_model is not None else None)
+                       fine_tuned_from=init_model.name if init_model is not None else None, holdout=held)

@@ -3,6 +3,10 @@
 No header; 13 columns ``Fx Fy Fz Tx Ty Tz ax ay az wx wy wz label``: one foot's F/T (N, N m) and foot
 IMU (linear acceleration m/s^2, angular velocity rad/s) in the foot frame, 100 Hz, label 0 stable,
 1 no contact, 2 slip.
+
+A folder written by ``serow-lcd export-lcd`` also holds ``manifest.json``: per CSV (``files[*].file``) its
+``robot`` (config name) and the robot units its forces and torques were recorded with (``weight_n`` N,
+``foot_length_m`` m); :func:`recorded_robot` reads them, so a CSV beside its manifest needs no ``--robot``.
 """
 from __future__ import annotations
 
@@ -13,6 +17,8 @@ import numpy as np
 
 from ..errors import LogError
 from ..results import atomic_write_text
+
+MANIFEST = "manifest.json"  # the sidecar of an export-lcd folder
 
 COLUMNS = ("Fx", "Fy", "Fz", "Tx", "Ty", "Tz", "ax", "ay", "az", "wx", "wy", "wz", "label")
 
@@ -66,3 +72,36 @@ def write_lcd_csv(path, X: np.ndarray, y: np.ndarray) -> Path:
                fmt=["%.17g"] * 12 + ["%d"])
     atomic_write_text(path, buf.getvalue())
     return Path(path)
+
+
+def recorded_robot(path) -> dict | None:
+    """The robot an LCD CSV was exported from, from the ``manifest.json`` beside it (module docstring):
+    ``{"robot": name, "weight_n": N, "foot_length_m": m}``, or None when there is no export manifest there
+    or it does not list the file (then the robot comes from ``--robot`` or the file name). A listed file
+    with a bad robot field is a one-line error naming the manifest and the field."""
+    import json
+
+    path = Path(path)
+    man_path = path.parent / MANIFEST
+    if not man_path.is_file():
+        return None
+    try:
+        man = json.loads(man_path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError):
+        return None  # not an export manifest (another tool's file): the name decides
+    if not isinstance(man, dict) or not isinstance(man.get("files"), list) or man.get("columns") != list(COLUMNS):
+        return None
+    for i, f in enumerate(man["files"]):
+        if not isinstance(f, dict) or Path(str(f.get("file", ""))).name != path.name:
+            continue
+        if "robot" not in f:
+            return None  # written before robots were recorded
+        out = {"robot": f.get("robot"), "weight_n": f.get("weight_n"), "foot_length_m": f.get("foot_length_m")}
+        if not isinstance(out["robot"], str) or not out["robot"]:
+            raise LogError(f"{man_path}: files[{i}] field 'robot' must be a robot name, got {out['robot']!r}")
+        for key in ("weight_n", "foot_length_m"):
+            v = out[key]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (v > 0 and v < float("inf")):
+                raise LogError(f"{man_path}: files[{i}] field '{key}' must be a positive number, got {v!r}")
+        return out
+    return None

@@ -37,7 +37,8 @@ class ExportResult(Result):
     out_dir: str
     rate_hz: float
     gravity: str
-    files: list = field(default_factory=list)     # [{"file", "log", "foot", "rows", "shares"}]
+    files: list = field(default_factory=list)     # [{"file", "log", "foot", "rows", "shares", "robot", "weight_n",
+    #                                                "foot_length_m"}]: the robot units, so no --robot is needed
     shares: dict = field(default_factory=dict)    # over every exported row
 
     def summary(self) -> str:
@@ -138,7 +139,8 @@ def _export(logs, stems, out: Path, stage: Path, rb: Robot, robot, gravity: str,
             n = max(len(y), 1)
             shares = {name: float(np.count_nonzero(y == k)) / n for k, name in LABEL_NAMES.items()}
             files.append({"file": str(path), "log": stem, "foot": foot, "rows": len(y), "shares": shares,
-                          "source_rate_hz": rate})
+                          "source_rate_hz": rate, "robot": rb.config.name, "weight_n": float(rb.weight_n),
+                          "foot_length_m": float(rb.config.feet[foot].length_m)})
             all_y.append(y)
     y = np.concatenate(all_y) if all_y else np.zeros(0, np.int8)
     n = max(len(y), 1)
@@ -146,6 +148,7 @@ def _export(logs, stems, out: Path, stage: Path, rb: Robot, robot, gravity: str,
                        gravity=gravity, files=files,
                        shares={name: float(np.count_nonzero(y == k)) / n for k, name in LABEL_NAMES.items()})
     manifest = res.to_dict()
+    manifest["robot"] = rb.config.name
     manifest["columns"] = ["Fx", "Fy", "Fz", "Tx", "Ty", "Tz", "ax", "ay", "az", "wx", "wy", "wz", "label"]
     manifest["processing"] = (__doc__ or "").strip()
     write_json(stage / EXPORT_MARKER, manifest)

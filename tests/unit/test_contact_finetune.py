@@ -90,5 +90,6 @@ def test_train_lcd_accepts_a_model_object(tmp_path):
 
 def test_shipped_nao_calibrated_model_is_reproduced_by_its_command(tmp_path):
     """The documented command (docs/contact.md, "Retraining the shipped models") gives the shipped weights."""
-    res = train_lcd([NAO05], tmp_path / "lcd-atlas-nao05", seed=0, init="lcd-atlas", name="lcd-atlas-nao05")
+    res = train_lcd([NAO05], tmp_path / "lcd-atlas-nao05", seed=0, init="lcd-atlas", name="lcd-atlas-nao05",
+                    holdout=0.0)  # the command says --holdout 0
     assert load_model(res.model_path).meta["weights_sha256"] == load_model("lcd-atlas-nao05").meta["weights_sha256"]
