@@ -17,6 +17,7 @@ def register(sub) -> None:
                    help="contact source whose P(stable) colours the feet (default: the first run's)")
     p.add_argument("--reference", default="auto", choices=["auto", "mocap", "ground_truth"],
                    help="what the base error is measured against (default: mocap, else ground truth)")
+    p.add_argument("--robot", default=None, help="robot config name or path (default: the one the folder records)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_view)
 
@@ -25,6 +26,6 @@ def _view(args) -> int:
     from ..pipeline.view import view
 
     res = view(args.dir, out=args.out, open_viewer=False if args.no_open else None, rate_hz=args.rate,
-               base=args.base, contact=args.contact, reference=args.reference)
+               base=args.base, contact=args.contact, reference=args.reference, robot=args.robot)
     print(res.to_json() if args.json else res.summary())
     return 0

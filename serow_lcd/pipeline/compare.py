@@ -322,15 +322,20 @@ def write_tables(res: CompareResult, out: Path, final: Path | None = None) -> di
     return files
 
 
+def read_json_file(p: Path):
+    """The JSON value in the file ``p``; unreadable or corrupt JSON is a one-line LogError naming it."""
+    try:
+        return json.loads(p.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as e:
+        raise LogError(f"{p}: corrupt JSON: {_first_line(e)}") from None
+
+
 def load_manifest(directory) -> dict:
     """The ``compare.json`` of a compare output directory (for ``serow-lcd plot``)."""
     p = Path(directory) / COMPARE_MARKER
     if not p.is_file():
         raise LogError(f"{directory}: not a compare output directory (no compare.json); run serow-lcd compare first")
-    try:
-        man = json.loads(p.read_text())
-    except (OSError, UnicodeDecodeError, ValueError) as e:
-        raise LogError(f"{p}: corrupt JSON: {_first_line(e)}") from None
+    man = read_json_file(p)
     if not isinstance(man, dict):
         raise LogError(f"{p}: not a compare manifest (a JSON object with 'logs' and 'rows')")
     if not isinstance(man.get("logs"), list) or not all(isinstance(x, str) for x in man["logs"]):

@@ -34,7 +34,7 @@ from ..errors import ConfigError, LogError
 from ..geometry.so3 import Rs_to_quats_xyzw
 from ..log import PoseStream
 from ..results import Result, check_output, output_path
-from .compare import COMPARE_MARKER, load_manifest
+from .compare import COMPARE_MARKER, load_manifest, read_json_file
 from .plots import SOURCE_COLORS, error_curves, load_plot_data
 
 VIEW_FILE = "view.rrd"
@@ -101,12 +101,7 @@ def source_manifest(directory) -> tuple[dict, str]:
     p = d / RUN_MARKER
     if not p.is_file():
         raise LogError(f"{directory}: not a run or compare output folder (no {RUN_MARKER} or {COMPARE_MARKER})")
-    import json
-
-    try:
-        r = json.loads(p.read_text())
-    except (OSError, UnicodeDecodeError, ValueError) as e:
-        raise LogError(f"{p}: corrupt JSON: {(str(e).splitlines() or [type(e).__name__])[0]}") from None
+    r = read_json_file(p)
     for key in ("log", "estimator", "contact"):
         if not isinstance(r, dict) or not isinstance(r.get(key), str):
             raise LogError(f"{p}: field '{key}' is missing or not a string")
@@ -325,13 +320,15 @@ def _blueprint(rr, roots: dict):
 
 
 def view(directory, out=None, open_viewer: bool | None = None, rate_hz: float = RATE_HZ, base: str = "auto",
-         contact: str | None = None, reference: str = "auto") -> ViewResult:
+         contact: str | None = None, reference: str = "auto", robot=None) -> ViewResult:
     """Write a Rerun recording of a ``serow-lcd run`` or ``serow-lcd compare`` output ``directory`` into
     ``out`` (default ``DIR/view.rrd``): module docstring. ``open_viewer``: True opens the Rerun viewer on it,
     None (the CLI's default) only when :func:`has_display`, False never. ``rate_hz``: robot frames per second
     of log. ``base``: what places the robot, ``auto`` (the reference, else the first estimate),
     ``reference`` or ``<estimator>__<contact>``. ``contact``: whose P(stable) colours the feet (default: the
-    first run's source). ``reference``: ``auto``, ``mocap`` or ``ground_truth`` (as ``serow-lcd plot``)."""
+    first run's source). ``reference``: ``auto``, ``mocap`` or ``ground_truth`` (as ``serow-lcd plot``).
+    ``robot``: the robot config (name or path) when it is not the one the folder names (a run with
+    ``--robot PATH`` records only the config's name)."""
     rr = import_rerun()
     if not (0 < rate_hz <= 1000):
         raise ConfigError(f"--rate must be in (0, 1000] frames per second, got {rate_hz:g}")
@@ -342,7 +339,7 @@ def view(directory, out=None, open_viewer: bool | None = None, rate_hz: float = 
     check_output(out, kind="file")
     from .common import load_robot
 
-    robot = load_robot(man.get("robot") or "talos")
+    robot = load_robot(robot or man.get("robot") or "talos")
     res = ViewResult(out=str(out), source=kind)
     t_start = time.perf_counter()
     with output_path(out) as stage:
