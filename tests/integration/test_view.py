@@ -89,6 +89,17 @@ def test_view_errors(outputs, tmp_path, capsys):
                  "--out", str(tmp_path / "x.rrd")]) == 2
     assert "give auto, reference or one of ekf__lcd" in capsys.readouterr().err
     assert not (tmp_path / "x.rrd").exists()
+    # a run folder whose run.json is corrupt, or whose log has moved
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "run.json").write_text("{not json")
+    assert main(["view", str(bad), "--no-open"]) == 2
+    assert "run.json: corrupt JSON" in capsys.readouterr().err
+    run = json.loads((outputs / "run" / "run.json").read_text())
+    (bad / "run.json").write_text(json.dumps(dict(run, log=str(tmp_path / "gone.bag"))))
+    assert main(["view", str(bad), "--no-open"]) == 2
+    err = capsys.readouterr().err
+    assert "gone.bag: no such log" in err and err.count("\n") == 1
 
 
 def test_missing_rerun_names_the_extra(monkeypatch):
