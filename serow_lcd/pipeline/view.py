@@ -194,8 +194,8 @@ def _entity(rr, name: str) -> str:
 def _pose_columns(rr, w: _Writer, path: str, data, stream: PoseStream, grid_s: np.ndarray, axis_m: float) -> None:
     """A moving pose under ``path`` (held onto the frames ``grid_s``) with axes of ``axis_m``."""
     t = data.seconds(stream.t_ns)
-    g = grid_s[(grid_s >= t[0]) & (grid_s <= t[-1])]
-    if len(t) == 0 or len(g) == 0:
+    g = grid_s[(grid_s >= t[0]) & (grid_s <= t[-1])] if len(t) else grid_s[:0]
+    if len(g) == 0:
         return
     i = _hold(t, g)
     w.static(path, rr.TransformAxes3D(axis_length=axis_m))
