@@ -6,7 +6,7 @@ contact sources, the leg-odometry baseline beside them, and what each cause of e
 Without the shared log it runs on the bundled 6 s excerpt (data/icub_com_sinusoid_6s.bag). Deterministic
 (no random numbers; the estimators are deterministic). Prints two Markdown tables:
 
-1. estimator x contact (threshold, schmitt) with the shipped config and the defaults: position RMSE per axis
+1. estimator x contact (lcd: virtual foot IMU and the normal-force model; threshold, schmitt) with the shipped config and the defaults: position RMSE per axis
    (mm) and orientation RMSE per Euler angle (deg) against the Vicon, with the initial-pose alignment only
    (serow_lcd.evaluation.metrics), the EKF's slip-gate count and the real-time factor;
 2. the causes (``--contact threshold``), each undone alone: the stamps as written (``--stamps keep``), the
@@ -26,7 +26,6 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "icub-real" / "com_sinusoid.bag"
 EXCERPT = ROOT / "data" / "icub_com_sinusoid_6s.bag"
 ESTIMATORS = ("ekf", "graph", "graph-fixed-lag", "leg-odometry")
@@ -63,7 +62,7 @@ def main(argv=None) -> int:
     print(f"log {args.log} ({log.duration_s:.1f} s), robot config {robot.config.source}\n")
     print(HEAD)
     for est in ESTIMATORS:
-        for contact in ("threshold", "schmitt"):
+        for contact in ("lcd", "threshold", "schmitt"):
             print(_row(est, contact, run(log, estimator=est, contact=contact, robot=robot)), flush=True)
 
     cfg = copy.deepcopy(robot.config)

@@ -354,11 +354,18 @@ class ContactEKF(Estimator):
         self.Pc[:9, :9] += Q9
 
     def _after_kin_gap(self, frame, weights) -> None:
-        """The kinematics return after a silence: every foot is re-anchored at its new kinematic pose (a foot
-        may have stepped meanwhile: the returning kinematics are a new anchor, not a measurement of the old
-        one)."""
+        """The kinematics return after a silence: a foot that may have stepped meanwhile is re-anchored at its
+        new kinematic pose (the returning kinematics are a new anchor, not a measurement of the old one). A
+        foot trusted before and after the gap whose kinematic position agrees with its anchor (within three
+        times the state's position uncertainty plus 1 cm) keeps it: it stood still, and its anchor is what holds
+        the base, above all when the IMU fell silent too (a logger stall stops every stream at once)."""
+        sig = math.sqrt(max(float(np.trace(self.Pc[P, P])), 0.0))
         for f in self.feet:
-            self._anchor(f, frame.feet[f], weights[f])
+            m = frame.feet[f]
+            r = float(np.linalg.norm(self.p + self.R @ m.p_if - self.pf[f]))
+            if self.w[f] >= 0.5 and weights[f] >= 0.5 and r <= 3.0 * sig + 0.01:
+                continue
+            self._anchor(f, m, weights[f])
         self._kin_prev.clear()  # no slip-gate velocity across the gap
         self.counters["kin_gaps"] += 1
 

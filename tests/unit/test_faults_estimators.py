@@ -114,3 +114,21 @@ def test_graph_unconverged_lm_is_reported_and_falls_back_to_fixed_lag(robot, wal
     assert kept.info["lm_fallback"] is None and not np.allclose(kept.p_wb, online.p_wb, atol=1e-6)
     retried = BatchGraph(robot, max_iterations=1, covariance=False).run(inp)  # 100 more iterations
     assert retried.info["lm_converged"] and retried.info["lm_iterations"] > 1 and not retried.info["warnings"]
+
+
+def test_ekf_keeps_still_feet_anchored_through_a_stall_of_every_stream(robot):
+    """Logger stalls: IMU and joints silent together (4 x 0.4 s) while the robot sways on still feet. The feet
+    did not move: the EKF keeps their anchors (re-anchoring them left the base dead-reckoning on nothing: 4.7x
+    the clean error here, metres on the real iCub log with its stamps as written)."""
+    from serow_lcd import faults as F
+    from serow_lcd.estimation.synthetic import synthetic_log
+    from serow_lcd.pipeline.run import run
+
+    log = synthetic_log(robot, "sway", duration_s=6.0, seed=4)
+    stalled = log
+    for t0 in (1.0, 2.0, 3.0, 4.0):
+        stalled = F.drop(F.drop(stalled, "base_imu", t0, 0.4), "joint_states", t0, 0.4)
+    clean = run(log, estimator="ekf", contact="truth", robot=robot, checks=False)
+    res = run(stalled, estimator="ekf", contact="truth", robot=robot, checks=False)
+    assert res.info["imu_gaps"] == 4 and res.info["kin_gaps"] == 4
+    assert res.metrics["ate_m"]["initial"] < 1.5 * clean.metrics["ate_m"]["initial"]
