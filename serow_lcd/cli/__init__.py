@@ -14,7 +14,7 @@ from ..errors import SerowError
 
 # packages that register commands, in help order; a package whose cli module is missing is skipped
 _COMMAND_MODULES = ["serow_lcd.cli.info", "serow_lcd.cli.sim", "serow_lcd.cli.contact",
-                    "serow_lcd.cli.run", "serow_lcd.cli.evaluation"]
+                    "serow_lcd.cli.run", "serow_lcd.cli.evaluation", "serow_lcd.cli.sweep"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -15,6 +15,8 @@ def register(sub) -> None:
     p.add_argument("--model", default=None, help="LCD model name or path (default: lcd-atlas)")
     p.add_argument("--robot", default="talos")
     p.add_argument("--jobs", type=int, default=None, help="parallel processes (default: one per core)")
+    p.add_argument("--params", default=None, metavar="FILE",
+                   help="parameter overlay for every estimator (noise values, options; e.g. from serow-lcd tune)")
     p.add_argument("--out", required=True, help="output directory")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_compare)
@@ -30,7 +32,8 @@ def _compare(args) -> int:
     from ..pipeline.compare import compare
 
     res = compare(args.logs, estimators=_csv(args.estimators), contacts=_csv(args.contacts), out=args.out,
-                  weighting=args.weighting, robot=args.robot, model=args.model, jobs=args.jobs)
+                  weighting=args.weighting, robot=args.robot, model=args.model, jobs=args.jobs,
+                  params=args.params)
     print_warnings(w for r in res.rows for w in r.get("warnings", ()))
     print(res.to_json() if args.json else res.summary())
     failed = [r for r in res.rows if r["error"]]

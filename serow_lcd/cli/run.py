@@ -31,6 +31,9 @@ def register(sub) -> None:
     p.add_argument("--robust", default=None, choices=["huber", "cauchy", "none"],
                    help="graph, graph-fixed-lag: robust kernel of the contact factors (default huber)")
     p.add_argument("--robust-k", type=float, default=None, help="graph, graph-fixed-lag: robust kernel width")
+    p.add_argument("--params", default=None, metavar="FILE",
+                   help="parameter overlay (noise values, estimator options; e.g. written by serow-lcd tune); "
+                        "the flags above override it")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_run)
 
@@ -79,7 +82,7 @@ def _run(args) -> int:
             raise ConfigError(f"--{flag.replace('_', '-')} must be positive, got {value:g}")
         opts = dict(opts or {}, **{option: value})
     res = run(args.log, estimator=args.estimator, contact=args.contact, weighting=args.weighting, out=args.out,
-              robot=args.robot, model=args.model, estimator_options=opts)
+              robot=args.robot, model=args.model, estimator_options=opts, params=args.params)
     print_warnings(res.warnings)
     print(res.to_json() if args.json else res.summary())
     return 0

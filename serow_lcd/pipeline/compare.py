@@ -1,7 +1,9 @@
 """``serow-lcd compare``: every estimator x contact-source combination on every log, in one table.
 
 Each combination runs through :func:`serow_lcd.pipeline.run.run` (the same function ``serow-lcd run``
-calls) into ``DIR/runs/<log stem>/<estimator>__<contact>/``. The table (Markdown, CSV and JSON) holds the
+calls) into ``DIR/runs/<log stem>/<estimator>__<contact>/``, as a task of the sweep engine
+(:mod:`serow_lcd.pipeline.engine`): a combination already in ``DIR/store`` from an earlier call is not run
+again, and each worker process reads a log once for all its combinations. The table (Markdown, CSV and JSON) holds the
 metrics per combination and log, then the mean and spread (standard deviation) over logs.
 ``DIR/compare.json`` is also the manifest ``serow-lcd plot`` reads.
 """
@@ -12,13 +14,12 @@ import io
 import json
 import math
 import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError, LogError, SerowError
+from ..errors import ConfigError, LogError
 from ..results import Result, atomic_write_text
 
 # (column, label, getter from metrics.json)
@@ -54,35 +55,12 @@ class CompareResult(Result):
         return markdown_table(self)
 
 
-def _run_one(task: dict) -> dict:
-    """One combination in a worker process: returns a row (metrics or the one-line error)."""
-    import torch
-
-    torch.set_num_threads(1)
-    from .run import run
-
-    row = {"log": task["log"], "log_stem": task["stem"], "estimator": task["estimator"], "contact": task["contact"],
-           "dir": task["dir"], "error": None}
-    try:
-        res = run(task["log"], estimator=task["estimator"], contact=task["contact"], weighting=task["weighting"],
-                  out=task["dir"], robot=task["robot"], model=task["model"])
-        row["warnings"] = res.warnings
-        m = res.metrics
-        if m is None:
-            row["error"] = f"{task['log']}: no mocap or ground truth to score against"
-        else:
-            for key, _label, get in COLUMNS:
-                row[key] = float(get(m))
-            row["distance_m"] = float(m["distance_m"])
-    except SerowError as e:
-        row["error"] = str(e)
-    return row
-
-
 def compare(logs, estimators=("ekf",), contacts=("lcd", "schmitt", "threshold", "truth"), out="compare",
             weighting: str = "prob", robot: str = "talos", model=None, jobs: int | None = None,
-            progress: bool = True) -> CompareResult:
-    """Run every combination of ``estimators`` x ``contacts`` on every log and tabulate the metrics."""
+            progress: bool = True, params=None) -> CompareResult:
+    """Run every combination of ``estimators`` x ``contacts`` on every log and tabulate the metrics.
+    ``params``: a parameter overlay (file path or mapping, :mod:`serow_lcd.pipeline.params`) for every
+    estimator."""
     from ..contact import CONTACT_SOURCES
     from ..estimation.base import get_estimator
 
@@ -97,26 +75,33 @@ def compare(logs, estimators=("ekf",), contacts=("lcd", "schmitt", "threshold", 
     for c in contacts:
         if c not in CONTACT_SOURCES:
             raise ConfigError(f"unknown contact source '{c}' (known: {', '.join(CONTACT_SOURCES)})")
+    from .engine import Digests, LocalBackend, Task, keyed, run_tasks
+    from .params import effective_params, load_params, validate_params
+
+    params = validate_params(params, "params", estimators) if isinstance(params, dict) or params is None \
+        else load_params(params)
     stems = _unique_stems(logs)
     out = Path(out)
-    tasks = [{"log": p, "stem": stems[p], "estimator": e, "contact": c, "weighting": weighting, "robot": robot,
-              "model": model, "dir": str(out / "runs" / stems[p] / f"{e}__{c}")}
+    digests = Digests(out)
+    tasks = [keyed(Task(key="", kind="run", spec={"log": p, "robot": robot, "estimator": e, "contact": c,
+                                                  "model": model, "weighting": weighting,
+                                                  "params": effective_params(params, e)},
+                        dir=str(out / "runs" / stems[p] / f"{e}__{c}"), label=f"{stems[p]} {e}/{c}"), digests)
              for p in logs for e in estimators for c in contacts]
-    jobs = jobs or min(len(tasks), os.cpu_count() or 1)
+    digests.save()
+    done = run_tasks(tasks, out, LocalBackend(jobs or min(len(tasks), os.cpu_count() or 1)), progress=progress,
+                     desc="compare")
     rows = []
-    from tqdm import tqdm
-
-    bar = tqdm(total=len(tasks), desc="compare", unit="run", disable=not progress)
-    if jobs <= 1:
-        for t in tasks:
-            rows.append(_run_one(t))
-            bar.update()
-    else:
-        with ProcessPoolExecutor(max_workers=jobs) as ex:
-            for row in ex.map(_run_one, tasks):
-                rows.append(row)
-                bar.update()
-    bar.close()
+    for t in tasks:
+        rec = done.records[t.key]
+        row = {"log": t.spec["log"], "log_stem": stems[t.spec["log"]], "estimator": t.spec["estimator"],
+               "contact": t.spec["contact"], "dir": rec.get("dir", t.dir), "error": rec.get("error"),
+               "warnings": rec.get("warnings", [])}
+        if rec["status"] == "done":
+            for key, _label, get in COLUMNS:
+                row[key] = float(get(rec["metrics"]))
+            row["distance_m"] = float(rec["metrics"]["distance_m"])
+        rows.append(row)
     res = CompareResult(out=str(out), logs=logs, estimators=list(estimators), contacts=list(contacts),
                         weighting=weighting, robot=robot, model=model, rows=rows, summary_rows=_aggregate(rows, estimators, contacts))
     res.files = write_tables(res, out)

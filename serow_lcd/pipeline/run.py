@@ -145,15 +145,24 @@ def score(traj: Trajectory, log: Log, realtime_factor: float = float("nan")) -> 
 
 
 def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "prob", out=None, robot="talos",
-        model: str | None = None, p_scale: float = 1.0, estimator_options: dict | None = None) -> RunResult:
+        model: str | None = None, p_scale: float = 1.0, estimator_options: dict | None = None,
+        params=None) -> RunResult:
     """Run ``estimator`` on ``log`` (a path or a :class:`Log`) with the contact source ``contact``:
     :func:`load_log`, :func:`contact_probabilities`, :func:`estimate`, :func:`score`, :func:`write_outputs`.
 
     ``weighting``: ``prob`` (the probability scales the contact covariances) or ``binary`` (it only gates at
     0.5). ``model``: the LCD model for ``lcd``/``lcd-reduced``. ``p_scale`` multiplies every probability
     (an experiment: a probability-aware estimator must react to it). ``out``: a directory for the outputs
-    (module docstring), or None to write nothing."""
+    (module docstring), or None to write nothing. ``params``: a parameter overlay (a file path or a mapping,
+    :mod:`serow_lcd.pipeline.params`) under ``estimator_options``."""
     rob = load_robot(robot)
+    if params is not None:
+        from .params import effective_params, load_params, validate_params
+        from .params import estimator_options as overlay_options
+
+        params = validate_params(params, "params") if isinstance(params, dict) else load_params(params)
+        estimator_options = {**overlay_options(params, rob, estimator), **(estimator_options or {})}
+        params = effective_params(params, estimator)
     log, log_name = load_log(log, rob)
     est = make_estimator(rob, estimator, weighting, estimator_options)  # bad settings fail before any work
     t_start = time.perf_counter()
@@ -168,7 +177,7 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
     metrics = score(traj, log, realtime_factor=rtf)
     res = RunResult(log=log_name, estimator=estimator, contact=contact, weighting=weighting, robot=rob.config.name,
                     model=model, duration_s=duration, n_poses=len(traj), timings_s=timings, realtime_factor=rtf,
-                    metrics=metrics, info=dict(traj.info, p_scale=p_scale),
+                    metrics=metrics, info=dict(traj.info, p_scale=p_scale, **({"params": params} if params else {})),
                     warnings=list(log.meta.get("warnings", [])), _trajectory=traj)
     if out is not None:
         res.files = write_outputs(res, traj, Path(out))
