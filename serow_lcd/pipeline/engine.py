@@ -77,11 +77,11 @@ def task_key(parts: dict) -> str:
 
 
 class Digests:
-    """SHA-256 of file contents, remembered in ``DIR/store/file_digests.json`` by (path, size, mtime) so that
+    """SHA-256 of file contents, remembered in ``DIR/store/_digests.json`` by (path, size, mtime) so that
     a sweep over hours of logs hashes each file once."""
 
     def __init__(self, root=None):
-        self.path = None if root is None else Path(root) / STORE / "file_digests.json"
+        self.path = None if root is None else Path(root) / STORE / "_digests.json"
         self.memo = {}
         if self.path is not None and self.path.is_file():
             try:

@@ -396,7 +396,9 @@ def write_sweep_tables(res: SweepResult, out: Path) -> dict:
                       + _rows_markdown(res.rows) + "\n")
     res.files = files
     # the manifest serow-lcd plot reads (the fields of a compare.json)
-    manifest = dict(res.to_dict(), estimators=sorted({r["estimator"] for r in res.rows}),
+    # (listing only the logs with a finished run: plot reads each listed log)
+    ok_logs = [p for p in res.logs if any(r["log"] == p and r["error"] is None for r in res.rows)]
+    manifest = dict(res.to_dict(), logs=ok_logs, estimators=sorted({r["estimator"] for r in res.rows}),
                     contacts=sorted({r["contact"] for r in res.rows}),
                     weighting=res.rows[0]["weighting"] if res.rows else "prob",
                     model=next((r["model"] for r in res.rows if r["model"]), None), kind="sweep")

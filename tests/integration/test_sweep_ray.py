@@ -1,0 +1,32 @@
+"""The Ray back end gives the local back end's table (issue #16): the same spec on both, Ray started on this
+machine (loopback only, no dashboard). Skipped when Ray is not installed (``pip install -e '.[ray]'``)."""
+from pathlib import Path
+
+import pytest
+import yaml
+
+from serow_lcd.io import read_log, write_log
+from serow_lcd.pipeline.sweep import sweep
+
+pytest.importorskip("ray")
+BUNDLED = Path(__file__).resolve().parents[2] / "data" / "talos_mixed_friction_20s.bag"
+METRICS = ["pos_rmse_m", "x_rmse_m", "y_rmse_m", "z_rmse_m", "roll_rmse_deg", "pitch_rmse_deg", "yaw_rmse_deg",
+           "ate_se3_m", "rpe_1s_m", "drift_pct", "distance_m"]
+
+
+def test_ray_gives_the_local_table(tmp_path):
+    log = read_log(BUNDLED)
+    t0, _ = log.time_span_ns()
+    write_log(log.between(t0 + int(5e9), t0 + int(7e9)), tmp_path / "walk.bag")
+    spec = tmp_path / "both.yaml"
+    spec.write_text(yaml.safe_dump({"logs": ["walk.bag"], "estimators": ["ekf", "graph"], "contacts": ["truth"],
+                                    "params": {"grid": {"contact_position_rw_m_sqrt_s": [0.002, 0.004]}}}))
+    local = sweep(spec, tmp_path / "local", workers=1, progress=False)
+    ray = sweep(spec, tmp_path / "ray", backend="ray", workers=2, progress=False)
+    assert local.n_ran == ray.n_ran == 4 and all(r["status"] == "done" for r in local.rows + ray.rows)
+    for a, b in zip(local.rows, ray.rows):
+        assert (a["key"], a["estimator"], a["setting"]) == (b["key"], b["estimator"], b["setting"])
+        assert [a[k] for k in METRICS] == [b[k] for k in METRICS]
+        for name in ("trajectory.tum", "covariance.csv"):
+            assert (Path(a["dir"]) / name).read_bytes() == (Path(b["dir"]) / name).read_bytes()
+    assert (tmp_path / "ray" / "sweep.parquet").is_file()
