@@ -1,7 +1,7 @@
 """``serow-lcd sweep SPEC.yaml --out DIR``: logs x estimators x contact sources x models x weightings x
 parameter settings, on the engine (:mod:`serow_lcd.pipeline.engine`: cached, resumable, local or Ray).
 
-The spec (YAML; docs/sweeps.md, ``serow_lcd/configs/sweeps/example.yaml``)::
+The spec (YAML; docs/sweeps.md; ``serow_lcd/configs/sweeps/example.yaml``, run by name as ``example``)::
 
     name: friction-walks            # default: the file's stem
     robot: talos                    # robot config name or path (one robot per spec)
@@ -46,6 +46,7 @@ from .compare import COLUMNS, _fmt, _unique_stems
 from .engine import Digests, Outcome, Task, keyed, make_backend, run_tasks
 from .params import effective_params, load_params, validate_params
 
+SWEEP_DIR = Path(__file__).resolve().parent.parent / "configs" / "sweeps"
 SPEC_FIELDS = ("name", "robot", "logs", "simulate", "estimators", "contacts", "models", "weightings", "params")
 SIM_FIELDS = ("scenarios", "seeds", "duration_s")
 PARAM_FIELDS = ("base", "grid", "list")
@@ -195,8 +196,11 @@ def load_spec(path) -> SweepSpec:
     from ..robot import RobotConfig
 
     p = Path(path)
+    if not p.is_file() and not p.suffix and (SWEEP_DIR / f"{path}.yaml").is_file():
+        p = SWEEP_DIR / f"{path}.yaml"  # a shipped spec by name (``example``)
     if not p.is_file():
-        raise ConfigError(f"{p}: no such sweep spec")
+        shipped = ", ".join(sorted(x.stem for x in SWEEP_DIR.glob("*.yaml")))
+        raise ConfigError(f"{p}: no such sweep spec (shipped: {shipped})")
     try:
         raw = yaml.safe_load(p.read_text())
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as e:

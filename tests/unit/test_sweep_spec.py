@@ -80,6 +80,12 @@ def test_spec_errors_are_one_line_naming_the_field(logs, fields, needle):
     assert "\n" not in msg and msg.startswith(str(p)) and needle in msg, msg
 
 
+def test_the_shipped_example_parses():
+    s = load_spec("example")
+    assert s.logs == [] and len(s.simulate) == 3 and len(s.settings) == 3
+    assert len(s.estimators) * len(s.contacts) * len(s.settings) * len(s.simulate) == 72
+
+
 def test_spec_file_problems(tmp_path):
     with pytest.raises(ConfigError, match="no such sweep spec"):
         load_spec(tmp_path / "none.yaml")

@@ -1,0 +1,186 @@
+"""Sweep throughput, caching, resuming and back ends, on simulated TALOS walks (issue #16).
+
+    PYTHONPATH=. python bench/bench_sweep.py [--out DIR] [--logs 6] [--duration 10] [--workers 2]
+                                             [--before 22a1cd0] [--no-ray]
+
+1. A sweep spec simulates ``--logs`` walks (mixed friction, seeds 1..N, ``--duration`` s) and runs
+   logs x {ekf, graph} x {lcd, schmitt, threshold, truth} x 3 parameter settings on the local back end. It is
+   killed (SIGKILL, the sweep and its workers) when half the runs are recorded, then resumed: the records made
+   before the kill must come back untouched, and the resumed sweep must run only the rest.
+2. The same grid on Ray (started here, loopback only): its table must equal the local one (every metric; the
+   measured real-time factor aside).
+3. Today's ``compare`` (``--before``, exported with ``git archive``) against the new one on the same grid
+   (logs x estimators x contacts, default settings), cold and then with its store warm, each in a fresh process
+   with ``--jobs`` workers.
+4. Scaling from 1 to ``--workers`` workers, local and Ray, on 2 logs x 2 estimators x 4 contacts.
+
+Every command runs in its own process (``python -m serow_lcd``), so start-up costs count alike. Prints Markdown
+tables and the load average (the machine may be shared: compare rows of the same run only).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+ESTIMATORS = ["ekf", "graph"]
+CONTACTS = ["lcd", "schmitt", "threshold", "truth"]
+SETTINGS = [{"name": "default"}, {"name": "stiff", "contact_position_rw_m_sqrt_s": 0.002},
+            {"name": "loose", "contact_position_rw_m_sqrt_s": 0.008, "p_min": 0.01}]
+METRICS = ["pos_rmse_m", "x_rmse_m", "y_rmse_m", "z_rmse_m", "roll_rmse_deg", "pitch_rmse_deg", "yaw_rmse_deg",
+           "ate_se3_m", "rpe_1s_m", "drift_pct", "distance_m"]
+
+
+def _cli(args, pythonpath=ROOT, **kw):
+    env = dict(os.environ, PYTHONPATH=str(pythonpath), MPLBACKEND="Agg")
+    return subprocess.Popen([sys.executable, "-m", "serow_lcd", *map(str, args)], env=env, **kw)
+
+
+def _timed(args, pythonpath=ROOT) -> float:
+    t = time.perf_counter()
+    p = _cli(args, pythonpath, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    _, err = p.communicate()
+    if p.returncode:
+        raise SystemExit(f"failed ({p.returncode}): serow-lcd {' '.join(map(str, args))}\n{err[-2000:]}")
+    return time.perf_counter() - t
+
+
+def _records(out: Path, kind="run") -> dict:
+    recs = {}
+    for p in (out / "store").glob("*.json"):
+        if p.name.startswith("_"):
+            continue
+        try:
+            text = p.read_text()
+            if json.loads(text).get("kind") == kind:
+                recs[p.name] = text
+        except (OSError, ValueError):
+            pass
+    return recs
+
+
+def _table(out: Path) -> list:
+    with open(out / "sweep.csv") as f:
+        return list(csv.DictReader(f))
+
+
+def _spec(path: Path, **fields) -> Path:
+    doc = {"estimators": ESTIMATORS, "contacts": CONTACTS, "params": {"list": SETTINGS}}
+    doc.update(fields)
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def _load() -> str:
+    return " / ".join(f"{x:.1f}" for x in os.getloadavg())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="out/bench_sweep")
+    ap.add_argument("--logs", type=int, default=6)
+    ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--before", default="22a1cd0", help="the revision whose compare is 'today's'")
+    ap.add_argument("--no-ray", action="store_true")
+    args = ap.parse_args()
+    out = Path(args.out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    W = args.workers
+    print(f"load average at start (1/5/15 min): {_load()}; {os.cpu_count()} CPUs; workers {W}\n")
+
+    # ---- 1. the full sweep, local, killed half way and resumed
+    local = out / "local"
+    spec = _spec(out / "full.yaml", name="full",
+                 simulate={"scenarios": ["mixed-friction"], "seeds": list(range(1, args.logs + 1)),
+                           "duration_s": args.duration})
+    n_runs = args.logs * len(ESTIMATORS) * len(CONTACTS) * len(SETTINGS)
+    t0 = time.perf_counter()
+    proc = _cli(["sweep", spec, "--out", local, "--workers", W, "--no-progress"], start_new_session=True,
+                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    while proc.poll() is None and len(_records(local)) < n_runs // 2:
+        time.sleep(0.2)
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    t_first = time.perf_counter() - t0
+    before = _records(local)
+    sims = sorted((local / "sims").glob("*.bag"))
+    t_resume = _timed(["sweep", spec, "--out", local, "--workers", W, "--no-progress"])
+    after = _records(local)
+    untouched = all(after.get(k) == v for k, v in before.items())
+    res_rows = _table(local)
+    rerun = len(after) - len(before)
+    print("## Full sweep, local back end, killed half way and resumed\n")
+    print("| grid | runs | recorded before the kill | run by the resume | records untouched | first part [s] | "
+          "resume [s] | resume tasks/min |")
+    print("|---|---:|---:|---:|---|---:|---:|---:|")
+    print(f"| {len(sims)} logs x {len(ESTIMATORS)} est x {len(CONTACTS)} contacts x {len(SETTINGS)} settings | "
+          f"{len(res_rows)} | {len(before)} | {rerun} | {'yes' if untouched else 'NO'} | {t_first:.0f} | "
+          f"{t_resume:.0f} | {60 * rerun / t_resume:.1f} |\n")
+
+    # ---- 2. the same grid on Ray
+    if not args.no_ray:
+        ray_out = out / "ray"
+        spec_ray = _spec(out / "full_ray.yaml", name="full", logs=[str(p) for p in sims])
+        t_ray = _timed(["sweep", spec_ray, "--out", ray_out, "--backend", "ray", "--workers", W, "--no-progress"])
+        a, b = _table(local), _table(ray_out)
+        same = len(a) == len(b) and all(ra["key"] == rb["key"] and [ra[k] for k in METRICS] == [rb[k] for k in METRICS]
+                                        for ra, rb in zip(a, b))
+        print("## The same grid on Ray (local cluster)\n")
+        print("| back end | runs | wall [s] | tasks/min | table equal to local (every metric) |")
+        print("|---|---:|---:|---:|---|")
+        print(f"| ray | {len(b)} | {t_ray:.0f} | {60 * len(b) / t_ray:.1f} | {'yes' if same else 'NO'} |\n")
+
+    # ---- 3. today's compare against the new one
+    old = Path(tempfile.mkdtemp(prefix="serow-before-"))
+    arch = subprocess.run(["git", "-C", str(ROOT), "archive", "--format=tar", args.before], capture_output=True,
+                          check=True).stdout
+    with tarfile.open(fileobj=io.BytesIO(arch)) as tf:
+        tf.extractall(old, filter="data")
+    cmp_args = [*sims, "--estimators", ",".join(ESTIMATORS), "--contacts", ",".join(CONTACTS), "--jobs", W]
+    n_cmp = len(sims) * len(ESTIMATORS) * len(CONTACTS)
+    t_old = _timed(["compare", *cmp_args, "--out", out / "cmp_old"], pythonpath=old)
+    t_new = _timed(["compare", *cmp_args, "--out", out / "cmp_new"])
+    t_warm = _timed(["compare", *cmp_args, "--out", out / "cmp_new"])
+    with open(out / "cmp_old" / "compare.csv") as f1, open(out / "cmp_new" / "compare.csv") as f2:
+        ra, rb = list(csv.DictReader(f1)), list(csv.DictReader(f2))
+    same_cmp = all([x[k] for k in METRICS] == [y[k] for k in METRICS] for x, y in zip(ra, rb)) and len(ra) == len(rb)
+    print(f"## compare, today's ({args.before}) against the new one ({n_cmp} runs, --jobs {W})\n")
+    print("| compare | wall [s] | tasks/min | speed-up |")
+    print("|---|---:|---:|---:|")
+    print(f"| {args.before} | {t_old:.0f} | {60 * n_cmp / t_old:.1f} | 1.00 |")
+    print(f"| new, cold store | {t_new:.0f} | {60 * n_cmp / t_new:.1f} | {t_old / t_new:.2f} |")
+    print(f"| new, warm store (same call again) | {t_warm:.1f} | {60 * n_cmp / t_warm:.0f} | {t_old / t_warm:.1f} |")
+    print(f"\nmetrics of the old and new compare.csv equal: {'yes' if same_cmp else 'NO'}\n")
+
+    # ---- 4. scaling
+    spec_s = _spec(out / "scaling.yaml", name="scaling", logs=[str(p) for p in sims[:2]], params=None)
+    n_s = 2 * len(ESTIMATORS) * len(CONTACTS)
+    print(f"## Scaling, {n_s} runs (2 logs x {len(ESTIMATORS)} estimators x {len(CONTACTS)} contacts)\n")
+    print("| back end | workers | wall [s] | tasks/min | speed-up over 1 worker |")
+    print("|---|---:|---:|---:|---:|")
+    for backend in ["local"] + ([] if args.no_ray else ["ray"]):
+        base = None
+        for w in (1, W):
+            t = _timed(["sweep", spec_s, "--out", out / f"scale_{backend}_{w}", "--backend", backend, "--workers", w,
+                        "--no-progress", "--force"])
+            base = base or t
+            print(f"| {backend} | {w} | {t:.0f} | {60 * n_s / t:.1f} | {base / t:.2f} |")
+    print(f"\nload average at the end (1/5/15 min): {_load()}")
+
+
+if __name__ == "__main__":
+    main()
