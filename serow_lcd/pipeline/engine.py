@@ -13,7 +13,7 @@ resumes where it stopped, and an edited log, config, model or parameter makes a 
 
 Back ends (the same task function, so the same numbers):
 
-* ``local``: worker processes (``spawn``); the tasks of one log go to the same worker in chunks, and each
+* ``local``: worker processes (``forkserver``, one compute thread each); the tasks of one log go to the same worker in chunks, and each
   worker keeps the last parsed log, so a log is read once per worker (once in all when there are at least as
   many logs as workers);
 * ``ray``: ``ray.init()`` on this machine (every Ray server on the loopback interface only, no dashboard) or
@@ -89,6 +89,7 @@ class Digests:
             except ValueError:
                 self.memo = {}
         self._dirty = False
+        self._robots = {}
 
     def file(self, path) -> str:
         p = Path(path).resolve()
@@ -120,6 +121,13 @@ class Digests:
         cfg = RobotConfig.load(robot) if not hasattr(robot, "source") else robot
         files = [cfg.source, cfg.resolve(cfg.urdf)] + ([cfg.resolve(cfg.srdf)] if cfg.srdf else [])
         return hashlib.sha256("".join(self.file(f) for f in files).encode()).hexdigest()
+
+    def robot_cached(self, robot) -> str:
+        """:meth:`robot` of a config name or path, parsed once per Digests."""
+        key = str(robot)
+        if key not in self._robots:
+            self._robots[key] = self.robot(robot)
+        return self._robots[key]
 
     def contact_model(self, contact: str, model) -> str | None:
         """The LCD model files (metadata and weights) of ``lcd`` / ``lcd-reduced``; None for other sources."""
@@ -167,7 +175,7 @@ def keyed(t: Task, digests: Digests) -> Task:
     if t.kind == "run":
         log_digest = digests.file(s["log"])
         t.group = log_digest
-        t.key = task_key({"kind": "run", "log": log_digest, "robot": digests.robot(s["robot"]),
+        t.key = task_key({"kind": "run", "log": log_digest, "robot": digests.robot_cached(s["robot"]),
                           "estimator": s["estimator"], "contact": s["contact"], "weighting": s["weighting"],
                           "model": digests.contact_model(s["contact"], s.get("model")),
                           "params": s.get("params") or {}})
@@ -175,7 +183,7 @@ def keyed(t: Task, digests: Digests) -> Task:
         t.group = ""
         t.key = task_key({"kind": "simulate", "scenario": digests.scenario(s["scenario"]),
                           "duration_s": float(s["duration_s"]), "seed": int(s["seed"]),
-                          "robot": digests.robot(s["robot"])})
+                          "robot": digests.robot_cached(s["robot"])})
     else:
         raise ValueError(f"unknown task kind {t.kind!r}")
     return t
@@ -337,29 +345,37 @@ class Progress:
 # ---------------------------------------------------------------- back ends
 
 def _chunks(tasks: list, workers: int) -> list:
-    """The tasks in chunks of one log each, split so that every worker has work."""
+    """The tasks in chunks of one log each: a log's runs stay together (one read), but no chunk holds more
+    than half a worker's share, so that the workers finish together."""
     groups = {}
     for t in tasks:
         groups.setdefault(t.group or t.key, []).append(t)
-    per = max(1, math.ceil(workers / len(groups))) if groups else 1
+    cap = max(1, math.ceil(len(tasks) / (2 * workers)))
     out = []
-    for g in groups.values():
-        k = min(per, len(g))
-        size = math.ceil(len(g) / k)
+    for g in sorted(groups.values(), key=len, reverse=True):
+        size = math.ceil(len(g) / math.ceil(len(g) / cap))
         out += [g[i:i + size] for i in range(0, len(g), size)]
-    return sorted(out, key=len, reverse=True)
+    return out
 
 
 _QUEUE = None
 _LOG_CACHE: dict = {}
+_PRELOAD = ["serow_lcd.pipeline.run", "serow_lcd.estimation.ekf", "serow_lcd.estimation.graph"]
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def _init_worker(queue) -> None:
     global _QUEUE
     _QUEUE = queue
-    import torch
+    _one_thread()
 
-    torch.set_num_threads(1)
+
+def _one_thread() -> None:
+    """One compute thread in a worker (torch only where something imported it: the runs do not need it)."""
+    import sys
+
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
 
 
 def _worker_log(task: dict):
@@ -408,12 +424,32 @@ class LocalBackend:
                 _LOG_CACHE.clear()
             return
         import multiprocessing as mp
+
+        # forkserver: workers fork from a clean server that has imported the pipeline once (no threads of
+        # this process inherited, no import per worker); spawn where there is no fork
+        method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
+        ctx = mp.get_context(method)
+        if method == "forkserver":
+            ctx.set_forkserver_preload(_PRELOAD)
+        remaining = {t.key: t for t in tasks}
+        # one thread per worker (BLAS, OpenMP): workers x threads must not oversubscribe the cores
+        saved = {k: os.environ.get(k) for k in _THREAD_VARS}
+        for k in _THREAD_VARS:
+            os.environ.setdefault(k, "1")
+        try:
+            self._rounds(ctx, remaining, on_start, on_done)
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+
+    def _rounds(self, ctx, remaining: dict, on_start, on_done) -> None:
         import queue as queue_mod
         from concurrent.futures import ProcessPoolExecutor
         from concurrent.futures.process import BrokenProcessPool
 
-        ctx = mp.get_context("spawn")
-        remaining = {t.key: t for t in tasks}
         while remaining:
             started = set()
             q = ctx.Queue()

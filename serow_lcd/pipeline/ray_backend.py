@@ -46,10 +46,9 @@ def _remotes(ray):
 
     @ray.remote(num_cpus=1, max_retries=0)
     def execute(task, log):
-        import torch
+        from serow_lcd.pipeline.engine import _one_thread, execute_detached
 
-        torch.set_num_threads(1)
-        from serow_lcd.pipeline.engine import execute_detached
+        _one_thread()
 
         return execute_detached(task, log=log)
 

@@ -37,12 +37,11 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 import yaml
 
 from ..errors import ConfigError
 from ..results import Result, atomic_write_bytes, atomic_write_text
-from .compare import COLUMNS, _fmt, _unique_stems
+from .compare import COLUMNS, _aggregate, _fmt, _unique_stems
 from .engine import Digests, Outcome, Task, keyed, make_backend, run_tasks
 from .params import effective_params, load_params, validate_params
 
@@ -187,12 +186,43 @@ def _settings(src: str, raw, base_dir: Path, estimators: list) -> list:
     return out
 
 
+def _checked(src: str, name: str, values: list, check) -> list:
+    """``values`` after ``check(value)`` on each (None skipped); its ConfigError gains ``src: name[i]:``."""
+    for i, v in enumerate(values):
+        if v is not None:
+            try:
+                check(v)
+            except ConfigError as err:
+                raise ConfigError(f"{src}: {name}[{i}]: {err}") from None
+    return values
+
+
+def _model_path(m, base_dir: Path):
+    """A model as the spec names it: a shipped name as it is, a file path relative to the spec's folder."""
+    if m is None or not (Path(m).suffix or "/" in m):
+        return m
+    p = Path(m).expanduser()
+    return str(p if p.is_absolute() else base_dir / p)
+
+
+def _contact_source(c: str) -> None:
+    from ..contact import CONTACT_SOURCES
+
+    if c not in CONTACT_SOURCES:
+        raise ConfigError(f"unknown contact source '{c}' (known: {', '.join(CONTACT_SOURCES)})")
+
+
+def _weighting(w: str) -> None:
+    from ..estimation.models import WEIGHTINGS
+
+    if w not in WEIGHTINGS:
+        raise ConfigError(f"unknown weighting '{w}' (known: {', '.join(WEIGHTINGS)})")
+
+
 def load_spec(path) -> SweepSpec:
     """Read and validate a sweep spec: every problem is a one-line error naming the file and the field."""
-    from ..contact import CONTACT_SOURCES
     from ..contact.model import resolve_model_path
     from ..estimation.base import get_estimator
-    from ..estimation.models import WEIGHTINGS
     from ..robot import RobotConfig
 
     p = Path(path)
@@ -222,33 +252,22 @@ def load_spec(path) -> SweepSpec:
     sims = _simulate(src, raw.get("simulate"))
     logs = [] if raw.get("logs") is None and sims else _resolve_logs(src, _str_list(src, "logs", raw.get("logs")),
                                                                        base_dir)
-    estimators = _str_list(src, "estimators", raw.get("estimators"), ["ekf"])
-    for i, e in enumerate(estimators):
-        try:
-            get_estimator(e)
-        except ConfigError as err:
-            raise ConfigError(f"{src}: estimators[{i}]: {err}") from None
-    contacts = _str_list(src, "contacts", raw.get("contacts"), ["lcd"])
-    for i, c in enumerate(contacts):
-        if c not in CONTACT_SOURCES:
-            raise ConfigError(f"{src}: contacts[{i}]: unknown contact source '{c}' (known: {', '.join(CONTACT_SOURCES)})")
-    models = _str_list(src, "models", raw.get("models"), [None], allow_none=True)
-    for i, m in enumerate(models):
-        if m is not None:
-            mp = Path(m).expanduser()
-            m = models[i] = str(base_dir / mp) if (mp.suffix or "/" in m) and not mp.is_absolute() else m
-            try:
-                resolve_model_path(m)
-            except ConfigError as err:
-                raise ConfigError(f"{src}: models[{i}]: {err}") from None
-    weightings = _str_list(src, "weightings", raw.get("weightings"), ["prob"])
-    for i, w in enumerate(weightings):
-        if w not in WEIGHTINGS:
-            raise ConfigError(f"{src}: weightings[{i}]: unknown weighting '{w}' (known: {', '.join(WEIGHTINGS)})")
+    estimators = _checked(src, "estimators", _str_list(src, "estimators", raw.get("estimators"), ["ekf"]), get_estimator)
+    contacts = _checked(src, "contacts", _str_list(src, "contacts", raw.get("contacts"), ["lcd"]), _contact_source)
+    models = [_model_path(m, base_dir) for m in _str_list(src, "models", raw.get("models"), [None], allow_none=True)]
+    _checked(src, "models", models, resolve_model_path)
+    weightings = _checked(src, "weightings", _str_list(src, "weightings", raw.get("weightings"), ["prob"]), _weighting)
+    settings = _settings(src, raw.get("params"), base_dir, estimators)
+    from .common import load_robot
+    from .params import estimator_options
+
+    rob = load_robot(robot)
+    for sname, params in settings:  # values an estimator rejects (gate: 2) fail here, not in every task
+        for e in estimators:
+            estimator_options(params, rob, e, where=f"{src}: params: setting '{sname}'")
     name = raw.get("name", p.stem)
     return SweepSpec(path=src, name=str(name), robot=robot, logs=logs, simulate=sims, estimators=estimators,
-                     contacts=contacts, models=models, weightings=weightings,
-                     settings=_settings(src, raw.get("params"), base_dir, estimators))
+                     contacts=contacts, models=models, weightings=weightings, settings=settings)
 
 
 # ---------------------------------------------------------------- expansion and tables
@@ -316,21 +335,20 @@ def run_grid(spec: SweepSpec, out: Path, logs: list, backend, digests: Digests, 
     return rows, outcome
 
 
-def aggregate(rows: list, group_keys=GROUP_KEYS) -> list:
-    """Mean and std over logs of every metric, per combination of ``group_keys`` (in first-seen order)."""
+def aggregate(rows: list) -> list:
+    """Mean and std over logs of every metric (compare's aggregation), per estimator x contact x model x
+    weighting x setting, in the order of the rows."""
     groups = {}
     for r in rows:
-        groups.setdefault(tuple(r[k] for k in group_keys), []).append(r)
+        groups.setdefault((r["model"], r["weighting"], r["setting"]), []).append(r)
     out = []
-    for g, rs in groups.items():
-        ok = [r for r in rs if r["error"] is None]
-        agg = dict(zip(group_keys, g), n_logs=len(ok), n_failed=len(rs) - len(ok))
-        for key, _l, _g in COLUMNS:
-            vals = np.array([r[key] for r in ok], dtype=float)
-            agg[f"{key}_mean"] = float(vals.mean()) if len(vals) else float("nan")
-            agg[f"{key}_std"] = float(vals.std()) if len(vals) else float("nan")
-        out.append(agg)
-    return out
+    for (model, weighting, setting), rs in groups.items():
+        estimators = list(dict.fromkeys(r["estimator"] for r in rs))
+        contacts = list(dict.fromkeys(r["contact"] for r in rs))
+        out += [dict(a, model=model, weighting=weighting, setting=setting) for a in _aggregate(rs, estimators, contacts)
+                if any(r["estimator"] == a["estimator"] and r["contact"] == a["contact"] for r in rs)]
+    order = {k: i for i, k in enumerate(dict.fromkeys(tuple(r[k] for k in GROUP_KEYS) for r in rows))}
+    return sorted(out, key=lambda a: order[tuple(a[k] for k in GROUP_KEYS)])
 
 
 def summary_markdown(res: SweepResult) -> str:

@@ -67,6 +67,7 @@ def test_a_good_spec(logs):
     ({"params": {"list": [{"p_min": 2}]}}, "params.list[0]: p_min must be in (0, 1)"),
     ({"params": {"list": [{"encoder_noise_rad": -1}]}}, "params.list[0]: encoder_noise_rad must be > 0"),
     ({"params": {"list": [{"name": "a"}, {"name": "a", "p_min": 0.1}]}}, "params: setting name(s) used twice: a"),
+    ({"params": {"grid": {"gate": [0.9, 2]}}}, "params: setting 'gate=2': ekf: gate must be a probability in (0, 1)"),
     ({"params": {"grids": {}}}, "params: unknown field 'grids' (did you mean 'grid'?)"),
     ({"simulate": {"scenarios": ["moon"], "seeds": [1], "duration_s": 4}}, "simulate.scenarios[0]: moon: no such scenario"),
     ({"simulate": {"scenarios": ["flat"], "seeds": [1], "duration_s": -4}}, "simulate.duration_s: must be a positive"),
