@@ -7,12 +7,13 @@
    logs x {ekf, graph} x {lcd, schmitt, threshold, truth} x 3 parameter settings on the local back end. It is
    killed (SIGKILL, the sweep and its workers) when half the runs are recorded, then resumed: the records made
    before the kill must come back untouched, and the resumed sweep must run only the rest.
-2. The same grid on Ray (started here, loopback only): its table must equal the local one (every metric; the
-   measured real-time factor aside).
+2. The same grid on Ray (started here, loopback only): the same tasks, and the same metrics as the local table
+   (the EKF bit for bit; the graph smoother differs from run to run in the last bits by itself, so the bench
+   prints that spread too; the measured real-time factor aside).
 3. Today's ``compare`` (``--before``, exported with ``git archive``) against the new one on the same grid
    (logs x estimators x contacts, default settings), cold and then with its store warm, each in a fresh process
    with ``--jobs`` workers.
-4. Scaling from 1 to ``--workers`` workers, local and Ray, on 2 logs x 2 estimators x 4 contacts.
+4. Scaling from 1 to ``--workers`` workers, local and Ray, on the compare grid (default settings).
 
 Every command runs in its own process (``python -m serow_lcd``), so start-up costs count alike. Prints Markdown
 tables and the load average (the machine may be shared: compare rows of the same run only).
@@ -83,6 +84,16 @@ def _spec(path: Path, **fields) -> Path:
     return path
 
 
+def _graph_noise(log_path) -> str:
+    """The graph smoother's own run-to-run spread (the same log and settings three times in one process)."""
+    from serow_lcd.pipeline.run import load_log, run
+
+    log, _ = load_log(log_path, "talos")
+    xs = [run(log, estimator="graph", contact="threshold", params={"contact_position_rw_m_sqrt_s": 0.002})
+          .metrics["position_rmse_m"]["x"] for _ in range(3)]
+    return f"x RMSE {', '.join(repr(x) for x in xs)} (max relative spread {(max(xs) - min(xs)) / max(xs):.1e})"
+
+
 def _load() -> str:
     return " / ".join(f"{x:.1f}" for x in os.getloadavg())
 
@@ -137,12 +148,18 @@ def main() -> None:
         spec_ray = _spec(out / "full_ray.yaml", name="full", logs=[str(p) for p in sims])
         t_ray = _timed(["sweep", spec_ray, "--out", ray_out, "--backend", "ray", "--workers", W, "--no-progress"])
         a, b = _table(local), _table(ray_out)
-        same = len(a) == len(b) and all(ra["key"] == rb["key"] and [ra[k] for k in METRICS] == [rb[k] for k in METRICS]
-                                        for ra, rb in zip(a, b))
+        same_keys = len(a) == len(b) and all(ra["key"] == rb["key"] for ra, rb in zip(a, b))
+        exact = {e: sum(1 for ra, rb in zip(a, b) if ra["estimator"] == e and [ra[k] for k in METRICS] == [rb[k] for k in METRICS])
+                 for e in ESTIMATORS}
+        rel = max(abs(float(ra[k]) - float(rb[k])) / max(abs(float(ra[k])), 1e-300) for ra, rb in zip(a, b) for k in METRICS)
         print("## The same grid on Ray (local cluster)\n")
-        print("| back end | runs | wall [s] | tasks/min | table equal to local (every metric) |")
-        print("|---|---:|---:|---:|---|")
-        print(f"| ray | {len(b)} | {t_ray:.0f} | {60 * len(b) / t_ray:.1f} | {'yes' if same else 'NO'} |\n")
+        print("| back end | runs | wall [s] | tasks/min | same tasks | rows bit-identical to local | "
+              "max relative difference |")
+        print("|---|---:|---:|---:|---|---|---:|")
+        print(f"| ray | {len(b)} | {t_ray:.0f} | {60 * len(b) / t_ray:.1f} | {'yes' if same_keys else 'NO'} | "
+              + ", ".join(f"{e} {exact[e]}/{sum(r['estimator'] == e for r in a)}" for e in ESTIMATORS)
+              + f" | {rel:.1e} |\n")
+        print(f"graph run-to-run noise, one process, the same inputs, 3 runs: {_graph_noise(sims[0])}\n")
 
     # ---- 3. today's compare against the new one
     old = Path(tempfile.mkdtemp(prefix="serow-before-"))
@@ -167,9 +184,9 @@ def main() -> None:
     print(f"\nmetrics of the old and new compare.csv equal: {'yes' if same_cmp else 'NO'}\n")
 
     # ---- 4. scaling
-    spec_s = _spec(out / "scaling.yaml", name="scaling", logs=[str(p) for p in sims[:2]], params=None)
-    n_s = 2 * len(ESTIMATORS) * len(CONTACTS)
-    print(f"## Scaling, {n_s} runs (2 logs x {len(ESTIMATORS)} estimators x {len(CONTACTS)} contacts)\n")
+    spec_s = _spec(out / "scaling.yaml", name="scaling", logs=[str(p) for p in sims], params=None)
+    n_s = len(sims) * len(ESTIMATORS) * len(CONTACTS)
+    print(f"## Scaling, {n_s} runs ({len(sims)} logs x {len(ESTIMATORS)} estimators x {len(CONTACTS)} contacts)\n")
     print("| back end | workers | wall [s] | tasks/min | speed-up over 1 worker |")
     print("|---|---:|---:|---:|---:|")
     for backend in ["local"] + ([] if args.no_ray else ["ray"]):

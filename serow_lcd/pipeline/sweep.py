@@ -431,12 +431,13 @@ def write_sweep_tables(res: SweepResult, out: Path) -> dict:
 def sweep(spec, out, backend: str = "local", address: str | None = None, workers: int | None = None,
           progress: bool = True, retry_failed: bool = False, force: bool = False) -> SweepResult:
     """Run a sweep spec (a path or a :class:`SweepSpec`) into ``out``: first its simulation jobs, then every
-    run, each taken from the store in ``out`` when it is there (module docstring)."""
+    run, each taken from the store in ``out`` when it is there (module docstring). ``backend``: ``local``,
+    ``ray``, or a back-end object (:func:`serow_lcd.pipeline.engine.make_backend`; left open)."""
     spec = spec if isinstance(spec, SweepSpec) else load_spec(spec)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     digests = Digests(out)
-    be = make_backend(backend, workers, address)
+    be = make_backend(backend, workers, address) if isinstance(backend, str) else backend
     try:
         sims = []
         logs = list(spec.logs)
@@ -458,8 +459,9 @@ def sweep(spec, out, backend: str = "local", address: str | None = None, workers
             raise ConfigError(f"{spec.path}: no log to run on (every simulation failed)")
         rows, outcome = run_grid(spec, out, logs, be, digests, progress, retry_failed, force)
     finally:
-        be.close()
-    res = SweepResult(spec=spec.path, name=spec.name, out=str(out), backend=backend, logs=logs, robot=spec.robot,
+        if be is not backend:
+            be.close()
+    res = SweepResult(spec=spec.path, name=spec.name, out=str(out), backend=be.name, logs=logs, robot=spec.robot,
                       n_tasks=len(outcome.records), n_ran=len(outcome.ran), n_cached=len(outcome.cached),
                       n_failed=sum(1 for r in outcome.records.values() if r["status"] == "failed"), sims=sims,
                       rows=rows, summary_rows=aggregate(rows))

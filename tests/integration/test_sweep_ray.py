@@ -1,17 +1,34 @@
 """The Ray back end gives the local back end's table (issue #16): the same spec on both, Ray started on this
-machine (loopback only, no dashboard). Skipped when Ray is not installed (``pip install -e '.[ray]'``)."""
+machine (loopback only, no dashboard); the EKF bit for bit, the graph within its own run-to-run noise. Skipped when Ray is not installed (``pip install -e '.[ray]'``)."""
 from pathlib import Path
 
 import pytest
 import yaml
 
 from serow_lcd.io import read_log, write_log
+from serow_lcd.pipeline.engine import make_backend
 from serow_lcd.pipeline.sweep import sweep
 
 pytest.importorskip("ray")
 BUNDLED = Path(__file__).resolve().parents[2] / "data" / "talos_mixed_friction_20s.bag"
 METRICS = ["pos_rmse_m", "x_rmse_m", "y_rmse_m", "z_rmse_m", "roll_rmse_deg", "pitch_rmse_deg", "yaw_rmse_deg",
            "ate_se3_m", "rpe_1s_m", "drift_pct", "distance_m"]
+
+
+def _listening_not_loopback() -> set:
+    """(address, port) of the TCP sockets listening on this machine beyond the loopback interface."""
+    out = set()
+    for name, loopback in (("/proc/net/tcp", "0100007F"), ("/proc/net/tcp6", "00000000000000000000000001000000")):
+        try:
+            lines = Path(name).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            local, state = line.split()[1], line.split()[3]
+            addr, port = local.split(":")
+            if state == "0A" and addr != loopback:
+                out.add((addr, int(port, 16)))
+    return out
 
 
 def test_ray_gives_the_local_table(tmp_path):
@@ -22,11 +39,21 @@ def test_ray_gives_the_local_table(tmp_path):
     spec.write_text(yaml.safe_dump({"logs": ["walk.bag"], "estimators": ["ekf", "graph"], "contacts": ["truth"],
                                     "params": {"grid": {"contact_position_rw_m_sqrt_s": [0.002, 0.004]}}}))
     local = sweep(spec, tmp_path / "local", workers=1, progress=False)
-    ray = sweep(spec, tmp_path / "ray", backend="ray", workers=2, progress=False)
+    before = _listening_not_loopback()
+    backend = make_backend("ray", workers=2)
+    try:
+        # Ray started here opens no port beyond the loopback interface
+        assert _listening_not_loopback() - before == set()
+        ray = sweep(spec, tmp_path / "ray", backend=backend, progress=False)
+    finally:
+        backend.close()
     assert local.n_ran == ray.n_ran == 4 and all(r["status"] == "done" for r in local.rows + ray.rows)
     for a, b in zip(local.rows, ray.rows):
         assert (a["key"], a["estimator"], a["setting"]) == (b["key"], b["estimator"], b["setting"])
-        assert [a[k] for k in METRICS] == [b[k] for k in METRICS]
-        for name in ("trajectory.tum", "covariance.csv"):
-            assert (Path(a["dir"]) / name).read_bytes() == (Path(b["dir"]) / name).read_bytes()
+        if a["estimator"] == "ekf":  # deterministic: bit for bit
+            assert [a[k] for k in METRICS] == [b[k] for k in METRICS]
+            for name in ("trajectory.tum", "covariance.csv"):
+                assert (Path(a["dir"]) / name).read_bytes() == (Path(b["dir"]) / name).read_bytes()
+        else:  # GTSAM's smoother varies in the last bits from run to run, in one process too
+            assert [a[k] for k in METRICS] == pytest.approx([b[k] for k in METRICS], rel=1e-9, abs=1e-15)
     assert (tmp_path / "ray" / "sweep.parquet").is_file()
