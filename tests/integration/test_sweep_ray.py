@@ -18,7 +18,9 @@ METRICS = ["pos_rmse_m", "x_rmse_m", "y_rmse_m", "z_rmse_m", "roll_rmse_deg", "p
 def _listening_not_loopback() -> set:
     """(address, port) of the TCP sockets listening on this machine beyond the loopback interface."""
     out = set()
-    for name, loopback in (("/proc/net/tcp", "0100007F"), ("/proc/net/tcp6", "00000000000000000000000001000000")):
+    # 127.0.0.1; ::1 and ::ffff:127.0.0.1 (as /proc/net prints them)
+    loopback = {"0100007F", "00000000000000000000000001000000", "0000000000000000FFFF00000100007F"}
+    for name in ("/proc/net/tcp", "/proc/net/tcp6"):
         try:
             lines = Path(name).read_text().splitlines()[1:]
         except OSError:
@@ -26,7 +28,7 @@ def _listening_not_loopback() -> set:
         for line in lines:
             local, state = line.split()[1], line.split()[3]
             addr, port = local.split(":")
-            if state == "0A" and addr != loopback:
+            if state == "0A" and addr not in loopback:
                 out.add((addr, int(port, 16)))
     return out
 
