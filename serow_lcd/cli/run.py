@@ -50,6 +50,9 @@ def register(sub) -> None:
     p.add_argument("--stamps", default="repair", choices=["repair", "keep"],
                    help="repair (default): re-time samples that arrive in bursts after gaps; keep: use the "
                         "stamps as written")
+    p.add_argument("--params", default=None, metavar="FILE",
+                   help="parameter overlay (noise values, estimator options; e.g. written by serow-lcd tune); "
+                        "the flags above override it")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_run)
 
@@ -122,7 +125,8 @@ def _run(args) -> int:
                   robot=args.robot, model=args.model, estimator_options=opts, strict=args.strict,
                   checks=not args.no_checks, time_offsets_s=offsets, stamps=args.stamps,
                   deltas=["1s", "1m", *[d.strip() for d in args.delta.split(",") if d.strip()]],
-                  contact_options={"foot_imu": args.foot_imu} if args.foot_imu != "auto" else None)
+                  contact_options={"foot_imu": args.foot_imu} if args.foot_imu != "auto" else None,
+                  params=args.params)
     print_warnings(res.warnings)
     print(res.to_json() if args.json else res.summary())
     return 0

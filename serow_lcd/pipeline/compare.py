@@ -105,7 +105,7 @@ def _run_one(task: dict) -> dict:
     try:
         res = run(task["log"], estimator=task["estimator"], contact=task["contact"], weighting=task["weighting"],
                   out=task["stage_dir"], robot=task["robot"], model=task["model"], require_metrics=True,
-                  record_out=task["dir"])
+                  record_out=task["dir"], params=task.get("params"))
         row["warnings"] = res.warnings
         m = res.metrics
         if m is None:
@@ -123,8 +123,10 @@ def _run_one(task: dict) -> dict:
 
 def compare(logs, estimators=("ekf",), contacts=("lcd", "schmitt", "threshold", "truth"), out="compare",
             weighting: str = "prob", robot: str = "talos", model=None, jobs: int | None = None,
-            progress: bool = True) -> CompareResult:
-    """Run every combination of ``estimators`` x ``contacts`` on every log and tabulate the metrics."""
+            progress: bool = True, params=None) -> CompareResult:
+    """Run every combination of ``estimators`` x ``contacts`` on every log and tabulate the metrics.
+    ``params``: a parameter overlay (file path or mapping, :mod:`serow_lcd.pipeline.params`) for every
+    estimator."""
     from ..contact import CONTACT_SOURCES
     from ..estimation.base import get_estimator
 
@@ -148,7 +150,7 @@ def compare(logs, estimators=("ekf",), contacts=("lcd", "schmitt", "threshold", 
     stems = _unique_stems(logs)
     out = Path(out)
     tasks = [{"log": p, "stem": stems[p], "estimator": e, "contact": c, "weighting": weighting, "robot": robot,
-              "model": model, "dir": str(out / "runs" / stems[p] / f"{e}__{c}")}
+              "model": model, "params": params, "dir": str(out / "runs" / stems[p] / f"{e}__{c}")}
              for p in logs for e in estimators for c in contacts]
     with output_dir(out, marker=COMPARE_MARKER) as stage:
         for t in tasks:  # each run writes into the staging folder and records its final folder

@@ -259,7 +259,8 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
         model: str | None = None, p_scale: float = 1.0, estimator_options: dict | None = None,
         strict: bool = False, checks: bool = True, require_metrics: bool = False, record_out=None,
         deltas=("1s", "1m"),
-        time_offsets_s: dict | str | None = None, stamps: str = "repair", contact_options: dict | None = None) -> RunResult:
+        time_offsets_s: dict | str | None = None, stamps: str = "repair", contact_options: dict | None = None,
+        params=None) -> RunResult:
     """Run ``estimator`` on ``log`` (a path or a :class:`Log`) with the contact source ``contact``:
     :func:`load_log`, the input checks, :func:`contact_probabilities`, the estimator, the metrics,
     :func:`write_outputs`.
@@ -280,11 +281,19 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
     repeated (stale) IMU readings (:mod:`serow_lcd.io.stamps`; regular logs are left as they are), ``keep``
     uses the log as written; ``info["stamps_repaired"]`` counts both. ``contact_options``: options of the contact
     source (e.g. ``{"foot_imu": "virtual"}`` for ``lcd``). Warnings (optional topics skipped, a reference on another clock, an estimator's fallback) are in
-    ``result.warnings``; the CLI prints each once."""
+    ``result.warnings``; the CLI prints each once. ``params``: a parameter overlay (a file path or a mapping,
+    :mod:`serow_lcd.pipeline.params`) under ``estimator_options``."""
     deltas = [parse_delta(d) for d in deltas]  # a bad delta fails before any work
     if out is not None:
         check_output(out, marker=RUN_MARKER, inputs=[] if isinstance(log, Log) else [log])
     rob = load_robot(robot)
+    if params is not None:
+        from .params import effective_params, load_params, validate_params
+        from .params import estimator_options as overlay_options
+
+        params = validate_params(params, "params") if isinstance(params, dict) else load_params(params)
+        estimator_options = {**overlay_options(params, rob, estimator), **(estimator_options or {})}
+        params = effective_params(params, estimator)
     log, log_name = load_log(log, rob)
     est = make_estimator(rob, estimator, weighting, estimator_options)  # bad settings fail before any work
     if not (0.0 < p_scale <= 1.0):
@@ -329,7 +338,8 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
             notes.append(f"{log_name}: {e}; no metrics")
     res = RunResult(log=log_name, estimator=estimator, contact=contact, weighting=weighting, robot=rob.config.name,
                     model=model, duration_s=duration, n_poses=len(traj), timings_s=timings, realtime_factor=rtf,
-                    metrics=metrics, info=dict(traj.info, p_scale=p_scale, stamps_repaired=repaired),
+                    metrics=metrics, info=dict(traj.info, p_scale=p_scale, stamps_repaired=repaired,
+                                               **({"params": params} if params else {})),
                     checks=report.to_dict(),
                     time_offsets_s=offsets, warnings=notes + list(traj.info.get("warnings") or []),
                     _trajectory=traj)
