@@ -14,8 +14,8 @@ import time
 
 import numpy as np
 
-from serow_lcd.diagnostics import check_log
 from serow_lcd import faults as F
+from serow_lcd.diagnostics import check_log
 from serow_lcd.io import read_log
 from serow_lcd.robot import Robot
 

@@ -29,7 +29,6 @@ import sys
 import time
 
 
-
 def _log(args, robot):
     if args.log:
         from serow_lcd.io import read_log

@@ -31,11 +31,11 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np
 
+from serow_lcd import faults as F
 from serow_lcd.geometry.frames import GRAVITY_M_S2
 from serow_lcd.io import read_log
 from serow_lcd.pipeline.common import load_robot
 from serow_lcd.pipeline.run import run
-from serow_lcd import faults as F
 
 DEFAULT_LOG = "data/talos_mixed_friction_20s.bag"
 OLD_OPTIONS = {"ekf": {"faults": "off"}, "graph-fixed-lag": {"faults": "off"},

@@ -29,8 +29,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import tempfile
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -136,10 +136,10 @@ def _per_scenario(rows) -> str:
 def synthetic_slip() -> str:
     """The robust kernel against a slip no contact source reports: a 3 s synthetic ``slip`` log (seed 0), the
     last foot sliding 6 cm while loaded, every P(stable) = 1; batch graph position error per kernel."""
-    from serow_lcd.pipeline.common import load_robot
     from serow_lcd.estimation.base import prepare_inputs
     from serow_lcd.estimation.graph import BatchGraph
     from serow_lcd.estimation.synthetic import synthetic_log
+    from serow_lcd.pipeline.common import load_robot
 
     robot = load_robot("talos")
     log = synthetic_log(robot, "slip", duration_s=3.0, seed=0)
@@ -180,9 +180,9 @@ def main(argv=None) -> int:
         print(summarize(rows))
         return 0
 
+    from serow_lcd.estimation.base import prepare_inputs
     from serow_lcd.pipeline.common import load_robot
     from serow_lcd.pipeline.run import contact_probabilities, load_log, make_estimator, score
-    from serow_lcd.estimation.base import prepare_inputs
 
     robot = load_robot("talos")
     rows = []

@@ -20,7 +20,6 @@ import sys
 import time
 from pathlib import Path
 
-
 from serow_lcd.sim.api import simulate
 
 

@@ -26,7 +26,6 @@ from pathlib import Path
 
 import numpy as np
 
-
 SETTINGS = [  # (contact, weighting, p_scale[, EKF options]); the last rows are the comparisons (old vs new)
     ("lcd", "prob", 1.0), ("lcd", "binary", 1.0), ("schmitt", "prob", 1.0), ("threshold", "prob", 1.0),
     ("truth", "prob", 1.0), ("truth", "prob", 0.03), ("lcd", "prob", 0.03), ("fcm", "prob", 1.0),
@@ -49,8 +48,8 @@ def _eval_log(job):
     import torch
 
     torch.set_num_threads(1)
-    from serow_lcd.pipeline.run import run
     from serow_lcd.io import read_log
+    from serow_lcd.pipeline.run import run
 
     log = read_log(path)
     rows = []

@@ -109,7 +109,8 @@ def main(argv=None) -> int:
             rows = list(ex.map(_eval, jobs))
     else:
         rows = [_eval(j) for j in jobs]
-    mm = lambda v: f"{v * 1e3:.1f}"
+    def mm(v):
+        return f"{v * 1e3:.1f}"
     print("\n## ATE [mm]: old (6-DoF first-pose alignment) against new, against mocap and against exact ground truth\n")
     print("| log | distance [m] | estimator | contact | old mocap | old GT | initial mocap | initial GT | 4-DoF mocap "
           "| 4-DoF GT | SE(3) mocap | SE(3) GT | old mocap / initial GT |")

@@ -53,8 +53,8 @@ def main(argv=None) -> int:
     import torch
 
     torch.set_num_threads(1)
-    from serow_lcd.pipeline.run import run
     from serow_lcd.io import read_log
+    from serow_lcd.pipeline.run import run
     from serow_lcd.robot import Robot, RobotConfig
 
     robot = Robot(args.robot)

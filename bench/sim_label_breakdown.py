@@ -15,9 +15,9 @@ import time
 
 import numpy as np
 
+from serow_lcd.robot import Robot
 from serow_lcd.sim.api import simulate
 from serow_lcd.sim.labels import LabelThresholds, contact_conditions
-from serow_lcd.robot import Robot
 
 sc = sys.argv[1] if len(sys.argv) > 1 else "flat"
 dur = float(sys.argv[2]) if len(sys.argv) > 2 else 20.0

@@ -38,6 +38,8 @@ def rms(x: np.ndarray) -> np.ndarray:
 
 
 def main() -> None:
+    from serow_lcd.estimation.api import run
+
     from serow_lcd.contact import get_source
     from serow_lcd.contact.base import nearest_labels
     from serow_lcd.contact.metrics import contact_metrics
@@ -47,7 +49,6 @@ def main() -> None:
         _lowpass1,
         virtual_foot_imu,
     )
-    from serow_lcd.estimation.api import run
     from serow_lcd.io import read_log
     from serow_lcd.robot import Robot
 

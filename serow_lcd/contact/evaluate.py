@@ -102,7 +102,8 @@ class ContactEvalResult(Result):
         for stem, methods in self.datasets.items():
             for name, m in methods.items():
                 pp = self.paper.get(stem, {}).get(name, {})
-                f = lambda v: "   n/a" if np.isnan(v) else f"{100 * v:6.1f}"
+                def f(v):
+                    return "   n/a" if np.isnan(v) else f"{100 * v:6.1f}"
                 ps = f"{pp['sc_recall']:8d}{pp['uc_recall']:8d}" if pp else f"{'':>8}{'':>8}"
                 a = m.get("at_sc95", {})
                 lines.append(f"{stem[:31]:<32}{name:<13}{f(m['sc_recall'])}{f(m['uc_recall'])}{f(m['slip_recall'])}"

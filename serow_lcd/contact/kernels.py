@@ -61,7 +61,7 @@ def _layer(x, nin, Pm, o, nout, h, relu):
 
 
 @njit
-def lcd_step(f_ft, tau_ft, accel_foot, omega_foot, st, Pm, I):
+def lcd_step(f_ft, tau_ft, accel_foot, omega_foot, st, Pm, I):  # noqa: E741  (I: the layer-dims array)
     """P(stable) of one F/T sample of one foot; updates the foot's state ``st`` (debias sums, window)."""
     d = I[6]
     window = I[5]

@@ -23,7 +23,8 @@ Factors:
   information proportional to P(stable), and its random walk summed over the interval); an interval whose
   every sample sits at the weight floor (p ~ 0: lifted or sliding) gets no contact factor, so the foot's old
   pose stops pulling on it (a chain of weak factors across a swing would act as a spring dragging the base
-  back at every step; cutting it is the graph form of the EKF's re-anchoring at touchdown), wrapped in a robust kernel (Huber by default, or Cauchy, or none) so that a slip
+  back at every step; cutting it is the graph form of the EKF's re-anchoring at touchdown), wrapped in a robust
+  kernel (Huber by default, or Cauchy, or none) so that a slip
   the contact source misses (p stays high) is down-weighted instead of dragging the base.
 * priors on ``x_0``, ``v_0``, ``b_0`` from :func:`~serow_lcd.estimation.base.initial_state` (the EKF's
   initial standard deviations and bias guesses).

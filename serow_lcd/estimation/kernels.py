@@ -407,7 +407,8 @@ def estimate(S, L, R_bi, p_bi, out, row):
 @njit
 def slip_d2(S, L, p_if, p_if_prev, J_q, dt, var_enc, floor2):
     """Not used by ContactEKF since the merge of main: its slip gate (two ends of the interval, per-joint
-    encoder variances, the gyro lever-arm term) runs in numpy on both back ends. The slip gate's statistic of one foot (``ContactEKF._slip_d2``): ``v_f^T S^-1 v_f`` with
+    encoder variances, the gyro lever-arm term) runs in numpy on both back ends. The slip gate's statistic of one
+    foot (``ContactEKF._slip_d2``): ``v_f^T S^-1 v_f`` with
     ``v_f = v_wi + R_wi (omega_i x p_if + (p_if - p_if_prev) / dt)`` and
     ``S = P_vv + R_wi (2 var_enc / dt^2 J J^T + floor2 I) R_wi^T``, J the position rows of ``J_q``."""
     n = L[0]

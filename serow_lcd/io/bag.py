@@ -27,9 +27,9 @@ from ..log import (
     PoseStream,
     WrenchStream,
 )
+from ..results import dumps_json
 from . import msgtypes
 from .msgtypes import xyz as _vec
-from ..results import dumps_json
 
 T_IMU = "sensor_msgs/msg/Imu"
 T_JOINTS = "sensor_msgs/msg/JointState"

@@ -38,7 +38,7 @@ def prepared_urdf(robot_config: str = "talos") -> Path:
     for tag in ("transmission", "gazebo"):
         for e in root.findall(tag):
             root.remove(e)
-    links = {l.get("name") for l in root.findall("link")}
+    links = {link.get("name") for link in root.findall("link")}
     for name, parent in PLACO_FRAMES.items():
         if name in links:
             continue

@@ -1,5 +1,6 @@
 """The Ray back end gives the local back end's table (issue #16): the same spec on both, Ray started on this
-machine (loopback only, no dashboard); the EKF bit for bit, the graph within its own run-to-run noise. Skipped when Ray is not installed (``pip install -e '.[ray]'``)."""
+machine (loopback only, no dashboard); the EKF bit for bit, the graph within its own run-to-run noise. Skipped
+when Ray is not installed (``pip install -e '.[ray]'``)."""
 from pathlib import Path
 
 import pytest

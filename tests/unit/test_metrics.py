@@ -187,7 +187,8 @@ def test_umeyama_fits():
     assert np.allclose(R4, Rz) and np.allclose(t4, t)
     dst = src @ R.T + t + rng.normal(0, 0.05, src.shape)
     R4, t4 = umeyama_4dof(src, dst)
-    cost = lambda yaw: np.sum((src @ so3.exp([0, 0, yaw]).T - dst - (src @ so3.exp([0, 0, yaw]).T - dst).mean(0)) ** 2)
+    def cost(yaw):
+        return np.sum((src @ so3.exp([0, 0, yaw]).T - dst - (src @ so3.exp([0, 0, yaw]).T - dst).mean(0)) ** 2)
     yaw4 = np.arctan2(R4[1, 0], R4[0, 0])
     grid = np.linspace(-np.pi, np.pi, 20001)
     assert cost(yaw4) <= min(cost(y) for y in grid) + 1e-9
