@@ -57,7 +57,7 @@ def main() -> None:
     ap.add_argument("--estimator", default="ekf")
     ap.add_argument("--contact", default="lcd")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--icub", default="/work/shared/datasets/icub-real/com_sinusoid.bag")
+    ap.add_argument("--icub", default=str(Path(__file__).resolve().parents[2] / "shared" / "datasets" / "icub-real" / "com_sinusoid.bag"))
     args = ap.parse_args()
     out = Path(args.out)
     print(f"load average at start (1/5/15 min): {' / '.join(f'{x:.1f}' for x in os.getloadavg())}\n")
