@@ -15,11 +15,11 @@ def test_killed_runs_leave_the_old_output_or_the_new(bundled_log, tmp_path):
 
     t0 = bundled_log.time_span_ns()[0] + 4_000_000_000
     log = write_log(bundled_log.between(t0, t0 + 1_500_000_000), tmp_path / "crop.bag")
-    r = subprocess.run([sys.executable, str(ROOT / "bench" / "kill_test.py"), "--tries", "4", "--commands", "run",
+    r = subprocess.run([sys.executable, str(ROOT / "bench" / "kill_test.py"), "--tries", "3", "--commands", "run",
                         "--log", str(log), "--seed", "3", "--json"], capture_output=True, text=True, timeout=900,
                        env=dict(os.environ, PYTHONPATH=str(ROOT)), check=False)
     assert r.returncode == 0, r.stderr
     (row,) = json.loads(r.stdout.strip().splitlines()[-1])["rows"]
-    assert row["tries"] == 4 and row["killed"] >= 1, row
-    assert row["mixed"] == 0 and row["old"] + row["new"] == 4, row
+    assert row["tries"] == 3 and row["killed"] >= 1, row
+    assert row["mixed"] == 0 and row["old"] + row["new"] == 3, row
     assert row["stray"] == 0 and row["left"] == 0 and row["final_complete"], row

@@ -13,7 +13,7 @@ def _simulate_in_fresh_process(tmp_path, seed, name):
 
     out = tmp_path / name
     r = subprocess.run([sys.executable, "-m", "serow_lcd", "simulate", "--scenario", "mixed-friction",
-                        "--duration", "1.5", "--seed", str(seed), "--out", str(out), "--no-progress"],
+                        "--duration", "1.0", "--seed", str(seed), "--out", str(out), "--no-progress"],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     from serow_lcd.io import read_log

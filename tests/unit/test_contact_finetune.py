@@ -15,7 +15,7 @@ from serow_lcd.errors import SerowError
 NAO05 = PROJECT_ROOT / "data" / "lcd" / "NAO_05ground.csv"
 
 
-def _nao05(n=1500):
+def _nao05(n: int | None = 1500):
     s = load_streams(NAO05)[0]
     return s.X_units[:n], s.y[:n]
 
@@ -92,4 +92,10 @@ def test_shipped_nao_calibrated_model_is_reproduced_by_its_command(tmp_path):
     """The documented command (docs/contact.md, "Retraining the shipped models") gives the shipped weights."""
     res = train_lcd([NAO05], tmp_path / "lcd-atlas-nao05", seed=0, init="lcd-atlas", name="lcd-atlas-nao05",
                     holdout=0.0)  # the command says --holdout 0
-    assert load_model(res.model_path).meta["weights_sha256"] == load_model("lcd-atlas-nao05").meta["weights_sha256"]
+    # the same model, not the same bytes: float32 training differs in its last bits across CPUs and BLAS builds
+    mine, shipped = load_model(res.model_path), load_model("lcd-atlas-nao05")
+    for a, b in zip(mine.W + mine.b, shipped.W + shipped.b):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-4)
+    X, _ = _nao05(n=None)
+    p, q = mine.predict_units(X), shipped.predict_units(X)
+    assert np.max(np.abs(p - q)) < 1e-3 and np.mean((p >= 0.5) == (q >= 0.5)) > 0.999
