@@ -84,13 +84,22 @@ def _spec(path: Path, **fields) -> Path:
     return path
 
 
+def _agreement(a: list, b: list) -> str:
+    """Rows of two tables (in the same order) bit-identical per estimator, and the largest relative difference
+    of any metric: ``ekf 72/72, graph 66/72 | 8.8e-13``."""
+    exact = {e: sum(1 for ra, rb in zip(a, b) if ra["estimator"] == e and [ra[k] for k in METRICS] == [rb[k] for k in METRICS])
+             for e in ESTIMATORS}
+    rel = max(abs(float(ra[k]) - float(rb[k])) / max(abs(float(ra[k])), 1e-300) for ra, rb in zip(a, b) for k in METRICS)
+    return ", ".join(f"{e} {exact[e]}/{sum(r['estimator'] == e for r in a)}" for e in ESTIMATORS) + f" | {rel:.1e}"
+
+
 def _graph_noise(log_path) -> str:
     """The graph smoother's own run-to-run spread (the same log and settings three times in one process)."""
     from serow_lcd.pipeline.run import load_log, run
 
     log, _ = load_log(log_path, "talos")
     xs = [run(log, estimator="graph", contact="threshold", params={"contact_position_rw_m_sqrt_s": 0.002})
-          .metrics["position_rmse_m"]["x"] for _ in range(3)]
+          .metrics["position_rmse_m"]["x"] for _ in range(5)]
     return f"x RMSE {', '.join(repr(x) for x in xs)} (max relative spread {(max(xs) - min(xs)) / max(xs):.1e})"
 
 
@@ -149,17 +158,13 @@ def main() -> None:
         t_ray = _timed(["sweep", spec_ray, "--out", ray_out, "--backend", "ray", "--workers", W, "--no-progress"])
         a, b = _table(local), _table(ray_out)
         same_keys = len(a) == len(b) and all(ra["key"] == rb["key"] for ra, rb in zip(a, b))
-        exact = {e: sum(1 for ra, rb in zip(a, b) if ra["estimator"] == e and [ra[k] for k in METRICS] == [rb[k] for k in METRICS])
-                 for e in ESTIMATORS}
-        rel = max(abs(float(ra[k]) - float(rb[k])) / max(abs(float(ra[k])), 1e-300) for ra, rb in zip(a, b) for k in METRICS)
         print("## The same grid on Ray (local cluster)\n")
         print("| back end | runs | wall [s] | tasks/min | same tasks | rows bit-identical to local | "
               "max relative difference |")
         print("|---|---:|---:|---:|---|---|---:|")
         print(f"| ray | {len(b)} | {t_ray:.0f} | {60 * len(b) / t_ray:.1f} | {'yes' if same_keys else 'NO'} | "
-              + ", ".join(f"{e} {exact[e]}/{sum(r['estimator'] == e for r in a)}" for e in ESTIMATORS)
-              + f" | {rel:.1e} |\n")
-        print(f"graph run-to-run noise, one process, the same inputs, 3 runs: {_graph_noise(sims[0])}\n")
+              f"{_agreement(a, b)} |\n")
+        print(f"graph run-to-run noise, one process, the same inputs, 5 runs: {_graph_noise(sims[0])}\n")
 
     # ---- 3. today's compare against the new one
     old = Path(tempfile.mkdtemp(prefix="serow-before-"))
@@ -174,14 +179,14 @@ def main() -> None:
     t_warm = _timed(["compare", *cmp_args, "--out", out / "cmp_new"])
     with open(out / "cmp_old" / "compare.csv") as f1, open(out / "cmp_new" / "compare.csv") as f2:
         ra, rb = list(csv.DictReader(f1)), list(csv.DictReader(f2))
-    same_cmp = all([x[k] for k in METRICS] == [y[k] for k in METRICS] for x, y in zip(ra, rb)) and len(ra) == len(rb)
     print(f"## compare, today's ({args.before}) against the new one ({n_cmp} runs, --jobs {W})\n")
     print("| compare | wall [s] | tasks/min | speed-up |")
     print("|---|---:|---:|---:|")
     print(f"| {args.before} | {t_old:.0f} | {60 * n_cmp / t_old:.1f} | 1.00 |")
     print(f"| new, cold store | {t_new:.0f} | {60 * n_cmp / t_new:.1f} | {t_old / t_new:.2f} |")
     print(f"| new, warm store (same call again) | {t_warm:.1f} | {60 * n_cmp / t_warm:.0f} | {t_old / t_warm:.1f} |")
-    print(f"\nmetrics of the old and new compare.csv equal: {'yes' if same_cmp else 'NO'}\n")
+    print("\n| compare.csv, old against new | rows bit-identical | max relative difference |\n|---|---|---:|")
+    print(f"| {len(ra)} / {len(rb)} rows | {_agreement(ra, rb)} |\n")
 
     # ---- 4. scaling
     spec_s = _spec(out / "scaling.yaml", name="scaling", logs=[str(p) for p in sims], params=None)
