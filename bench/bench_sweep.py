@@ -1,7 +1,7 @@
 """Sweep throughput, caching, resuming and back ends, on simulated TALOS walks (issue #16).
 
     PYTHONPATH=. python bench/bench_sweep.py [--out DIR] [--logs 6] [--duration 10] [--workers 2]
-                                             [--before 22a1cd0] [--no-ray]
+                                             [--before 22a1cd0] [--no-ray] [--repeat N] [--skip-full]
 
 1. A sweep spec simulates ``--logs`` walks (mixed friction, seeds 1..N, ``--duration`` s) and runs
    logs x {ekf, graph} x {lcd, schmitt, threshold, truth} x 3 parameter settings on the local back end. It is
@@ -115,56 +115,65 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--before", default="22a1cd0", help="the revision whose compare is 'today's'")
     ap.add_argument("--no-ray", action="store_true")
+    ap.add_argument("--repeat", type=int, default=1, help="rounds of sections 3 and 4 (alternating the order)")
+    ap.add_argument("--skip-full", action="store_true",
+                    help="skip sections 1 and 2 (the logs of an earlier run in --out are used)")
     args = ap.parse_args()
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     W = args.workers
     print(f"load average at start (1/5/15 min): {_load()}; {os.cpu_count()} CPUs; workers {W}\n")
 
-    # ---- 1. the full sweep, local, killed half way and resumed
     local = out / "local"
-    spec = _spec(out / "full.yaml", name="full",
-                 simulate={"scenarios": ["mixed-friction"], "seeds": list(range(1, args.logs + 1)),
-                           "duration_s": args.duration})
-    n_runs = args.logs * len(ESTIMATORS) * len(CONTACTS) * len(SETTINGS)
-    t0 = time.perf_counter()
-    proc = _cli(["sweep", spec, "--out", local, "--workers", W, "--no-progress"], start_new_session=True,
-                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    while proc.poll() is None and len(_records(local)) < n_runs // 2:
-        time.sleep(0.2)
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
-    t_first = time.perf_counter() - t0
-    before = _records(local)
-    sims = sorted((local / "sims").glob("*.bag"))
-    t_resume = _timed(["sweep", spec, "--out", local, "--workers", W, "--no-progress"])
-    after = _records(local)
-    untouched = all(after.get(k) == v for k, v in before.items())
-    res_rows = _table(local)
-    rerun = len(after) - len(before)
-    print("## Full sweep, local back end, killed half way and resumed\n")
-    print("| grid | runs | recorded before the kill | run by the resume | records untouched | first part [s] | "
-          "resume [s] | resume tasks/min |")
-    print("|---|---:|---:|---:|---|---:|---:|---:|")
-    print(f"| {len(sims)} logs x {len(ESTIMATORS)} est x {len(CONTACTS)} contacts x {len(SETTINGS)} settings | "
-          f"{len(res_rows)} | {len(before)} | {rerun} | {'yes' if untouched else 'NO'} | {t_first:.0f} | "
-          f"{t_resume:.0f} | {60 * rerun / t_resume:.1f} |\n")
+    if args.skip_full:
+        sims = sorted((local / "sims").glob("*.bag"))
+        if not sims:
+            raise SystemExit(f"--skip-full: no simulated logs in {local / 'sims'}")
+    else:
+        # ---- 1. the full sweep, local, killed half way and resumed
+        spec = _spec(out / "full.yaml", name="full",
+                     simulate={"scenarios": ["mixed-friction"], "seeds": list(range(1, args.logs + 1)),
+                               "duration_s": args.duration})
+        n_runs = args.logs * len(ESTIMATORS) * len(CONTACTS) * len(SETTINGS)
+        t0 = time.perf_counter()
+        proc = _cli(["sweep", spec, "--out", local, "--workers", W, "--no-progress"], start_new_session=True,
+                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        while proc.poll() is None and len(_records(local)) < n_runs // 2:
+            time.sleep(0.2)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        t_first = time.perf_counter() - t0
+        before = _records(local)
+        sims = sorted((local / "sims").glob("*.bag"))
+        t_resume = _timed(["sweep", spec, "--out", local, "--workers", W, "--no-progress"])
+        after = _records(local)
+        untouched = all(after.get(k) == v for k, v in before.items())
+        res_rows = _table(local)
+        rerun = len(after) - len(before)
+        print("## Full sweep, local back end, killed half way and resumed\n")
+        print("| grid | runs | recorded before the kill | run by the resume | records untouched | first part [s] | "
+              "resume [s] | resume tasks/min |")
+        print("|---|---:|---:|---:|---|---:|---:|---:|")
+        print(f"| {len(sims)} logs x {len(ESTIMATORS)} est x {len(CONTACTS)} contacts x {len(SETTINGS)} settings | "
+              f"{len(res_rows)} | {len(before)} | {rerun} | {'yes' if untouched else 'NO'} | {t_first:.0f} | "
+              f"{t_resume:.0f} | {60 * rerun / t_resume:.1f} |\n")
 
-    # ---- 2. the same grid on Ray
-    if not args.no_ray:
-        ray_out = out / "ray"
-        spec_ray = _spec(out / "full_ray.yaml", name="full", logs=[str(p) for p in sims])
-        t_ray = _timed(["sweep", spec_ray, "--out", ray_out, "--backend", "ray", "--workers", W, "--no-progress"])
-        a, b = _table(local), _table(ray_out)
-        same_keys = len(a) == len(b) and all(ra["key"] == rb["key"] for ra, rb in zip(a, b))
-        print("## The same grid on Ray (local cluster)\n")
-        print("| back end | runs | wall [s] | tasks/min | same tasks | rows bit-identical to local | "
-              "max relative difference |")
-        print("|---|---:|---:|---:|---|---|---:|")
-        print(f"| ray | {len(b)} | {t_ray:.0f} | {60 * len(b) / t_ray:.1f} | {'yes' if same_keys else 'NO'} | "
-              f"{_agreement(a, b)} |\n")
-        print(f"graph run-to-run noise, one process, the same inputs, 5 runs: {_graph_noise(sims[0])}\n")
+        # ---- 2. the same grid on Ray
+        if not args.no_ray:
+            ray_out = out / "ray"
+            spec_ray = _spec(out / "full_ray.yaml", name="full", logs=[str(p) for p in sims])
+            t_ray = _timed(["sweep", spec_ray, "--out", ray_out, "--backend", "ray", "--workers", W, "--no-progress"])
+            a, b = _table(local), _table(ray_out)
+            same_keys = len(a) == len(b) and all(ra["key"] == rb["key"] for ra, rb in zip(a, b))
+            print("## The same grid on Ray (local cluster)\n")
+            print("| back end | runs | wall [s] | tasks/min | same tasks | rows bit-identical to local | "
+                  "max relative difference |")
+            print("|---|---:|---:|---:|---|---|---:|")
+            print(f"| ray | {len(b)} | {t_ray:.0f} | {60 * len(b) / t_ray:.1f} | {'yes' if same_keys else 'NO'} | "
+                  f"{_agreement(a, b)} |\n")
+            print(f"graph run-to-run noise, one process, the same inputs, 5 runs: {_graph_noise(sims[0])}\n")
+
 
     # ---- 3. today's compare against the new one
     old = Path(tempfile.mkdtemp(prefix="serow-before-"))
@@ -174,17 +183,22 @@ def main() -> None:
         tf.extractall(old, filter="data")
     cmp_args = [*sims, "--estimators", ",".join(ESTIMATORS), "--contacts", ",".join(CONTACTS), "--jobs", W]
     n_cmp = len(sims) * len(ESTIMATORS) * len(CONTACTS)
-    t_old = _timed(["compare", *cmp_args, "--out", out / "cmp_old"], pythonpath=old)
-    t_new = _timed(["compare", *cmp_args, "--out", out / "cmp_new"])
-    t_warm = _timed(["compare", *cmp_args, "--out", out / "cmp_new"])
-    with open(out / "cmp_old" / "compare.csv") as f1, open(out / "cmp_new" / "compare.csv") as f2:
+    rounds = []
+    for r in range(args.repeat):  # alternating which goes first, each into a fresh directory
+        order = ["old", "new"] if r % 2 == 0 else ["new", "old"]
+        t = {k: _timed(["compare", *cmp_args, "--out", out / f"cmp_{k}_{r}"], pythonpath=old if k == "old" else ROOT)
+             for k in order}
+        rounds.append((t["old"], t["new"], _load()))
+    t_warm = _timed(["compare", *cmp_args, "--out", out / "cmp_new_0"])
+    with open(out / "cmp_old_0" / "compare.csv") as f1, open(out / "cmp_new_0" / "compare.csv") as f2:
         ra, rb = list(csv.DictReader(f1)), list(csv.DictReader(f2))
     print(f"## compare, today's ({args.before}) against the new one ({n_cmp} runs, --jobs {W})\n")
-    print("| compare | wall [s] | tasks/min | speed-up |")
-    print("|---|---:|---:|---:|")
-    print(f"| {args.before} | {t_old:.0f} | {60 * n_cmp / t_old:.1f} | 1.00 |")
-    print(f"| new, cold store | {t_new:.0f} | {60 * n_cmp / t_new:.1f} | {t_old / t_new:.2f} |")
-    print(f"| new, warm store (same call again) | {t_warm:.1f} | {60 * n_cmp / t_warm:.0f} | {t_old / t_warm:.1f} |")
+    print(f"| round | {args.before} wall [s] | tasks/min | new, cold store, wall [s] | tasks/min | speed-up | load 1 min |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for r, (t_old, t_new, load) in enumerate(rounds):
+        print(f"| {r + 1} | {t_old:.0f} | {60 * n_cmp / t_old:.1f} | {t_new:.0f} | {60 * n_cmp / t_new:.1f} | "
+              f"{t_old / t_new:.2f} | {load.split(' / ')[0]} |")
+    print(f"\nnew, warm store (the same call again): {t_warm:.1f} s, {60 * n_cmp / t_warm:.0f} tasks/min")
     print("\n| compare.csv, old against new | rows bit-identical | max relative difference |\n|---|---|---:|")
     print(f"| {len(ra)} / {len(rb)} rows | {_agreement(ra, rb)} |\n")
 
@@ -192,15 +206,17 @@ def main() -> None:
     spec_s = _spec(out / "scaling.yaml", name="scaling", logs=[str(p) for p in sims], params=None)
     n_s = len(sims) * len(ESTIMATORS) * len(CONTACTS)
     print(f"## Scaling, {n_s} runs ({len(sims)} logs x {len(ESTIMATORS)} estimators x {len(CONTACTS)} contacts)\n")
-    print("| back end | workers | wall [s] | tasks/min | speed-up over 1 worker |")
-    print("|---|---:|---:|---:|---:|")
-    for backend in ["local"] + ([] if args.no_ray else ["ray"]):
-        base = None
-        for w in (1, W):
-            t = _timed(["sweep", spec_s, "--out", out / f"scale_{backend}_{w}", "--backend", backend, "--workers", w,
-                        "--no-progress", "--force"])
-            base = base or t
-            print(f"| {backend} | {w} | {t:.0f} | {60 * n_s / t:.1f} | {base / t:.2f} |")
+    print("| round | back end | workers | wall [s] | tasks/min | speed-up over 1 worker | load 1 min |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    for r in range(args.repeat):
+        for backend in ["local"] + ([] if args.no_ray else ["ray"]):
+            t = {}
+            for w in ((1, W) if r % 2 == 0 else (W, 1)):
+                t[w] = _timed(["sweep", spec_s, "--out", out / f"scale_{backend}_{w}", "--backend", backend,
+                               "--workers", w, "--no-progress", "--force"])
+            for w in (1, W):
+                print(f"| {r + 1} | {backend} | {w} | {t[w]:.0f} | {60 * n_s / t[w]:.1f} | {t[1] / t[w]:.2f} | "
+                      f"{_load().split(' / ')[0]} |")
     print(f"\nload average at the end (1/5/15 min): {_load()}")
 
 
