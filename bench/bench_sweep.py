@@ -25,6 +25,7 @@ import csv
 import io
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -46,7 +47,8 @@ METRICS = ["pos_rmse_m", "x_rmse_m", "y_rmse_m", "z_rmse_m", "roll_rmse_deg", "p
 
 def _cli(args, pythonpath=ROOT, **kw):
     env = dict(os.environ, PYTHONPATH=str(pythonpath), MPLBACKEND="Agg")
-    return subprocess.Popen([sys.executable, "-m", "serow_lcd", *map(str, args)], env=env, **kw)
+    # run from the tree itself: ``python -m`` puts the working directory first on sys.path
+    return subprocess.Popen([sys.executable, "-m", "serow_lcd", *map(str, args)], env=env, cwd=str(pythonpath), **kw)
 
 
 def _timed(args, pythonpath=ROOT) -> float:
@@ -186,8 +188,10 @@ def main() -> None:
     rounds = []
     for r in range(args.repeat):  # alternating which goes first, each into a fresh directory
         order = ["old", "new"] if r % 2 == 0 else ["new", "old"]
-        t = {k: _timed(["compare", *cmp_args, "--out", out / f"cmp_{k}_{r}"], pythonpath=old if k == "old" else ROOT)
-             for k in order}
+        t = {}
+        for k in order:
+            shutil.rmtree(out / f"cmp_{k}_{r}", ignore_errors=True)  # cold: no store from an earlier bench
+            t[k] = _timed(["compare", *cmp_args, "--out", out / f"cmp_{k}_{r}"], pythonpath=old if k == "old" else ROOT)
         rounds.append((t["old"], t["new"], _load()))
     t_warm = _timed(["compare", *cmp_args, "--out", out / "cmp_new_0"])
     with open(out / "cmp_old_0" / "compare.csv") as f1, open(out / "cmp_new_0" / "compare.csv") as f2:
