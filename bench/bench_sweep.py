@@ -1,7 +1,7 @@
 """Sweep throughput, caching, resuming and back ends, on simulated TALOS walks (issue #16).
 
     PYTHONPATH=. python bench/bench_sweep.py [--out DIR] [--logs 6] [--duration 10] [--workers 2]
-                                             [--before 22a1cd0] [--no-ray]
+                                             [--before 22a1cd0] [--no-ray] [--repeat N] [--skip-full]
 
 1. A sweep spec simulates ``--logs`` walks (mixed friction, seeds 1..N, ``--duration`` s) and runs
    logs x {ekf, graph} x {lcd, schmitt, threshold, truth} x 3 parameter settings on the local back end. It is
@@ -25,6 +25,7 @@ import csv
 import io
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -46,7 +47,8 @@ METRICS = ["ate_initial_m", "x_rmse_m", "y_rmse_m", "z_rmse_m", "roll_rmse_deg",
 
 def _cli(args, pythonpath=ROOT, **kw):
     env = dict(os.environ, PYTHONPATH=str(pythonpath), MPLBACKEND="Agg")
-    return subprocess.Popen([sys.executable, "-m", "serow_lcd", *map(str, args)], env=env, **kw)
+    # run from the tree itself: ``python -m`` puts the working directory first on sys.path
+    return subprocess.Popen([sys.executable, "-m", "serow_lcd", *map(str, args)], env=env, cwd=str(pythonpath), **kw)
 
 
 def _timed(args, pythonpath=ROOT) -> float:
@@ -84,13 +86,22 @@ def _spec(path: Path, **fields) -> Path:
     return path
 
 
+def _agreement(a: list, b: list) -> str:
+    """Rows of two tables (in the same order) bit-identical per estimator, and the largest relative difference
+    of any metric: ``ekf 72/72, graph 66/72 | 8.8e-13``."""
+    exact = {e: sum(1 for ra, rb in zip(a, b) if ra["estimator"] == e and [ra[k] for k in METRICS] == [rb[k] for k in METRICS])
+             for e in ESTIMATORS}
+    rel = max(abs(float(ra[k]) - float(rb[k])) / max(abs(float(ra[k])), 1e-300) for ra, rb in zip(a, b) for k in METRICS)
+    return ", ".join(f"{e} {exact[e]}/{sum(r['estimator'] == e for r in a)}" for e in ESTIMATORS) + f" | {rel:.1e}"
+
+
 def _graph_noise(log_path) -> str:
     """The graph smoother's own run-to-run spread (the same log and settings three times in one process)."""
     from serow_lcd.pipeline.run import load_log, run
 
     log, _ = load_log(log_path, "talos")
     xs = [run(log, estimator="graph", contact="threshold", params={"contact_position_rw_m_sqrt_s": 0.002})
-          .metrics["position_rmse_m"]["x"] for _ in range(3)]
+          .metrics["position_rmse_m"]["x"] for _ in range(5)]
     return f"x RMSE {', '.join(repr(x) for x in xs)} (max relative spread {(max(xs) - min(xs)) / max(xs):.1e})"
 
 
@@ -106,60 +117,65 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--before", default="22a1cd0", help="the revision whose compare is 'today's'")
     ap.add_argument("--no-ray", action="store_true")
+    ap.add_argument("--repeat", type=int, default=1, help="rounds of sections 3 and 4 (alternating the order)")
+    ap.add_argument("--skip-full", action="store_true",
+                    help="skip sections 1 and 2 (the logs of an earlier run in --out are used)")
     args = ap.parse_args()
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     W = args.workers
     print(f"load average at start (1/5/15 min): {_load()}; {os.cpu_count()} CPUs; workers {W}\n")
 
-    # ---- 1. the full sweep, local, killed half way and resumed
     local = out / "local"
-    spec = _spec(out / "full.yaml", name="full",
-                 simulate={"scenarios": ["mixed-friction"], "seeds": list(range(1, args.logs + 1)),
-                           "duration_s": args.duration})
-    n_runs = args.logs * len(ESTIMATORS) * len(CONTACTS) * len(SETTINGS)
-    t0 = time.perf_counter()
-    proc = _cli(["sweep", spec, "--out", local, "--workers", W, "--no-progress"], start_new_session=True,
-                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    while proc.poll() is None and len(_records(local)) < n_runs // 2:
-        time.sleep(0.2)
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
-    t_first = time.perf_counter() - t0
-    before = _records(local)
-    sims = sorted((local / "sims").glob("*.bag"))
-    t_resume = _timed(["sweep", spec, "--out", local, "--workers", W, "--no-progress"])
-    after = _records(local)
-    untouched = all(after.get(k) == v for k, v in before.items())
-    res_rows = _table(local)
-    rerun = len(after) - len(before)
-    print("## Full sweep, local back end, killed half way and resumed\n")
-    print("| grid | runs | recorded before the kill | run by the resume | records untouched | first part [s] | "
-          "resume [s] | resume tasks/min |")
-    print("|---|---:|---:|---:|---|---:|---:|---:|")
-    print(f"| {len(sims)} logs x {len(ESTIMATORS)} est x {len(CONTACTS)} contacts x {len(SETTINGS)} settings | "
-          f"{len(res_rows)} | {len(before)} | {rerun} | {'yes' if untouched else 'NO'} | {t_first:.0f} | "
-          f"{t_resume:.0f} | {60 * rerun / t_resume:.1f} |\n")
+    if args.skip_full:
+        sims = sorted((local / "sims").glob("*.bag"))
+        if not sims:
+            raise SystemExit(f"--skip-full: no simulated logs in {local / 'sims'}")
+    else:
+        # ---- 1. the full sweep, local, killed half way and resumed
+        spec = _spec(out / "full.yaml", name="full",
+                     simulate={"scenarios": ["mixed-friction"], "seeds": list(range(1, args.logs + 1)),
+                               "duration_s": args.duration})
+        n_runs = args.logs * len(ESTIMATORS) * len(CONTACTS) * len(SETTINGS)
+        t0 = time.perf_counter()
+        proc = _cli(["sweep", spec, "--out", local, "--workers", W, "--no-progress"], start_new_session=True,
+                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        while proc.poll() is None and len(_records(local)) < n_runs // 2:
+            time.sleep(0.2)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+        t_first = time.perf_counter() - t0
+        before = _records(local)
+        sims = sorted((local / "sims").glob("*.bag"))
+        t_resume = _timed(["sweep", spec, "--out", local, "--workers", W, "--no-progress"])
+        after = _records(local)
+        untouched = all(after.get(k) == v for k, v in before.items())
+        res_rows = _table(local)
+        rerun = len(after) - len(before)
+        print("## Full sweep, local back end, killed half way and resumed\n")
+        print("| grid | runs | recorded before the kill | run by the resume | records untouched | first part [s] | "
+              "resume [s] | resume tasks/min |")
+        print("|---|---:|---:|---:|---|---:|---:|---:|")
+        print(f"| {len(sims)} logs x {len(ESTIMATORS)} est x {len(CONTACTS)} contacts x {len(SETTINGS)} settings | "
+              f"{len(res_rows)} | {len(before)} | {rerun} | {'yes' if untouched else 'NO'} | {t_first:.0f} | "
+              f"{t_resume:.0f} | {60 * rerun / t_resume:.1f} |\n")
 
-    # ---- 2. the same grid on Ray
-    if not args.no_ray:
-        ray_out = out / "ray"
-        spec_ray = _spec(out / "full_ray.yaml", name="full", logs=[str(p) for p in sims])
-        t_ray = _timed(["sweep", spec_ray, "--out", ray_out, "--backend", "ray", "--workers", W, "--no-progress"])
-        a, b = _table(local), _table(ray_out)
-        same_keys = len(a) == len(b) and all(ra["key"] == rb["key"] for ra, rb in zip(a, b))
-        exact = {e: sum(1 for ra, rb in zip(a, b) if ra["estimator"] == e and [ra[k] for k in METRICS] == [rb[k] for k in METRICS])
-                 for e in ESTIMATORS}
-        rel = max(abs(float(ra[k]) - float(rb[k])) / max(abs(float(ra[k])), 1e-300) for ra, rb in zip(a, b) for k in METRICS)
-        print("## The same grid on Ray (local cluster)\n")
-        print("| back end | runs | wall [s] | tasks/min | same tasks | rows bit-identical to local | "
-              "max relative difference |")
-        print("|---|---:|---:|---:|---|---|---:|")
-        print(f"| ray | {len(b)} | {t_ray:.0f} | {60 * len(b) / t_ray:.1f} | {'yes' if same_keys else 'NO'} | "
-              + ", ".join(f"{e} {exact[e]}/{sum(r['estimator'] == e for r in a)}" for e in ESTIMATORS)
-              + f" | {rel:.1e} |\n")
-        print(f"graph run-to-run noise, one process, the same inputs, 3 runs: {_graph_noise(sims[0])}\n")
+        # ---- 2. the same grid on Ray
+        if not args.no_ray:
+            ray_out = out / "ray"
+            spec_ray = _spec(out / "full_ray.yaml", name="full", logs=[str(p) for p in sims])
+            t_ray = _timed(["sweep", spec_ray, "--out", ray_out, "--backend", "ray", "--workers", W, "--no-progress"])
+            a, b = _table(local), _table(ray_out)
+            same_keys = len(a) == len(b) and all(ra["key"] == rb["key"] for ra, rb in zip(a, b))
+            print("## The same grid on Ray (local cluster)\n")
+            print("| back end | runs | wall [s] | tasks/min | same tasks | rows bit-identical to local | "
+                  "max relative difference |")
+            print("|---|---:|---:|---:|---|---|---:|")
+            print(f"| ray | {len(b)} | {t_ray:.0f} | {60 * len(b) / t_ray:.1f} | {'yes' if same_keys else 'NO'} | "
+                  f"{_agreement(a, b)} |\n")
+            print(f"graph run-to-run noise, one process, the same inputs, 5 runs: {_graph_noise(sims[0])}\n")
+
 
     # ---- 3. today's compare against the new one
     old = Path(tempfile.mkdtemp(prefix="serow-before-"))
@@ -169,33 +185,42 @@ def main() -> None:
         tf.extractall(old, filter="data")
     cmp_args = [*sims, "--estimators", ",".join(ESTIMATORS), "--contacts", ",".join(CONTACTS), "--jobs", W]
     n_cmp = len(sims) * len(ESTIMATORS) * len(CONTACTS)
-    t_old = _timed(["compare", *cmp_args, "--out", out / "cmp_old"], pythonpath=old)
-    t_new = _timed(["compare", *cmp_args, "--out", out / "cmp_new"])
-    t_warm = _timed(["compare", *cmp_args, "--out", out / "cmp_new"])
-    with open(out / "cmp_old" / "compare.csv") as f1, open(out / "cmp_new" / "compare.csv") as f2:
+    rounds = []
+    for r in range(args.repeat):  # alternating which goes first, each into a fresh directory
+        order = ["old", "new"] if r % 2 == 0 else ["new", "old"]
+        t = {}
+        for k in order:
+            shutil.rmtree(out / f"cmp_{k}_{r}", ignore_errors=True)  # cold: no store from an earlier bench
+            t[k] = _timed(["compare", *cmp_args, "--out", out / f"cmp_{k}_{r}"], pythonpath=old if k == "old" else ROOT)
+        rounds.append((t["old"], t["new"], _load()))
+    t_warm = _timed(["compare", *cmp_args, "--out", out / "cmp_new_0"])
+    with open(out / "cmp_old_0" / "compare.csv") as f1, open(out / "cmp_new_0" / "compare.csv") as f2:
         ra, rb = list(csv.DictReader(f1)), list(csv.DictReader(f2))
-    same_cmp = all([x[k] for k in METRICS] == [y[k] for k in METRICS] for x, y in zip(ra, rb)) and len(ra) == len(rb)
     print(f"## compare, today's ({args.before}) against the new one ({n_cmp} runs, --jobs {W})\n")
-    print("| compare | wall [s] | tasks/min | speed-up |")
-    print("|---|---:|---:|---:|")
-    print(f"| {args.before} | {t_old:.0f} | {60 * n_cmp / t_old:.1f} | 1.00 |")
-    print(f"| new, cold store | {t_new:.0f} | {60 * n_cmp / t_new:.1f} | {t_old / t_new:.2f} |")
-    print(f"| new, warm store (same call again) | {t_warm:.1f} | {60 * n_cmp / t_warm:.0f} | {t_old / t_warm:.1f} |")
-    print(f"\nmetrics of the old and new compare.csv equal: {'yes' if same_cmp else 'NO'}\n")
+    print(f"| round | {args.before} wall [s] | tasks/min | new, cold store, wall [s] | tasks/min | speed-up | load 1 min |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for r, (t_old, t_new, load) in enumerate(rounds):
+        print(f"| {r + 1} | {t_old:.0f} | {60 * n_cmp / t_old:.1f} | {t_new:.0f} | {60 * n_cmp / t_new:.1f} | "
+              f"{t_old / t_new:.2f} | {load.split(' / ')[0]} |")
+    print(f"\nnew, warm store (the same call again): {t_warm:.1f} s, {60 * n_cmp / t_warm:.0f} tasks/min")
+    print("\n| compare.csv, old against new | rows bit-identical | max relative difference |\n|---|---|---:|")
+    print(f"| {len(ra)} / {len(rb)} rows | {_agreement(ra, rb)} |\n")
 
     # ---- 4. scaling
     spec_s = _spec(out / "scaling.yaml", name="scaling", logs=[str(p) for p in sims], params=None)
     n_s = len(sims) * len(ESTIMATORS) * len(CONTACTS)
     print(f"## Scaling, {n_s} runs ({len(sims)} logs x {len(ESTIMATORS)} estimators x {len(CONTACTS)} contacts)\n")
-    print("| back end | workers | wall [s] | tasks/min | speed-up over 1 worker |")
-    print("|---|---:|---:|---:|---:|")
-    for backend in ["local"] + ([] if args.no_ray else ["ray"]):
-        base = None
-        for w in (1, W):
-            t = _timed(["sweep", spec_s, "--out", out / f"scale_{backend}_{w}", "--backend", backend, "--workers", w,
-                        "--no-progress", "--force"])
-            base = base or t
-            print(f"| {backend} | {w} | {t:.0f} | {60 * n_s / t:.1f} | {base / t:.2f} |")
+    print("| round | back end | workers | wall [s] | tasks/min | speed-up over 1 worker | load 1 min |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    for r in range(args.repeat):
+        for backend in ["local"] + ([] if args.no_ray else ["ray"]):
+            t = {}
+            for w in ((1, W) if r % 2 == 0 else (W, 1)):
+                t[w] = _timed(["sweep", spec_s, "--out", out / f"scale_{backend}_{w}", "--backend", backend,
+                               "--workers", w, "--no-progress", "--force"])
+            for w in (1, W):
+                print(f"| {r + 1} | {backend} | {w} | {t[w]:.0f} | {60 * n_s / t[w]:.1f} | {t[1] / t[w]:.2f} | "
+                      f"{_load().split(' / ')[0]} |")
     print(f"\nload average at the end (1/5/15 min): {_load()}")
 
 
