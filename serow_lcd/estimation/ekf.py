@@ -255,7 +255,6 @@ class ContactEKF(Estimator):
         self._prev_sat = (False, False)
         self._blind = False
         self._support = None  # the stance foot assumed while the IMU is silent and no foot is trusted
-        self._kin_prev = {}
         self._post = None  # (t_ns, p_wi, R_wi, P_vv, {foot: p_if}, {foot: trusted}) after the latest update
         self._slipping = {}
         self._all_gated_since = None
@@ -366,7 +365,7 @@ class ContactEKF(Estimator):
             if self.w[f] >= 0.5 and weights[f] >= 0.5 and r <= 3.0 * sig + 0.01:
                 continue
             self._anchor(f, m, weights[f])
-        self._kin_prev.clear()  # no slip-gate velocity across the gap
+        self._post = None  # no slip-gate velocity across the gap
         self.counters["kin_gaps"] += 1
 
     def _on_kinematics(self, s: KinematicsSample) -> None:

@@ -404,47 +404,6 @@ def estimate(S, L, R_bi, p_bi, out, row):
         o[33 + a] = S[O_BA + a]
 
 
-@njit
-def slip_d2(S, L, p_if, p_if_prev, J_q, dt, var_enc, floor2):
-    """Not used by ContactEKF since the merge of main: its slip gate (two ends of the interval, per-joint
-    encoder variances, the gyro lever-arm term) runs in numpy on both back ends. The slip gate's statistic of one
-    foot (``ContactEKF._slip_d2``): ``v_f^T S^-1 v_f`` with
-    ``v_f = v_wi + R_wi (omega_i x p_if + (p_if - p_if_prev) / dt)`` and
-    ``S = P_vv + R_wi (2 var_enc / dt^2 J J^T + floor2 I) R_wi^T``, J the position rows of ``J_q``."""
-    n = L[0]
-    R = S[O_R:O_R + 9].reshape(3, 3)
-    P = S[L[2]:L[2] + n * n].reshape(n, n)
-    c = _cross(S[O_OM:O_OM + 3], p_if)
-    u = np.empty(3)
-    for k in range(3):
-        u[k] = c[k] + (p_if[k] - p_if_prev[k]) / dt
-    v = _mv(R, u)
-    for k in range(3):
-        v[k] += S[O_V + k]
-    g = 2.0 * var_enc / (dt * dt)
-    Si = np.empty((3, 3))
-    nj = J_q.shape[1]
-    for a in range(3):
-        for b in range(3):
-            s = 0.0
-            for j in range(nj):
-                s += J_q[a, j] * J_q[b, j]
-            Si[a, b] = g * s + (floor2 if a == b else 0.0)
-    A = _mm(_mm(R, Si), R.T.copy())
-    for a in range(3):
-        for b in range(3):
-            A[a, b] += P[6 + a, 6 + b]
-    # v^T A^-1 v with the adjugate of the 3x3 A
-    c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
-    c01 = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
-    c02 = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
-    det = A[0, 0] * c00 + A[0, 1] * c01 + A[0, 2] * c02
-    x0 = c00 * v[0] + (A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]) * v[1] + (A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]) * v[2]
-    x1 = c01 * v[0] + (A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]) * v[1] + (A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]) * v[2]
-    x2 = c02 * v[0] + (A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]) * v[1] + (A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]) * v[2]
-    return (v[0] * x0 + v[1] * x1 + v[2] * x2) / det
-
-
 def kin_out_size(n_feet: int, nj: int) -> int:
     """Size of :func:`leg_kinematics`' output: the mount (12), per foot 48 (``p_if``, ``R_if``, ``Sigma``),
     then per foot ``J_q`` (6 nj)."""
