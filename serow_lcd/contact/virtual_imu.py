@@ -49,7 +49,7 @@ def joint_arrays(log: Log, robot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if np.any(np.diff(js.t_ns) <= 0):
         raise LogError("virtual foot IMU: joints stamps are not strictly increasing")
     idx = robot.joint_index(js.names)
-    need = set(robot._kin().cols.tolist())
+    need = set(robot.kinematic_joint_indices().tolist())
     lacking = sorted(robot.joint_names[i] for i in need - set(idx.tolist()))
     if lacking:
         raise LogError(f"virtual foot IMU: joints stream lacks joint(s) the leg kinematics need: {', '.join(lacking)}")

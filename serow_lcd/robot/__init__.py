@@ -282,6 +282,11 @@ class Robot:
             km = self._kin_model = _KinModel(self)
         return km
 
+    def kinematic_joint_indices(self) -> np.ndarray:
+        """Indices (into :attr:`joint_names`) of the joints that move the base, IMU and sole frames relative
+        to each other: the joints the kinematics read."""
+        return self._kin().cols.copy()
+
     def foot_kinematics(self, q_j: np.ndarray, jacobians: bool = True) -> dict:
         """Every foot's sole pose in the base frame (and its Jacobian wrt ``q_j``): ``{foot: FootKinematics}``."""
         feet, _ = self._kin().compute(np.asarray(q_j, dtype=float), jacobians, imu=False)
