@@ -3,9 +3,12 @@ real iCub log (fit on one half, test on the other); the tuned figures against th
 
     PYTHONPATH=. python bench/bench_tune.py [--out DIR] [--logs-dir DIR] [--trials 40] [--duration 10]
                                             [--estimator ekf] [--contact lcd] [--seed 0] [--icub BAG]
+                                            [--icub-only]
 
 Walks: mixed friction, seeds 1..6, ``--duration`` s (simulated into ``--logs-dir`` when missing; the default
-reuses bench_sweep.py's). Fit on seeds 1-3, test on 4-6. Prints Markdown tables and the load average.
+reuses bench_sweep.py's). Fit on seeds 1-3, test on 4-6. The iCub log (``icub_genova04``, contact source
+``threshold``): cut at the middle of its span into two bags; fit on the first, test on the second
+(``--icub-only``: this section alone). Prints Markdown tables and the load average.
 """
 from __future__ import annotations
 
@@ -45,6 +48,7 @@ def _halves(bag: str, robot: str, d: Path) -> tuple:
     cfg = load_robot(robot).config
     write_log(log.between(t0, mid), a, config=cfg)
     write_log(log.between(mid, t1 + 1), b, config=cfg)
+    print(f"{bag}: {(t1 - t0) * 1e-9:.1f} s, cut at {(mid - t0) * 1e-9:.1f} s into {a.name} and {b.name}\n")
     return str(a), str(b)
 
 
@@ -58,10 +62,17 @@ def main() -> None:
     ap.add_argument("--contact", default="lcd")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--icub", default=str(Path(__file__).resolve().parents[2] / "shared" / "datasets" / "icub-real" / "com_sinusoid.bag"))
+    ap.add_argument("--icub-only", action="store_true", help="only the real iCub section (no simulated walks)")
     args = ap.parse_args()
     out = Path(args.out)
     print(f"load average at start (1/5/15 min): {' / '.join(f'{x:.1f}' for x in os.getloadavg())}\n")
+    if not args.icub_only:
+        _simulated(args, out)
+    _icub(args, out)
+    print(f"\nload average at the end (1/5/15 min): {' / '.join(f'{x:.1f}' for x in os.getloadavg())}")
 
+
+def _simulated(args, out: Path) -> None:
     walks = _walks(Path(args.logs_dir), args.duration)
     t = time.perf_counter()
     res = tune(walks[:3], estimator=args.estimator, contact=args.contact, trials=args.trials, test=walks[3:],
@@ -79,6 +90,8 @@ def main() -> None:
         print(f"| {Path(log).stem} | {b['pos_rmse_m']:.4f} | {u['pos_rmse_m']:.4f} | {b['rot_rmse_deg']:.3f} | "
               f"{u['rot_rmse_deg']:.3f} |")
 
+
+def _icub(args, out: Path) -> None:
     print("\n## Real iCub log, fit on the first half, test on the second\n")
     from serow_lcd.robot import CONFIG_DIR
 
@@ -89,12 +102,14 @@ def main() -> None:
     else:
         try:
             a, b = _halves(args.icub, ICUB_CONFIG, out)
+            t = time.process_time()
             r = tune([a], estimator=args.estimator, contact="threshold", trials=args.trials, test=[b],
                      seed=args.seed, robot=ICUB_CONFIG, out=out / "icub", progress=False)
+            print(f"{args.estimator} / threshold, {r.trials} trials (seed {args.seed}), "
+                  f"{time.process_time() - t:.0f} s CPU\n")
             print(tables_markdown(r))
         except SerowError as e:
             print(f"skipped: {e}")
-    print(f"\nload average at the end (1/5/15 min): {' / '.join(f'{x:.1f}' for x in os.getloadavg())}")
 
 
 if __name__ == "__main__":

@@ -13,6 +13,14 @@ from serow_lcd.log import (
 from serow_lcd.pipeline.common import load_robot
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _isolated_cache(tmp_path_factory):
+    # compare's store of finished runs: never the user's ~/.cache (session scope: before module fixtures)
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("SEROW_LCD_CACHE", str(tmp_path_factory.mktemp("serow-cache")))
+        yield
+
+
 @pytest.fixture(autouse=True)
 def _isolated_home(tmp_path_factory, monkeypatch):
     # evo (and others) write into HOME on first use: keep the user's home clean

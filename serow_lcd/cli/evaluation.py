@@ -14,12 +14,17 @@ def register(sub) -> None:
     p.add_argument("--estimators", default="ekf", help="comma-separated (default: ekf)")
     p.add_argument("--contacts", default="lcd,schmitt,threshold,truth", help="comma-separated contact sources")
     p.add_argument("--weighting", default="prob", choices=["prob", "binary"])
-    p.add_argument("--model", default=None, help="LCD model name or path (default: lcd-atlas)")
+    p.add_argument("--model", default=None, help="LCD model name or path (default: the contact source's, lcd-robust)")
     p.add_argument("--robot", default="talos")
-    p.add_argument("--jobs", type=int, default=None, help="parallel processes (default: one per core)")
+    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
     p.add_argument("--params", default=None, metavar="FILE",
                    help="parameter overlay for every estimator (noise values, options; e.g. from serow-lcd tune)")
     p.add_argument("--out", required=True, help="output directory")
+    p.add_argument("--cache", default=None, metavar="DIR",
+                   help="the store of finished runs, kept between calls (default: $SEROW_LCD_CACHE, else "
+                        "$XDG_CACHE_HOME/serow-lcd/runs, else ~/.cache/serow-lcd/runs)")
+    p.add_argument("--no-cache", action="store_true", help="run everything in a temporary store, keep nothing")
+    p.add_argument("--force", action="store_true", help="run every combination again (and refresh the cache)")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_compare)
 
@@ -40,9 +45,11 @@ def _compare(args) -> int:
     from ..errors import print_warnings
     from ..pipeline.compare import compare
 
+    if args.no_cache and args.cache:
+        raise ConfigError("--cache and --no-cache exclude each other")
     res = compare(args.logs, estimators=_csv(args.estimators), contacts=_csv(args.contacts), out=args.out,
                   weighting=args.weighting, robot=args.robot, model=args.model, jobs=args.jobs,
-                  params=args.params)
+                  params=args.params, cache=False if args.no_cache else args.cache, force=args.force)
     print_warnings(w for r in res.rows for w in r.get("warnings", ()))
     print(res.to_json() if args.json else res.summary())
     return 0

@@ -16,15 +16,17 @@ import io
 import json
 import math
 import os
+import shutil
+import sys
+import tempfile
 import warnings
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError, LogError, SerowError, SerowWarning
-from ..results import Result, atomic_write_text, check_output, output_dir, write_json
+from ..errors import ConfigError, LogError, SerowWarning
+from ..results import Result, atomic_write_bytes, atomic_write_text, check_output, output_dir, write_json
 
 COMPARE_MARKER = "compare.json"
 
@@ -82,10 +84,15 @@ class CompareResult(Result):
     summary_rows: list = field(default_factory=list)  # one per estimator x contact: mean, std, min, max over logs
     skipped: list = field(default_factory=list)    # repeated logs: {"log", "same_as", "why"}
     files: dict = field(default_factory=dict)
+    cache: str | None = None  # the store the runs were taken from or put in (None: a temporary one)
+    n_ran: int = 0            # distinct runs made by this call
+    n_cached: int = 0         # distinct runs taken from the store
 
     def summary(self) -> str:
         lines = [markdown_table(self), ""]
         lines += [f"skipped {s['log']}: {s['why']} as {s['same_as']}" for s in self.skipped]
+        where = f"the cache {self.cache}" if self.cache else "a temporary store (--no-cache)"
+        lines.append(f"{self.n_ran + self.n_cached} distinct run(s): {self.n_ran} ran, {self.n_cached} from {where}")
         if self.files:
             d = Path(self.out)
             lines.append(f"wrote {', '.join(Path(f).name for f in self.files.values())} and runs/ "
@@ -93,42 +100,64 @@ class CompareResult(Result):
         return "\n".join(lines)
 
 
-def _run_one(task: dict) -> dict:
-    """One combination in a worker process: returns a row (metrics or the one-line error)."""
-    import torch
+def _relocated(src: Path, dest: Path, final: Path, log: str) -> None:
+    """Copy a stored run folder ``src`` into ``dest`` (its final place ``final``): its files as they are,
+    ``run.json`` and ``metrics.json`` naming ``log`` and the files under ``final`` (a stored run may come from
+    a copy of the log under another name, or from another compare folder); not the store's ``task.json``."""
+    from .engine import TASK_FILE
+    from .run import RUN_MARKER
 
-    torch.set_num_threads(1)
-    from .run import run
-
-    row = {"log": task["log"], "log_stem": task["stem"], "estimator": task["estimator"], "contact": task["contact"],
-           "dir": task["dir"], "error": None}
-    try:
-        res = run(task["log"], estimator=task["estimator"], contact=task["contact"], weighting=task["weighting"],
-                  out=task["stage_dir"], robot=task["robot"], model=task["model"], require_metrics=True,
-                  record_out=task["dir"], params=task.get("params"))
-        row["warnings"] = res.warnings
-        m = res.metrics
-        if m is None:
-            row["error"] = f"{task['log']}: no mocap or ground truth to score against"
+    dest.mkdir(parents=True, exist_ok=True)
+    for f in sorted(src.iterdir()):
+        if not f.is_file() or f.name == TASK_FILE:
+            continue
+        if f.name in (RUN_MARKER, "metrics.json"):
+            doc = read_json_file(f)
+            doc["log"] = log
+            if isinstance(doc.get("files"), dict):
+                doc["files"] = {k: str(final / Path(v).name) for k, v in doc["files"].items()}
+            write_json(dest / f.name, doc)
         else:
-            for key, _label, get, _d in COLUMNS:
-                v = get(m)
-                row[key] = None if v is None else float(v)
-            row["distance_m"] = float(m["distance_m"])
-            row["reference"] = m.get("reference", "mocap")
-    except SerowError as e:
-        row["error"] = str(e)
+            atomic_write_bytes(dest / f.name, f.read_bytes())
+
+
+def _row(task, rec: dict, log: str, stem: str, final: Path) -> dict:
+    """A table row from a task's record: the metrics of :data:`COLUMNS` or its one-line error."""
+    s = task.spec
+    row = {"log": log, "log_stem": stem, "estimator": s["estimator"], "contact": s["contact"], "dir": str(final),
+           "key": task.key, "error": None}
+    old = (rec.get("spec") or {}).get("log") or s["log"]
+    row["warnings"] = [str(w).replace(old, log) for w in rec.get("warnings", [])]  # a hit from a copy: this name
+    m = rec.get("metrics")
+    if rec.get("status") != "done" or m is None:
+        row["error"] = str(rec.get("error") or f"{log}: no mocap or ground truth to score against")
+        return row
+    for key, _label, get, _d in COLUMNS:
+        v = get(m)
+        row[key] = None if v is None else float(v)
+    row["distance_m"] = float(m["distance_m"])
+    row["reference"] = m.get("reference", "mocap")
     return row
 
 
 def compare(logs, estimators=("ekf",), contacts=("lcd", "schmitt", "threshold", "truth"), out="compare",
             weighting: str = "prob", robot: str = "talos", model=None, jobs: int | None = None,
-            progress: bool = True, params=None) -> CompareResult:
+            progress: bool = True, params=None, cache=None, force: bool = False) -> CompareResult:
     """Run every combination of ``estimators`` x ``contacts`` on every log and tabulate the metrics.
     ``params``: a parameter overlay (file path or mapping, :mod:`serow_lcd.pipeline.params`) for every
-    estimator."""
+    estimator. ``jobs``: worker processes (default: one per core, at most one per run).
+
+    The runs are tasks of the engine (:mod:`serow_lcd.pipeline.engine`), keyed like a sweep's by the log's
+    content, the robot config, the LCD model, the parameters and the package version, and kept in a store
+    outside ``out``: ``cache`` (a folder; None: :func:`serow_lcd.pipeline.engine.cache_dir`; False: a
+    temporary store, removed at the end). A combination the store holds is not run again (``force``: run
+    everything again and refresh the store); a failed one is. Each run's files are then copied into
+    ``out/runs/``, which is written as one unit as before."""
     from ..contact import CONTACT_SOURCES
     from ..estimation.base import get_estimator
+    from .common import load_robot
+    from .engine import Digests, LocalBackend, Task, cache_dir, keyed, run_tasks
+    from .params import effective_params, estimator_options, load_params, validate_params
 
     logs = [str(Path(p)) for p in logs]
     if not logs:
@@ -141,70 +170,75 @@ def compare(logs, estimators=("ekf",), contacts=("lcd", "schmitt", "threshold", 
     for p in logs:
         if not Path(p).exists():
             raise LogError(f"{p}: no such log")
-    logs, skipped = dedupe_logs(logs)
     for e in estimators:
         get_estimator(e)  # a clear error for an unknown or unavailable estimator, before any work
     for c in contacts:
         if c not in CONTACT_SOURCES:
             raise ConfigError(f"unknown contact source '{c}' (known: {', '.join(CONTACT_SOURCES)})")
-    stems = _unique_stems(logs)
-    out = Path(out)
-    tasks = [{"log": p, "stem": stems[p], "estimator": e, "contact": c, "weighting": weighting, "robot": robot,
-              "model": model, "params": params, "dir": str(out / "runs" / stems[p] / f"{e}__{c}")}
-             for p in logs for e in estimators for c in contacts]
-    with output_dir(out, marker=COMPARE_MARKER) as stage:
-        for t in tasks:  # each run writes into the staging folder and records its final folder
-            t["stage_dir"] = str(stage / Path(t["dir"]).relative_to(out))
-        rows = _run_tasks(tasks, jobs or min(len(tasks), os.cpu_count() or 1), progress)
-        failed = [r for r in rows if r["error"]]
-        if failed and len(failed) == len(rows):
-            raise LogError(f"compare: all {len(rows)} runs failed; the first: {failed[0]['error']}")
-        if failed:
-            warnings.warn(f"compare: {len(failed)} of {len(rows)} runs failed (their errors are in the table); "
-                          f"the first: {failed[0]['error']}", SerowWarning, stacklevel=2)
-        res = CompareResult(out=str(out), logs=logs, estimators=list(estimators), contacts=list(contacts),
-                            weighting=weighting, robot=robot, model=model, rows=rows,
-                            summary_rows=_aggregate(rows, estimators, contacts), skipped=skipped)
-        res.files = write_tables(res, stage, final=out)
+    if params is not None:  # a bad overlay fails once, before any work (not in every run)
+        params = validate_params(params, "params") if isinstance(params, dict) else load_params(params)
+        rob = load_robot(robot)
+        for e in estimators:
+            estimator_options(params, rob, e)
+    temp = None
+    if cache is False:
+        root = temp = Path(tempfile.mkdtemp(prefix="serow-compare-"))
+    else:
+        root = Path(cache).expanduser() if cache is not None else cache_dir()
+    try:
+        try:
+            root.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise ConfigError(f"{root}: cannot create the compare cache: {e.strerror} (--cache DIR, or --no-cache)") from None
+        digests = Digests(None if temp else root)
+        logs, skipped = dedupe_logs(logs, digest=digests.file)
+        stems = _unique_stems(logs)
+        out = Path(out)
+        tasks = []
+        for p in logs:
+            for e in estimators:
+                for c in contacts:
+                    t = keyed(Task(key="", kind="run", spec={
+                        "log": p, "robot": robot, "estimator": e, "contact": c,
+                        "model": model if c in ("lcd", "lcd-reduced") else None, "weighting": weighting,
+                        "params": effective_params(params, e) if params else {}}, dir="",
+                        label=f"{stems[p]} {e}/{c}"), digests)
+                    t.dir = str(root / "runs" / t.key[:20])
+                    tasks.append((p, t))
+        digests.save()
+        with output_dir(out, marker=COMPARE_MARKER) as stage:
+            todo = len({t.key for _p, t in tasks})
+            backend = LocalBackend(jobs or min(todo, os.cpu_count() or 1))
+            done = run_tasks([t for _p, t in tasks], root, backend, progress=progress and sys.stderr.isatty(),
+                             desc="compare", retry_failed=True, force=force)  # no bar off a terminal
+            rows = []
+            for p, t in tasks:
+                final = out / "runs" / stems[p] / f"{t.spec['estimator']}__{t.spec['contact']}"
+                row = _row(t, done.records[t.key], p, stems[p], final)
+                if row["error"] is None:
+                    _relocated(Path(t.dir), stage / final.relative_to(out), final, p)
+                rows.append(row)
+            failed = [r for r in rows if r["error"]]
+            if failed and len(failed) == len(rows):
+                raise LogError(f"compare: all {len(rows)} runs failed; the first: {failed[0]['error']}")
+            if failed:
+                warnings.warn(f"compare: {len(failed)} of {len(rows)} runs failed (their errors are in the table); "
+                              f"the first: {failed[0]['error']}", SerowWarning, stacklevel=2)
+            res = CompareResult(out=str(out), logs=logs, estimators=list(estimators), contacts=list(contacts),
+                                weighting=weighting, robot=robot, model=model, rows=rows,
+                                summary_rows=_aggregate(rows, estimators, contacts), skipped=skipped,
+                                cache=None if temp else str(root), n_ran=len(done.ran), n_cached=len(done.cached))
+            res.files = write_tables(res, stage, final=out)
+    finally:
+        if temp is not None:
+            shutil.rmtree(temp, ignore_errors=True)
     return res
 
 
-def _run_tasks(tasks: list, jobs: int, progress: bool) -> list:
-    rows = []
-    from tqdm import tqdm
-
-    bar = tqdm(total=len(tasks), desc="compare", unit="run", disable=None if progress else True)  # None: no bar off a terminal
-    if jobs <= 1:
-        for t in tasks:
-            rows.append(_run_one(t))
-            bar.update()
-    else:
-        with ProcessPoolExecutor(max_workers=jobs) as ex:
-            for row in ex.map(_run_one, tasks):
-                rows.append(row)
-                bar.update()
-    bar.close()
-    return rows
-
-
-def _digest(path: Path) -> str:
-    """sha256 of a log's bytes (a ROS2 bag directory: of its files' names and bytes, in name order)."""
-    import hashlib
-
-    h = hashlib.sha256()
-    files = sorted(q for q in path.rglob("*") if q.is_file()) if path.is_dir() else [path]
-    for q in files:
-        if path.is_dir():
-            h.update(str(q.relative_to(path)).encode() + b"\0")
-        with open(q, "rb") as f:
-            for chunk in iter(lambda: f.read(1 << 20), b""):
-                h.update(chunk)
-    return h.hexdigest()
-
-
-def dedupe_logs(logs) -> tuple[list, list]:
-    """``(kept, skipped)``: each log once, by resolved path and by content (sha256); ``skipped`` lists
-    ``{"log", "same_as", "why"}`` for the repeats."""
+def dedupe_logs(logs, digest) -> tuple[list, list]:
+    """``(kept, skipped)``: each log once, by resolved path and by content (``digest(path)``, e.g.
+    :meth:`serow_lcd.pipeline.engine.Digests.file`); ``skipped`` lists ``{"log", "same_as", "why"}`` for the
+    repeats."""
     kept, skipped, by_path, by_hash = [], [], {}, {}
     for p in logs:
         rp = Path(p).resolve()
@@ -212,7 +246,7 @@ def dedupe_logs(logs) -> tuple[list, list]:
             skipped.append({"log": p, "same_as": by_path[rp], "why": "same file"})
             continue
         by_path[rp] = p
-        h = _digest(rp)
+        h = digest(rp)
         if h in by_hash:
             skipped.append({"log": p, "same_as": by_hash[h], "why": "same content"})
             continue

@@ -41,6 +41,18 @@ TASK_FILE = "task.json"   # in a run's output directory: its key (the check that
 BACKENDS = ("local", "ray")
 
 
+CACHE_ENV = "SEROW_LCD_CACHE"
+
+
+def cache_dir() -> Path:
+    """The persistent store of ``compare`` (its records and run folders): ``$SEROW_LCD_CACHE``, else
+    ``$XDG_CACHE_HOME/serow-lcd/runs``, else ``~/.cache/serow-lcd/runs``."""
+    if os.environ.get(CACHE_ENV):
+        return Path(os.environ[CACHE_ENV]).expanduser()
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path("~/.cache").expanduser())
+    return Path(base).expanduser() / "serow-lcd" / "runs"
+
+
 def package_version() -> str:
     from importlib.metadata import PackageNotFoundError, version
 
@@ -206,8 +218,10 @@ def execute(task: dict, log=None, out_dir=None) -> dict:
             out = Path(out_dir or task["dir"])
             if log is None:
                 log = load_log(s["log"], s["robot"])[0]
+            # require_metrics: a log with nothing to score against fails before any estimation, naming why
             res = run(log, estimator=s["estimator"], contact=s["contact"], weighting=s["weighting"], out=out,
-                      robot=s["robot"], model=s.get("model"), params=s.get("params") or None)
+                      robot=s["robot"], model=s.get("model"), params=s.get("params") or None,
+                      require_metrics=True)
             rec["warnings"] = list(res.warnings)
             rec["info"] = {"duration_s": res.duration_s, "n_poses": res.n_poses, "timings_s": res.timings_s}
             if res.metrics is None:
