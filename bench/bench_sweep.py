@@ -1,7 +1,7 @@
 """Sweep throughput, caching, resuming and back ends, on simulated TALOS walks (issue #16).
 
     PYTHONPATH=. python bench/bench_sweep.py [--out DIR] [--logs 6] [--duration 10] [--workers 2]
-                                             [--before 22a1cd0] [--no-ray] [--repeat N] [--skip-full]
+                                             [--before 63306b6] [--no-ray] [--repeat N] [--skip-full]
 
 1. A sweep spec simulates ``--logs`` walks (mixed friction, seeds 1..N, ``--duration`` s) and runs
    logs x {ekf, graph} x {lcd, schmitt, threshold, truth} x 3 parameter settings on the local back end. It is
@@ -11,8 +11,8 @@
    (the EKF bit for bit; the graph smoother differs from run to run in the last bits by itself, so the bench
    prints that spread too; the measured real-time factor aside).
 3. Today's ``compare`` (``--before``, exported with ``git archive``) against the new one on the same grid
-   (logs x estimators x contacts, default settings), cold and then with its store warm, each in a fresh process
-   with ``--jobs`` workers.
+   (logs x estimators x contacts, default settings), the new one with an empty store (``--cache``, cold) and
+   then the same call again (warm), each in a fresh process with ``--jobs`` workers; wall and CPU time.
 4. Scaling from 1 to ``--workers`` workers, local and Ray, on the compare grid (default settings).
 
 Every command runs in its own process (``python -m serow_lcd``), so start-up costs count alike. Prints Markdown
@@ -25,6 +25,7 @@ import csv
 import io
 import json
 import os
+import resource
 import shutil
 import signal
 import subprocess
@@ -51,13 +52,22 @@ def _cli(args, pythonpath=ROOT, **kw):
     return subprocess.Popen([sys.executable, "-m", "serow_lcd", *map(str, args)], env=env, cwd=str(pythonpath), **kw)
 
 
-def _timed(args, pythonpath=ROOT) -> float:
+def _timed_cpu(args, pythonpath=ROOT) -> tuple:
+    """``(wall s, CPU s)`` of one command; the CPU of the process and of the worker processes it waited
+    for (user + system; not Ray's own worker processes)."""
+    c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     p = _cli(args, pythonpath, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     _, err = p.communicate()
     if p.returncode:
         raise SystemExit(f"failed ({p.returncode}): serow-lcd {' '.join(map(str, args))}\n{err[-2000:]}")
-    return time.perf_counter() - t
+    wall = time.perf_counter() - t
+    c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
+
+
+def _timed(args, pythonpath=ROOT) -> float:
+    return _timed_cpu(args, pythonpath)[0]
 
 
 def _records(out: Path, kind="run") -> dict:
@@ -115,7 +125,7 @@ def main() -> None:
     ap.add_argument("--logs", type=int, default=6)
     ap.add_argument("--duration", type=float, default=10.0)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--before", default="22a1cd0", help="the revision whose compare is 'today's'")
+    ap.add_argument("--before", default="63306b6", help="the revision whose compare is 'today's'")
     ap.add_argument("--no-ray", action="store_true")
     ap.add_argument("--repeat", type=int, default=1, help="rounds of sections 3 and 4 (alternating the order)")
     ap.add_argument("--skip-full", action="store_true",
@@ -183,26 +193,35 @@ def main() -> None:
                           check=True).stdout
     with tarfile.open(fileobj=io.BytesIO(arch)) as tf:
         tf.extractall(old, filter="data")
+    for tree, name in ((old, "old"), (ROOT, "new")):  # numba compiles each tree's kernels once: not in the rounds
+        shutil.rmtree(out / f"warmup_{name}", ignore_errors=True)
+        _timed(["run", sims[0], "--estimator", "ekf", "--contact", "lcd", "--out", out / f"warmup_{name}"], tree)
     cmp_args = [*sims, "--estimators", ",".join(ESTIMATORS), "--contacts", ",".join(CONTACTS), "--jobs", W]
     n_cmp = len(sims) * len(ESTIMATORS) * len(CONTACTS)
     rounds = []
-    for r in range(args.repeat):  # alternating which goes first, each into a fresh directory
+    for r in range(args.repeat):  # alternating which goes first, each into a fresh directory (and store)
         order = ["old", "new"] if r % 2 == 0 else ["new", "old"]
         t = {}
         for k in order:
-            shutil.rmtree(out / f"cmp_{k}_{r}", ignore_errors=True)  # cold: no store from an earlier bench
-            t[k] = _timed(["compare", *cmp_args, "--out", out / f"cmp_{k}_{r}"], pythonpath=old if k == "old" else ROOT)
+            shutil.rmtree(out / f"cmp_{k}_{r}", ignore_errors=True)
+            shutil.rmtree(out / f"cache_{r}", ignore_errors=True)  # cold: the new compare's store is empty
+            extra = [] if k == "old" else ["--cache", out / f"cache_{r}"]
+            t[k] = _timed_cpu(["compare", *cmp_args, *extra, "--out", out / f"cmp_{k}_{r}"],
+                              pythonpath=old if k == "old" else ROOT)
         rounds.append((t["old"], t["new"], _load()))
-    t_warm = _timed(["compare", *cmp_args, "--out", out / "cmp_new_0"])
+    warm = _timed_cpu(["compare", *cmp_args, "--cache", out / "cache_0", "--out", out / "cmp_new_0"])
     with open(out / "cmp_old_0" / "compare.csv") as f1, open(out / "cmp_new_0" / "compare.csv") as f2:
         ra, rb = list(csv.DictReader(f1)), list(csv.DictReader(f2))
     print(f"## compare, today's ({args.before}) against the new one ({n_cmp} runs, --jobs {W})\n")
-    print(f"| round | {args.before} wall [s] | tasks/min | new, cold store, wall [s] | tasks/min | speed-up | load 1 min |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
-    for r, (t_old, t_new, load) in enumerate(rounds):
-        print(f"| {r + 1} | {t_old:.0f} | {60 * n_cmp / t_old:.1f} | {t_new:.0f} | {60 * n_cmp / t_new:.1f} | "
-              f"{t_old / t_new:.2f} | {load.split(' / ')[0]} |")
-    print(f"\nnew, warm store (the same call again): {t_warm:.1f} s, {60 * n_cmp / t_warm:.0f} tasks/min")
+    print("CPU: the command's and its worker processes' (user + system), the figure to read on a loaded machine.\n")
+    print(f"| round | {args.before} wall [s] | CPU [s] | tasks/min (wall) | new, cold store, wall [s] | CPU [s] | "
+          "tasks/min (wall) | speed-up, wall | speed-up, CPU | load 1 min |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for r, ((w_old, c_old), (w_new, c_new), load) in enumerate(rounds):
+        print(f"| {r + 1} | {w_old:.0f} | {c_old:.0f} | {60 * n_cmp / w_old:.1f} | {w_new:.0f} | {c_new:.0f} | "
+              f"{60 * n_cmp / w_new:.1f} | {w_old / w_new:.2f} | {c_old / c_new:.2f} | {load.split(' / ')[0]} |")
+    print(f"\nnew, warm store (the same call again, nothing runs): {warm[0]:.1f} s wall, {warm[1]:.1f} s CPU, "
+          f"{60 * n_cmp / warm[0]:.0f} tasks/min")
     print("\n| compare.csv, old against new | rows bit-identical | max relative difference |\n|---|---|---:|")
     print(f"| {len(ra)} / {len(rb)} rows | {_agreement(ra, rb)} |\n")
 

@@ -1,13 +1,15 @@
 """``serow-lcd compare``: every estimator x contact-source combination on every log, in one table.
 
-Each combination runs through :func:`serow_lcd.pipeline.run.run` (the same function ``serow-lcd run``
-calls) into ``DIR/runs/<log name>/<estimator>__<contact>/`` (the log name is its file stem, with its parent
-folders when two logs share a stem). A log given twice (same resolved path or same content) runs once. The
-tables (``compare.md``, ``compare.csv``, ``compare.json``) hold the metrics per combination and log; with
-several logs, ``compare.md`` leads with the mean ± std (min–max) over logs. ``DIR/compare.json`` is also
-the manifest ``serow-lcd plot`` reads.
-``DIR`` is one unit
-(:func:`serow_lcd.results.output_dir`): checked before any work, written into a staging folder, swapped in whole.
+Each combination is a task of the engine (:mod:`serow_lcd.pipeline.engine`, keyed as a sweep's tasks are)
+that runs :func:`serow_lcd.pipeline.run.run` (the same function ``serow-lcd run`` calls) into a store kept
+between calls outside ``DIR`` (:func:`serow_lcd.pipeline.engine.cache_dir`, or ``cache``); a combination
+the store holds is not run again. Each run's files are copied into ``DIR/runs/<log name>/<estimator>__<contact>/``
+(the log name is its file stem, with its parent folders when two logs share a stem). A log given twice
+(same resolved path or same content) runs once. The tables (``compare.md``, ``compare.csv``,
+``compare.json``) hold the metrics per combination and log; with several logs, ``compare.md`` leads with
+the mean ± std (min–max) over logs. ``DIR/compare.json`` is also the manifest ``serow-lcd plot`` reads.
+``DIR`` is one unit (:func:`serow_lcd.results.output_dir`): checked before any work, written into a staging
+folder, swapped in whole.
 """
 from __future__ import annotations
 
