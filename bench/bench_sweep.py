@@ -52,9 +52,35 @@ def _cli(args, pythonpath=ROOT, **kw):
     return subprocess.Popen([sys.executable, "-m", "serow_lcd", *map(str, args)], env=env, cwd=str(pythonpath), **kw)
 
 
+def _subreaper() -> bool:
+    """Make this process the reaper of its orphaned descendants (Linux ``PR_SET_CHILD_SUBREAPER``), so that
+    the CPU of every process a command starts (a forkserver and its workers, Ray's) reaches this process's
+    ``RUSAGE_CHILDREN`` once they end; False where that is not available."""
+    import ctypes
+
+    try:
+        return ctypes.CDLL(None, use_errno=True).prctl(36, 1, 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _reap(timeout_s: float = 30.0) -> None:
+    """Wait for the orphaned descendants of the last command (they end when its main process has ended)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            pid, _ = os.waitpid(-1, os.WNOHANG)
+        except ChildProcessError:
+            return
+        if pid == 0:
+            if time.monotonic() > deadline:
+                return
+            time.sleep(0.05)
+
+
 def _timed_cpu(args, pythonpath=ROOT) -> tuple:
-    """``(wall s, CPU s)`` of one command; the CPU of the process and of the worker processes it waited
-    for (user + system; not Ray's own worker processes)."""
+    """``(wall s, CPU s)`` of one command: the CPU (user + system) of its process and of every process it
+    started, once all have ended (see :func:`_subreaper`)."""
     c0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     p = _cli(args, pythonpath, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -62,6 +88,7 @@ def _timed_cpu(args, pythonpath=ROOT) -> tuple:
     if p.returncode:
         raise SystemExit(f"failed ({p.returncode}): serow-lcd {' '.join(map(str, args))}\n{err[-2000:]}")
     wall = time.perf_counter() - t
+    _reap()
     c1 = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, (c1.ru_utime - c0.ru_utime) + (c1.ru_stime - c0.ru_stime)
 
@@ -135,6 +162,9 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     W = args.workers
     print(f"load average at start (1/5/15 min): {_load()}; {os.cpu_count()} CPUs; workers {W}\n")
+    cpu_ok = _subreaper()
+    if not cpu_ok:
+        print("note: no PR_SET_CHILD_SUBREAPER here: the CPU columns miss the worker processes\n")
 
     local = out / "local"
     if args.skip_full:
@@ -213,7 +243,8 @@ def main() -> None:
     with open(out / "cmp_old_0" / "compare.csv") as f1, open(out / "cmp_new_0" / "compare.csv") as f2:
         ra, rb = list(csv.DictReader(f1)), list(csv.DictReader(f2))
     print(f"## compare, today's ({args.before}) against the new one ({n_cmp} runs, --jobs {W})\n")
-    print("CPU: the command's and its worker processes' (user + system), the figure to read on a loaded machine.\n")
+    print("CPU: of the command and every process it started (user + system), the figure to read on a loaded "
+          "machine.\n")
     print(f"| round | {args.before} wall [s] | CPU [s] | tasks/min (wall) | new, cold store, wall [s] | CPU [s] | "
           "tasks/min (wall) | speed-up, wall | speed-up, CPU | load 1 min |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
@@ -229,17 +260,17 @@ def main() -> None:
     spec_s = _spec(out / "scaling.yaml", name="scaling", logs=[str(p) for p in sims], params=None)
     n_s = len(sims) * len(ESTIMATORS) * len(CONTACTS)
     print(f"## Scaling, {n_s} runs ({len(sims)} logs x {len(ESTIMATORS)} estimators x {len(CONTACTS)} contacts)\n")
-    print("| round | back end | workers | wall [s] | tasks/min | speed-up over 1 worker | load 1 min |")
-    print("|---|---|---:|---:|---:|---:|---:|")
+    print("| round | back end | workers | wall [s] | CPU [s] | tasks/min (wall) | speed-up over 1 worker | load 1 min |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
     for r in range(args.repeat):
         for backend in ["local"] + ([] if args.no_ray else ["ray"]):
             t = {}
             for w in ((1, W) if r % 2 == 0 else (W, 1)):
-                t[w] = _timed(["sweep", spec_s, "--out", out / f"scale_{backend}_{w}", "--backend", backend,
-                               "--workers", w, "--no-progress", "--force"])
+                t[w] = _timed_cpu(["sweep", spec_s, "--out", out / f"scale_{backend}_{w}", "--backend", backend,
+                                   "--workers", w, "--no-progress", "--force"])
             for w in (1, W):
-                print(f"| {r + 1} | {backend} | {w} | {t[w]:.0f} | {60 * n_s / t[w]:.1f} | {t[1] / t[w]:.2f} | "
-                      f"{_load().split(' / ')[0]} |")
+                print(f"| {r + 1} | {backend} | {w} | {t[w][0]:.0f} | {t[w][1]:.0f} | {60 * n_s / t[w][0]:.1f} | "
+                      f"{t[1][0] / t[w][0]:.2f} | {_load().split(' / ')[0]} |")
     print(f"\nload average at the end (1/5/15 min): {_load()}")
 
 

@@ -192,6 +192,8 @@ def compare(logs, estimators=("ekf",), contacts=("lcd", "schmitt", "threshold", 
             root.mkdir(parents=True, exist_ok=True)
         except OSError as e:
             raise ConfigError(f"{root}: cannot create the compare cache: {e.strerror} (--cache DIR, or --no-cache)") from None
+        if not os.access(root, os.W_OK | os.X_OK):
+            raise ConfigError(f"{root}: the compare cache is not writable (--cache DIR, or --no-cache)")
         digests = Digests(None if temp else root)
         logs, skipped = dedupe_logs(logs, digest=digests.file)
         stems = _unique_stems(logs)
