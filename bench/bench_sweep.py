@@ -2,6 +2,7 @@
 
     PYTHONPATH=. python bench/bench_sweep.py [--out DIR] [--logs 6] [--duration 10] [--workers 2]
                                              [--before 63306b6] [--no-ray] [--repeat N] [--skip-full]
+                                             [--skip-scaling]
 
 1. A sweep spec simulates ``--logs`` walks (mixed friction, seeds 1..N, ``--duration`` s) and runs
    logs x {ekf, graph} x {lcd, schmitt, threshold, truth} x 3 parameter settings on the local back end. It is
@@ -157,6 +158,7 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=1, help="rounds of sections 3 and 4 (alternating the order)")
     ap.add_argument("--skip-full", action="store_true",
                     help="skip sections 1 and 2 (the logs of an earlier run in --out are used)")
+    ap.add_argument("--skip-scaling", action="store_true", help="skip section 4 (the scaling)")
     args = ap.parse_args()
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
@@ -257,9 +259,13 @@ def main() -> None:
     print(f"| {len(ra)} / {len(rb)} rows | {_agreement(ra, rb)} |\n")
 
     # ---- 4. scaling
+    if args.skip_scaling:
+        print(f"load average at the end (1/5/15 min): {_load()}")
+        return
     spec_s = _spec(out / "scaling.yaml", name="scaling", logs=[str(p) for p in sims], params=None)
     n_s = len(sims) * len(ESTIMATORS) * len(CONTACTS)
     print(f"## Scaling, {n_s} runs ({len(sims)} logs x {len(ESTIMATORS)} estimators x {len(CONTACTS)} contacts)\n")
+    print("CPU: local only (Ray's worker processes are not counted).\n")
     print("| round | back end | workers | wall [s] | CPU [s] | tasks/min (wall) | speed-up over 1 worker | load 1 min |")
     print("|---|---|---:|---:|---:|---:|---:|---:|")
     for r in range(args.repeat):
@@ -269,7 +275,8 @@ def main() -> None:
                 t[w] = _timed_cpu(["sweep", spec_s, "--out", out / f"scale_{backend}_{w}", "--backend", backend,
                                    "--workers", w, "--no-progress", "--force"])
             for w in (1, W):
-                print(f"| {r + 1} | {backend} | {w} | {t[w][0]:.0f} | {t[w][1]:.0f} | {60 * n_s / t[w][0]:.1f} | "
+                cpu = f"{t[w][1]:.0f}" if backend == "local" else "-"  # Ray's worker processes escape the count
+                print(f"| {r + 1} | {backend} | {w} | {t[w][0]:.0f} | {cpu} | {60 * n_s / t[w][0]:.1f} | "
                       f"{t[1][0] / t[w][0]:.2f} | {_load().split(' / ')[0]} |")
     print(f"\nload average at the end (1/5/15 min): {_load()}")
 
