@@ -39,9 +39,7 @@ from ..results import atomic_write_bytes, atomic_write_text
 STORE = "store"
 TASK_FILE = "task.json"   # in a run's output directory: its key (the check that the outputs are its own)
 BACKENDS = ("local", "ray")
-
-
-CACHE_ENV = "SEROW_LCD_CACHE"
+CACHE_ENV = "SEROW_LCD_CACHE"  # compare's store (cache_dir)
 
 
 def cache_dir() -> Path:

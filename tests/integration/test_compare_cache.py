@@ -114,3 +114,16 @@ def _untimed(x):
     if isinstance(x, list):
         return [_untimed(v) for v in x]
     return x
+
+
+def test_cache_dir_order(monkeypatch, tmp_path):
+    from serow_lcd.pipeline.engine import cache_dir
+
+    monkeypatch.setenv("SEROW_LCD_CACHE", str(tmp_path / "mine"))
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cache_dir() == tmp_path / "mine"
+    monkeypatch.delenv("SEROW_LCD_CACHE")
+    assert cache_dir() == tmp_path / "xdg" / "serow-lcd" / "runs"
+    monkeypatch.delenv("XDG_CACHE_HOME")
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    assert cache_dir() == tmp_path / "home" / ".cache" / "serow-lcd" / "runs"
