@@ -2,7 +2,12 @@
 parameter or log reruns), and outputs equal to running each combination with ``run`` (what compare did
 before it had a store) on the bundled log."""
 import json
+import os
 import shutil
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -87,6 +92,33 @@ def test_cli_cache_options(walk, capsys):
     blocker.write_text("x")
     assert main([*common, "--cache", str(blocker / "sub"), "--out", str(d / "c4")]) == 2
     assert "cannot create the compare cache" in capsys.readouterr().err
+
+
+def test_a_killed_compare_keeps_its_old_output_and_resumes(walk, tmp_path):
+    """Killed (SIGKILL, with its workers) after its first finished run: the output folder is the earlier
+    compare's, untouched; the same call again takes the finished runs from the store and runs only the rest."""
+    log, _d = walk
+    cache, out = tmp_path / "store", tmp_path / "out"
+    kw = dict(estimators=("ekf",), contacts=("truth", "threshold", "schmitt", "fcm"), cache=cache, progress=False)
+    compare([log], contacts=("truth",), estimators=("ekf",), jobs=1, out=out, progress=False, cache=tmp_path / "x")
+    old = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(ROOT)] + [p for p in [os.environ.get("PYTHONPATH")] if p]))
+    proc = subprocess.Popen([sys.executable, "-m", "serow_lcd", "compare", log, "--estimators", "ekf", "--contacts",
+                             ",".join(kw["contacts"]), "--jobs", "2", "--cache", str(cache), "--out", str(out)],
+                            env=env, start_new_session=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    try:
+        while time.monotonic() < deadline and proc.poll() is None and not _records(cache):
+            time.sleep(0.05)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    before = _records(cache)
+    assert 1 <= len(before) < 4, "the compare was not interrupted half way"
+    assert {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()} == old
+    res = compare([log], out=out, jobs=1, **kw)
+    assert (res.n_cached, res.n_ran) == (len(before), 4 - len(before))
+    assert all(r["error"] is None for r in res.rows) and all(_records(cache)[k] == v for k, v in before.items())
 
 
 def test_outputs_equal_run_per_combination_on_the_bundled_log(tmp_path):
