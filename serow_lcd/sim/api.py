@@ -228,19 +228,27 @@ def _checked_seed(seed) -> int:
 
 class _Recorder:
     """The noise-free recordings: 500 Hz sensor samples (IMUs as the boxcar mean over the sensor period) and
-    200 Hz mocap, in preallocated arrays cut to length by :meth:`finish`."""
+    200 Hz mocap, in preallocated arrays cut to length by :meth:`finish`.
+
+    In the loop a sample copies only what MuJoCo holds now (the sensor vector, the state, the sole contacts'
+    points and world-frame forces, the F/T and sole frames, the sole velocities) and the sole normal forces the
+    controller reads; :meth:`finish` computes the wrenches about the F/T and sole frames for every sample at
+    once, with the arithmetic of one sample at a time (the same numbers to the bit)."""
 
     def __init__(self, world: World, nj: int, n_ticks: int):
         self.world, self.feet = world, list(world.feet)
         n_s, n_m = n_ticks // SENSOR_DECIMATION, n_ticks // MOCAP_DECIMATION
-        z3 = lambda: np.zeros((n_s, 3))  # noqa: E731
-        self.rec = {"t": np.zeros(n_s, dtype=np.int64), "imu_w": z3(), "imu_a": z3(),
-                    "q": np.zeros((n_s, nj)), "v": np.zeros((n_s, nj)), "tau": np.zeros((n_s, nj)),
-                    "p": z3(), "quat": np.zeros((n_s, 4)), "vw": z3(), "wb": z3()}
-        for k in self.feet:
-            self.rec.update({f"{k}_{name}": z3() for name in ("fimu_w", "fimu_a", "ft_f", "ft_t", "sole_f", "sole_t",
-                                                                 "sole_v", "sole_w")})
-            self.rec[f"{k}_mu"] = np.zeros(n_s)
+        nf = len(self.feet)
+        self.rec: dict = {}
+        self.t_ns = np.zeros(n_s, dtype=np.int64)
+        self.sens = np.zeros((n_s, world.model.nsensordata))   # every sensor value, summed over the IMU period
+        self.q, self.v, self.tau = np.zeros((n_s, nj)), np.zeros((n_s, nj)), np.zeros((n_s, nj))
+        self.qpos7, self.qvel6 = np.zeros((n_s, 7)), np.zeros((n_s, 6))   # free joint: base pose and velocity
+        self.p_ft, self.R_ft = np.zeros((n_s, nf, 3)), np.zeros((n_s, nf, 3, 3))
+        self.p_sole, self.R_sole = np.zeros((n_s, nf, 3)), np.zeros((n_s, nf, 3, 3))
+        self.v6_sole = np.zeros((n_s, nf, 6))   # sole-site velocity, sole frame: (omega, v)
+        self.mu = np.zeros((n_s, nf))
+        self._contacts: list = []               # per sample: (sample, foot, P, f_w, tau_w) of the sole contacts
         self.imu_n = np.zeros(n_s)  # physics ticks summed into each IMU sample
         self.mocap_t = np.zeros(n_m, dtype=np.int64)
         self.mocap_p, self.mocap_q = np.zeros((n_m, 3)), np.zeros((n_m, 4))
@@ -248,10 +256,13 @@ class _Recorder:
         self.i_s = self.i_m = 0
         self._v6 = np.zeros(6)
         self._fz_last: dict = {}
+        self._ft_body = np.array([fg.ft_body for fg in world.feet.values()])
+        self._sole_body = np.array([fg.sole_body for fg in world.feet.values()])
+        self._geom = np.array([fg.geom_id for fg in world.feet.values()])
 
     @property
     def t(self) -> np.ndarray:
-        return self.rec["t"]
+        return self.rec["t"] if "t" in self.rec else self.t_ns[:self.i_s]
 
     def last_fz(self, foot: str, default: float) -> float:
         """The normal force (N) on the sole at the last sensor tick (``default`` before the first)."""
@@ -269,47 +280,39 @@ class _Recorder:
     def sample(self, t: float, qpos_pre, qvel_pre, qj, vj, tau) -> None:
         """Start a sensor sample at time ``t`` (after mj_step: kinematics, contacts and sensors describe the
         state at t; ``qpos_pre``/``qvel_pre`` the generalised state before the step)."""
-        world, m, d, rec, j = self.world, self.world.model, self.world.data, self.rec, self.i_s
-        rec["t"][j] = round(t * 1e9)
+        world, m, d, j = self.world, self.world.model, self.world.data, self.i_s
+        self.t_ns[j] = round(t * 1e9)
         # IMUs: the boxcar mean over the sensor period [t, t + period), as an IMU's anti-aliasing filter and
         # decimation give; instantaneous samples would alias the 500 Hz control ripple
         self.imu_n[j] = 1
-        rec["imu_w"][j] = world.sensor("base_imu_gyro")
-        rec["imu_a"][j] = world.sensor("base_imu_acc")
-        rec["q"][j], rec["v"][j], rec["tau"][j] = qj, vj, tau
-        rec["p"][j] = qpos_pre[:3]
-        w_, x_, y_, z_ = qpos_pre[3:7]
-        rec["quat"][j] = (x_, y_, z_, w_)
-        rec["vw"][j] = qvel_pre[:3]
-        rec["wb"][j] = qvel_pre[3:6]
-        cw = world.foot_contact_wrenches()
-        for k, fg in world.feet.items():
-            rec[f"{k}_fimu_w"][j] = world.sensor(f"{k}_foot_imu_gyro")
-            rec[f"{k}_fimu_a"][j] = world.sensor(f"{k}_foot_imu_acc")
-            P, F, Tf = cw[k]
-            pa, Ra = d.xpos[fg.ft_body], d.xmat[fg.ft_body].reshape(3, 3)
-            f_w, tau_w = world.wrench_about(P, F, Tf, pa)
-            rec[f"{k}_ft_f"][j], rec[f"{k}_ft_t"][j] = Ra.T @ f_w, Ra.T @ tau_w
-            ps, Rs = d.xpos[fg.sole_body], d.xmat[fg.sole_body].reshape(3, 3)
-            f_w, tau_w = world.wrench_about(P, F, Tf, ps)
-            rec[f"{k}_sole_f"][j], rec[f"{k}_sole_t"][j] = Rs.T @ f_w, Rs.T @ tau_w
-            self._fz_last[k] = float(rec[f"{k}_sole_f"][j][2])
+        self.sens[j] = d.sensordata
+        self.q[j], self.v[j], self.tau[j] = qj, vj, tau
+        self.qpos7[j], self.qvel6[j] = qpos_pre[:7], qvel_pre[:6]
+        self.p_ft[j], self.R_ft[j] = d.xpos[self._ft_body], d.xmat[self._ft_body].reshape(-1, 3, 3)
+        R_sole = d.xmat[self._sole_body].reshape(-1, 3, 3)
+        self.p_sole[j], self.R_sole[j] = d.xpos[self._sole_body], R_sole
+        self.mu[j] = m.geom_friction[self._geom, 0]
+        foot, f_w, tau_w, rows = world.contact_forces()
+        if len(foot):
+            self._contacts.append((j, foot, d.contact.pos[rows], f_w, tau_w))
+        F = np.zeros((len(self.feet), 3))
+        for i, (k, fg) in enumerate(world.feet.items()):
+            sel = foot == i
+            if sel.any():
+                F[i] = f_w[sel].sum(axis=0)
             mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, fg.sole_site, self._v6, 1)
-            rec[f"{k}_sole_w"][j], rec[f"{k}_sole_v"][j] = self._v6[:3], self._v6[3:]
-            rec[f"{k}_mu"][j] = m.geom_friction[fg.geom_id, 0]
+            self.v6_sole[j, i] = self._v6
+        fz = np.matmul(R_sole.transpose(0, 2, 1), F[:, :, None])[:, 2, 0].tolist()   # sole frame, as finish() has it
+        self._fz_last.update(zip(self.feet, fz))
         self.i_s += 1
 
     def accumulate_imus(self) -> None:
         """Add this physics tick's IMU readings to the open sample (until it holds a sensor period)."""
         if not (0 < self.i_s and self.imu_n[self.i_s - 1] < SENSOR_DECIMATION):
             return
-        world, rec, j = self.world, self.rec, self.i_s - 1
+        j = self.i_s - 1
         self.imu_n[j] += 1
-        rec["imu_w"][j] += world.sensor("base_imu_gyro")
-        rec["imu_a"][j] += world.sensor("base_imu_acc")
-        for k in self.feet:
-            rec[f"{k}_fimu_w"][j] += world.sensor(f"{k}_foot_imu_gyro")
-            rec[f"{k}_fimu_a"][j] += world.sensor(f"{k}_foot_imu_acc")
+        self.sens[j] += self.world.data.sensordata
 
     def mocap(self, t: float, qpos_pre) -> None:
         i = self.i_m
@@ -320,13 +323,35 @@ class _Recorder:
         self.i_m += 1
 
     def finish(self) -> None:
-        """Cut every array to what was recorded; IMU sums to means."""
-        n_s, n_m = self.i_s, self.i_m
-        for key in self.rec:
-            self.rec[key] = self.rec[key][:n_s]
-        imu_n = self.imu_n[:n_s, None]
-        for key in ["imu_w", "imu_a"] + [f"{k}_fimu_{c}" for k in self.feet for c in "wa"]:
-            self.rec[key] /= imu_n
+        """Cut every array to what was recorded; IMU sums to means; the contact wrenches in the F/T and sole
+        frames of every sample."""
+        n_s, n_m, rec = self.i_s, self.i_m, self.rec
+        sens = self.sens[:n_s] / self.imu_n[:n_s, None]
+        adr = self.world.sensor_slices()
+        rec["t"] = self.t_ns[:n_s]
+        rec["imu_w"], rec["imu_a"] = sens[:, adr["base_imu_gyro"]], sens[:, adr["base_imu_acc"]]
+        rec["q"], rec["v"], rec["tau"] = self.q[:n_s], self.v[:n_s], self.tau[:n_s]
+        rec["p"] = self.qpos7[:n_s, :3]
+        rec["quat"] = self.qpos7[:n_s][:, [4, 5, 6, 3]]
+        rec["vw"], rec["wb"] = self.qvel6[:n_s, :3], self.qvel6[:n_s, 3:6]
+        cs = [c for c in self._contacts if c[0] < n_s]
+        if cs:
+            sample = np.concatenate([np.full(len(c[1]), c[0]) for c in cs])
+            foot = np.concatenate([c[1] for c in cs])
+            P, F, T = (np.concatenate([c[i] for c in cs]) for i in (2, 3, 4))
+        else:
+            sample = foot = np.zeros(0, dtype=np.int64)
+            P = F = T = np.zeros((0, 3))
+        for i, k in enumerate(self.feet):
+            rec[f"{k}_fimu_w"], rec[f"{k}_fimu_a"] = sens[:, adr[f"{k}_foot_imu_gyro"]], sens[:, adr[f"{k}_foot_imu_acc"]]
+            sel = foot == i
+            for name, p_w, R_w in (("ft", self.p_ft, self.R_ft), ("sole", self.p_sole, self.R_sole)):
+                f_w, tau_w = _wrenches_about(sample[sel], P[sel], F[sel], T[sel], p_w[:n_s, i], n_s)
+                R_T = R_w[:n_s, i].transpose(0, 2, 1)
+                rec[f"{k}_{name}_f"] = np.matmul(R_T, f_w[:, :, None])[:, :, 0]
+                rec[f"{k}_{name}_t"] = np.matmul(R_T, tau_w[:, :, None])[:, :, 0]
+            rec[f"{k}_sole_w"], rec[f"{k}_sole_v"] = self.v6_sole[:n_s, i, :3], self.v6_sole[:n_s, i, 3:]
+            rec[f"{k}_mu"] = self.mu[:n_s, i]
         self.mocap_t, self.mocap_p, self.mocap_q = self.mocap_t[:n_m], self.mocap_p[:n_m], self.mocap_q[:n_m]
 
     def truth(self) -> dict:
@@ -343,6 +368,30 @@ class _Recorder:
         return truth
 
 
+def _wrenches_about(sample, P, F, T_free, p_w, n_s: int):
+    """Per sample: the total force and moment (world frame) of the contact forces ``F`` (n, 3) at the points
+    ``P`` (n, 3) of that ``sample`` (n,) (in sample order) plus their torsional moments ``T_free`` (n, 3), about
+    that sample's point ``p_w`` (n_s, 3); zeros for a sample without contacts. The sums run over each
+    sample's contacts in order, as :meth:`World.wrench_about` sums one sample (the same numbers to the bit)."""
+    r = P - p_w[sample]
+    m = r[:, [1, 2, 0]] * F[:, [2, 0, 1]] - r[:, [2, 0, 1]] * F[:, [1, 2, 0]]
+    f_sum, m_sum, t_sum = np.zeros((n_s, 3)), np.zeros((n_s, 3)), np.zeros((n_s, 3))
+    if len(sample):
+        start = np.flatnonzero(np.r_[True, sample[1:] != sample[:-1]])
+        rank = np.arange(len(sample)) - np.repeat(start, np.diff(np.r_[start, len(sample)]))
+        for kth in range(int(rank.max()) + 1):   # k-th contact of every sample at once
+            sel = rank == kth
+            s = sample[sel]
+            f_sum[s] += F[sel]
+            m_sum[s] += m[sel]
+            t_sum[s] += T_free[sel]
+        # numpy sums the moments of 8 or more contacts pairwise (World.wrench_about's array is column-major)
+        for j in np.unique(sample[rank == 7]).tolist():
+            sel = sample == j
+            m_sum[j] = World.wrench_about(P[sel], F[sel], np.zeros(3), p_w[j])[1]
+    return f_sum, m_sum + t_sum
+
+
 class _Controller:
     """Whole-body control at 500 Hz (the command schedule with heading feedback, placo walk and IK, contact
     wrench feedforward, load-dependent ankles, footstep patches) and the 1 kHz PD target between updates."""
@@ -354,12 +403,12 @@ class _Controller:
         self.sched_i, self.cmd, self.yaw_des = 0, schedule[0][1], 0.0
         q_prev, _ = world.joint_state()
         self.q_tgt, self.v_tgt = q_prev.copy(), np.zeros(rb.nj)
-        self.q_interp = q_prev.copy()
+        self.q_prev = q_prev.copy()
         self.was_both = True
         self.tau_ff = None
 
-    def update(self, t: float) -> np.ndarray:
-        """A control update at time ``t``: the joint position target for the next tick."""
+    def update(self, t: float) -> None:
+        """A control update at time ``t``: new joint targets, feedforward torques and ankle stiffness."""
         d, world, walker = self.world.data, self.world, self.walker
         while self.sched_i + 1 < len(self.schedule) and self.schedule[self.sched_i + 1][0] <= t:
             self.sched_i += 1
@@ -376,16 +425,20 @@ class _Controller:
                 "p_sole": {k: d.xpos[fg.sole_body].copy() for k, fg in world.feet.items()},
                 "R_sole": {k: d.xmat[fg.sole_body].reshape(3, 3).copy() for k, fg in world.feet.items()},
                 "fz_sole": {k: self.rec.last_fz(k, 0.0) for k in world.feet}}
-        q_prev = self.q_tgt
+        self.q_prev = self.q_tgt
         self.q_tgt, self.v_tgt = walker.step(meas)
         self.tau_ff = _load_feedforward(walker, self.rb, world, self.rec)
         _ankle_compliance(walker, self.pd, self.rec, world.mass_kg * GRAVITY_M_S2)
-        self.q_interp = 0.5 * (q_prev + self.q_tgt)
         both = walker.traj.support_is_both(walker.t)
         if self.fp is not None and self.was_both and not both and walker.t >= self.fp.start_after_s:
             _maybe_footstep_patch(walker, world, self.fmap, self.fp, self.rng_floor, meas)
         self.was_both = both
-        return self.q_interp
+
+    def target(self, k: int) -> np.ndarray:
+        """The PD position target at the ``k``-th physics tick (0 ...) after the last update: the previous
+        target moved linearly to the new one over the control period (reached at its last tick)."""
+        w = (k + 1) / CONTROL_DECIMATION
+        return self.q_tgt if w >= 1.0 else (1.0 - w) * self.q_prev + w * self.q_tgt
 
     def torques(self, q_cmd, qj, vj) -> np.ndarray:
         return self.pd.torques(qj, vj, q_cmd, self.v_tgt, self.world.data.qfrc_bias[self.world.vadr], self.tau_ff)
@@ -415,7 +468,10 @@ def _run(world: World, ctrl: _Controller, rec: _Recorder, name: str, duration_s:
             for k, fg in world.feet.items():  # friction under each sole (sole centre from the last step)
                 x, y = d.xpos[fg.sole_body][:2]
                 world.set_foot_friction(k, ctrl.fmap.mu_at(float(x), float(y)))
-            q_cmd = ctrl.update(t_sim) if tick_sim % CONTROL_DECIMATION == 0 else ctrl.q_tgt
+            k_ctrl = tick_sim % CONTROL_DECIMATION
+            if k_ctrl == 0:
+                ctrl.update(t_sim)
+            q_cmd = ctrl.target(k_ctrl)
             qpos_pre, qvel_pre = d.qpos.copy(), d.qvel.copy()
             qj, vj = qpos_pre[world.qadr], qvel_pre[world.vadr]
             tau = ctrl.torques(q_cmd, qj, vj)

@@ -100,11 +100,13 @@ class World:
             self.feet[k] = FootGeom(name=k, geom_id=m.geom(f"{k}_sole_box").id, sole_body=m.body(f.sole_frame).id,
                                     ft_body=m.body(f.ft_frame).id, sole_site=m.site(f"{k}_sole_site").id,
                                     half_size=np.array([f.length_m / 2, f.width_m / 2, SOLE_HALF_THICKNESS_M]))
-        self._geom_to_foot = {fg.geom_id: k for k, fg in self.feet.items()}
+        self._geom_foot = np.full(m.ngeom, -1, dtype=np.int64)   # geom id -> index of its foot (-1: no sole)
+        for i, fg in enumerate(self.feet.values()):
+            self._geom_foot[fg.geom_id] = i
+        self._elliptic = m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
         self.imu_site = m.site("base_imu_site").id
         self._sensor_adr = {m.sensor(i).name: (m.sensor_adr[i], m.sensor_dim[i]) for i in range(m.nsensor)}
         self.mass_kg = float(np.sum(m.body_mass))
-        self._f6 = np.zeros(6)
 
     # ----- state
     def set_state(self, p_wb, quat_wb_xyzw, q_j, v_wb=None, omega_b=None, v_j=None) -> None:
@@ -134,6 +136,10 @@ class World:
         # free joint: qvel[:3] world linear velocity of the base origin, qvel[3:6] angular velocity in the base frame
         return d.qpos[:3].copy(), np.array([x, y, z, w]), d.qvel[:3].copy(), d.qvel[3:6].copy(), R_wb.copy()
 
+    def sensor_slices(self) -> dict:
+        """Each sensor's slice of ``data.sensordata``, by name."""
+        return {k: slice(a, a + n) for k, (a, n) in self._sensor_adr.items()}
+
     def sensor(self, name: str) -> np.ndarray:
         a, n = self._sensor_adr[name]
         return self.data.sensordata[a:a + n].copy()
@@ -142,35 +148,60 @@ class World:
         self.model.geom_friction[self.feet[foot].geom_id, 0] = mu
 
     # ----- contacts
-    def foot_contact_wrenches(self) -> dict:
-        """Per foot: total contact force f_w (3,) N in the world frame the floor applies to the sole, and the
-        contact points and forces as arrays (for moments about any point)."""
-        m, d = self.model, self.data
-        out = {k: ([], []) for k in self.feet}
-        for i in range(d.ncon):
-            c = d.contact[i]
-            g1, g2 = c.geom1, c.geom2
-            if g1 in self._geom_to_foot:
-                foot, sign = self._geom_to_foot[g1], -1.0
-            elif g2 in self._geom_to_foot:
-                foot, sign = self._geom_to_foot[g2], 1.0
-            else:
+    def contact_forces(self, torsional: bool = True):
+        """Every sole contact now, in MuJoCo's contact order: ``(foot (n,) int index into the feet, f_w (n, 3) N,
+        tau_w (n, 3) N m or None, rows (n,) int)``: the force and the torsional moment the floor applies to the
+        sole (world frame) and the contacts' indices in ``data.contact``. The contact-frame forces are decoded
+        from ``efc_force`` as ``mj_contactForce`` does (pyramid edges: normal = their sum in order, tangent i =
+        (edge 2i - edge 2i+1) mu_i; elliptic: as stored), for all contacts at once
+        (``tests/unit/test_sim_world.py`` checks it bit for bit against ``mj_contactForce``)."""
+        d = self.data
+        n = d.ncon
+        if n == 0:
+            z = np.zeros((0, 3))
+            return np.zeros(0, dtype=np.int64), z, z if torsional else None, np.zeros(0, dtype=np.int64)
+        con = d.contact
+        f1 = self._geom_foot[con.geom1]
+        on1 = f1 >= 0                   # a sole-sole contact counts for geom1's foot
+        foot = np.where(on1, f1, self._geom_foot[con.geom2])
+        sign = np.where(on1, -1.0, 1.0)
+        rows = np.flatnonzero(foot >= 0)
+        if len(rows) < n:
+            foot, sign = foot[rows], sign[rows]
+        adr, dim, mu, efc = con.efc_address[rows], con.dim[rows], con.friction[rows], d.efc_force
+        nf = 3 + 3 * torsional
+        f6 = np.zeros((len(rows), 6))
+        dms = (int(dim[0]),) if (dim == dim[0]).all() else np.unique(dim).tolist()
+        for dm in dms:
+            sel = np.flatnonzero((dim == dm) & (adr >= 0)) if len(dms) > 1 or adr.min() < 0 else slice(None)
+            if self._elliptic or dm == 1:
+                f6[sel, :dm] = efc[adr[sel, None] + np.arange(dm)]
                 continue
-            mujoco.mj_contactForce(m, d, i, self._f6)
-            frame = c.frame.reshape(3, 3)           # rows: normal, tangent 1, tangent 2 (world)
-            f_w = sign * (frame.T @ self._f6[:3])
-            tau_w = sign * (frame.T @ self._f6[3:])  # torsional (condim 4) about the normal
-            out[foot][0].append((c.pos.copy(), f_w))
-            out[foot][1].append(tau_w)
+            pyr = efc[adr[sel, None] + np.arange(2 * (dm - 1))]
+            fn = pyr[:, 0] + pyr[:, 1]
+            for i in range(2, 2 * (dm - 1)):     # summed in MuJoCo's order
+                fn = fn + pyr[:, i]
+            f6[sel, 0] = fn
+            k = min(dm - 1, nf - 1)
+            f6[sel, 1:1 + k] = (pyr[:, 0:2 * k:2] - pyr[:, 1:2 * k:2]) * mu[sel, :k]
+        frame_T = con.frame[rows].reshape(-1, 3, 3).transpose(0, 2, 1)   # contact frame rows: normal, tangents
+        s = sign[:, None]
+        f_w = s * np.matmul(frame_T, f6[:, :3, None])[:, :, 0]
+        tau_w = s * np.matmul(frame_T, f6[:, 3:, None])[:, :, 0] if torsional else None  # about the normal (condim 4)
+        return foot, f_w, tau_w, rows
+
+    def foot_contact_wrenches(self) -> dict:
+        """Per foot: ``(P (n, 3) contact points m, F (n, 3) contact forces N, T (3,) summed torsional moments
+        N m)`` the floor applies to the sole, world frame (for moments about any point: :meth:`wrench_about`)."""
+        foot, f_w, tau_w, rows = self.contact_forces()
+        pos = self.data.contact.pos[rows]
         res = {}
-        for k, (pf, taus) in out.items():
-            if pf:
-                P = np.array([p for p, _ in pf])
-                F = np.array([f for _, f in pf])
-                T = np.sum(np.array(taus), axis=0)
+        for i, k in enumerate(self.feet):
+            sel = foot == i
+            if sel.any():
+                res[k] = (pos[sel], f_w[sel], np.sum(tau_w[sel], axis=0))
             else:
-                P, F, T = np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3)
-            res[k] = (P, F, T)
+                res[k] = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3))
         return res
 
     @staticmethod
