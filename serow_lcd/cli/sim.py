@@ -12,6 +12,9 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, help="output log: .bag (ROS1), .mcap, or a directory (ROS2 sqlite3)")
     p.add_argument("--compression", choices=["lz4", "bz2"], default=None, help="ROS1 chunk compression")
     p.add_argument("--robot", default="talos", help="robot config (default: talos)")
+    p.add_argument("--control-rate", type=float, default=None, metavar="HZ",
+                   help="whole-body control rate, a divisor of the 1 kHz physics (default 250; 500 reproduces the "
+                        "logs of releases before 250 Hz became the default)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_simulate)
@@ -32,7 +35,7 @@ def _simulate(args) -> int:
     from ..sim.api import simulate
 
     res = simulate(args.scenario, args.duration, args.seed, out=args.out, progress=not args.no_progress,
-                   robot=args.robot, compression=args.compression)
+                   robot=args.robot, compression=args.compression, control_rate_hz=args.control_rate)
     print(res.to_json() if args.json else res.summary())
     if res.fell:
         print(f"error: the robot fell at {res.fell_at_s:.2f} s; the log ends there", file=sys.stderr)

@@ -1,8 +1,10 @@
 """``simulate``: TALOS walking in MuJoCo over a scenario's floor, every sensor recorded with noise, plus ground
 truth and contact labels, as a :class:`serow_lcd.log.Log` (written with :func:`serow_lcd.io.write_log`).
 
-Timing: physics 1 kHz (``PHYSICS_DT_S``); whole-body control (placo IK with DCM feedback) 500 Hz with the PD
-target interpolated at 1 kHz; base IMU, foot IMUs, F/T, joints, ground truth and labels 500 Hz; mocap 200 Hz.
+Timing: physics 1 kHz (``PHYSICS_DT_S``); whole-body control (placo IK with DCM feedback) 250 Hz
+(``CONTROL_RATE_HZ``; ``control_rate_hz=`` chooses another divisor of 1 kHz, 500 Hz reproduces the logs of
+the releases before it) with the PD target interpolated at 1 kHz and the feedforward torques held; base IMU,
+foot IMUs, F/T, joints, ground truth and labels 500 Hz; mocap 200 Hz.
 Random streams (floor, gait, sensor noise) are children of one ``numpy.random.SeedSequence(seed)``, so the
 same seed and scenario give the same log on this software stack.
 """
@@ -38,10 +40,10 @@ from .sensors import RESOLUTION as RES
 from .sensors import corrupt, noise_specs, perturb_quaternions, quantize_quat
 from .sensors import quantize as qz
 from .walking import Command, GaitParams, JointPD, Walker
-from .world import World
+from .world import _NO_CONTACTS, World
 
 PHYSICS_DT_S = 0.001
-CONTROL_DECIMATION = 2      # control at 500 Hz
+CONTROL_RATE_HZ = 250.0     # whole-body control (placo IK) rate; the PD runs at the physics rate
 SENSOR_DECIMATION = 2       # 500 Hz
 MOCAP_DECIMATION = 5        # 200 Hz
 HEADING_GAIN = 0.6          # rad/s per rad of heading error (ground-truth yaw feedback)
@@ -129,16 +131,19 @@ def _shares(labels: np.ndarray) -> dict:
 
 def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = True, robot: str = "talos",
              compression: str | None = None, thresholds: LabelThresholds | None = None,
-             keep_truth: bool = False) -> SimulateResult:
+             keep_truth: bool = False, control_rate_hz: float | None = None) -> SimulateResult:
     """Simulate ``duration_s`` seconds of the scenario (a name, a YAML path or a :class:`Scenario`) with ``seed``.
 
     Returns a :class:`SimulateResult` whose ``log`` holds every stream; writes it to ``out`` (``.bag`` ROS1,
     ``.mcap``, or a ROS2 directory) when given. If the robot falls the simulation stops there, the log ends
-    at the fall and ``fell`` is true. ``keep_truth`` keeps noise-free sensor signals in ``result.truth``."""
+    at the fall and ``fell`` is true. ``keep_truth`` keeps noise-free sensor signals in ``result.truth``.
+    ``control_rate_hz``: the whole-body controller's rate (default ``CONTROL_RATE_HZ``; a divisor of the 1 kHz
+    physics rate from 50 Hz up; 500 Hz gives the logs of releases before the 250 Hz default)."""
     t_wall0 = time.perf_counter()
     out_kind = _out_kind(out) if out is not None else None
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     duration_s, seed = _checked_duration(duration_s), _checked_seed(seed)
+    decimation = _control_decimation(CONTROL_RATE_HZ if control_rate_hz is None else control_rate_hz)
     if out is not None:
         check_output(out, kind=out_kind, marker=ROS2_BAG_MARKER)
     th = thresholds or LabelThresholds()
@@ -152,13 +157,13 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
         else float(sc.step_duration_s[0])
     gait = GaitParams(step_duration_s=step_T, double_support_ratio=sc.double_support_ratio)
     world = World(rb, PHYSICS_DT_S)
-    walker = Walker(rb, gait, PHYSICS_DT_S * CONTROL_DECIMATION)
+    walker = Walker(rb, gait, PHYSICS_DT_S * decimation)
     pd = JointPD(rb, kp_ankle_low=gait.ankle_kp_low)
     p0, quat0, qj0 = walker.initial_state()
     world.set_state(p0, quat0, qj0)
 
     rec = _Recorder(world, rb.nj, round(duration_s / PHYSICS_DT_S))
-    ctrl = _Controller(walker, pd, rb, world, fmap, rng_floor, schedule, sc.footstep_patches, rec)
+    ctrl = _Controller(walker, pd, rb, world, fmap, rng_floor, schedule, sc.footstep_patches, rec, decimation)
     fell_at = _run(world, ctrl, rec, sc.name, duration_s, progress)
     rec.finish()
 
@@ -179,7 +184,7 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
                             "swing placement feedback, flat swing sole, re-anchoring at the measured touchdown",
                     "torques": "joint PD + qfrc_bias + planned contact-wrench feedforward (-J^T w), load-dependent ankle stiffness",
                     "kp_ankle_low": float(pd.kp_ankle_low),
-                    "rate_hz": 1.0 / (PHYSICS_DT_S * CONTROL_DECIMATION), "kp_legs": float(pd.kp[0]), "kd_legs": float(pd.kd[0]),
+                    "rate_hz": 1.0 / (PHYSICS_DT_S * decimation), "pd_rate_hz": 1.0 / PHYSICS_DT_S, "kp_legs": float(pd.kp[0]), "kd_legs": float(pd.kd[0]),
                     "gait": {k: getattr(gait, k) for k in gait.__dataclass_fields__}},
         "log_starts_at_s": SETTLE_S,  # simulation (walker) time of log time 0; command times are simulation times
         "commands": [{"t_s": round(ts, 3), "vx": round(c.vx, 4), "vy": round(c.vy, 4), "wz": round(c.wz, 4)} for ts, c in schedule],
@@ -220,6 +225,19 @@ def _checked_duration(duration_s) -> float:
     return duration_s
 
 
+def _control_decimation(rate_hz) -> int:
+    """Physics ticks per control update for a controller at ``rate_hz`` (a divisor of the physics rate)."""
+    try:
+        rate_hz = float(rate_hz)
+    except (TypeError, ValueError):
+        raise ConfigError(f"control rate must be a number of Hz, got {rate_hz!r}") from None
+    n = round(1.0 / (PHYSICS_DT_S * rate_hz)) if rate_hz > 0 else 0
+    if not (1 <= n <= 20) or abs(n * PHYSICS_DT_S * rate_hz - 1.0) > 1e-9:
+        raise ConfigError(f"control rate {rate_hz:g} Hz: must divide the {1.0 / PHYSICS_DT_S:g} Hz physics rate "
+                          f"and be at least {1.0 / (20 * PHYSICS_DT_S):g} Hz (e.g. 500, 250, 200, 100)")
+    return n
+
+
 def _checked_seed(seed) -> int:
     if int(seed) != seed or seed < 0:
         raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
@@ -248,7 +266,7 @@ class _Recorder:
         self.p_sole, self.R_sole = np.zeros((n_s, nf, 3)), np.zeros((n_s, nf, 3, 3))
         self.v6_sole = np.zeros((n_s, nf, 6))   # sole-site velocity, sole frame: (omega, v)
         self.mu = np.zeros((n_s, nf))
-        self._contacts: list = []               # per sample: (sample, foot, P, f_w, tau_w) of the sole contacts
+        self._contacts: list = []               # per sample: World.contact_raw() of the sole contacts
         self.imu_n = np.zeros(n_s)  # physics ticks summed into each IMU sample
         self.mocap_t = np.zeros(n_m, dtype=np.int64)
         self.mocap_p, self.mocap_q = np.zeros((n_m, 3)), np.zeros((n_m, 4))
@@ -256,6 +274,7 @@ class _Recorder:
         self.i_s = self.i_m = 0
         self._v6 = np.zeros(6)
         self._fz_last: dict = {}
+        self._fz_of = 0             # samples whose normal forces are in _fz_last
         self._ft_body = np.array([fg.ft_body for fg in world.feet.values()])
         self._sole_body = np.array([fg.sole_body for fg in world.feet.values()])
         self._geom = np.array([fg.geom_id for fg in world.feet.values()])
@@ -266,6 +285,16 @@ class _Recorder:
 
     def last_fz(self, foot: str, default: float) -> float:
         """The normal force (N) on the sole at the last sensor tick (``default`` before the first)."""
+        if self._fz_of < self.i_s:   # computed when the controller asks (not every sample is followed by an update)
+            self._fz_of = j = self.i_s
+            foot_c, f_w, _, _ = self.world.decode_contacts(self._contacts[j - 1], torsional=False)
+            F = np.zeros((len(self.feet), 3))
+            for i in range(len(self.feet)):
+                sel = foot_c == i
+                if sel.any():
+                    F[i] = f_w[sel].sum(axis=0)
+            fz = np.matmul(self.R_sole[j - 1].transpose(0, 2, 1), F[:, :, None])[:, 2, 0].tolist()   # as in finish()
+            self._fz_last.update(zip(self.feet, fz))
         return self._fz_last.get(foot, default)
 
     def measure_fz(self) -> None:
@@ -277,33 +306,25 @@ class _Recorder:
             f_w, _ = world.wrench_about(P, F, Tf, d.xpos[fg.sole_body])
             self._fz_last[k] = float(d.xmat[fg.sole_body].reshape(3, 3)[:, 2] @ f_w)
 
-    def sample(self, t: float, qpos_pre, qvel_pre, qj, vj, tau) -> None:
+    def sample(self, t: float, qpos7_pre, qvel6_pre, qj, vj, tau) -> None:
         """Start a sensor sample at time ``t`` (after mj_step: kinematics, contacts and sensors describe the
-        state at t; ``qpos_pre``/``qvel_pre`` the generalised state before the step)."""
+        state at t; ``qpos7_pre``/``qvel6_pre`` the free joint's state and ``qj``/``vj`` the joints' before the
+        step)."""
         world, m, d, j = self.world, self.world.model, self.world.data, self.i_s
         self.t_ns[j] = round(t * 1e9)
         # IMUs: the boxcar mean over the sensor period [t, t + period), as an IMU's anti-aliasing filter and
-        # decimation give; instantaneous samples would alias the 500 Hz control ripple
+        # decimation give; instantaneous samples would alias the control ripple
         self.imu_n[j] = 1
         self.sens[j] = d.sensordata
         self.q[j], self.v[j], self.tau[j] = qj, vj, tau
-        self.qpos7[j], self.qvel6[j] = qpos_pre[:7], qvel_pre[:6]
+        self.qpos7[j], self.qvel6[j] = qpos7_pre, qvel6_pre
         self.p_ft[j], self.R_ft[j] = d.xpos[self._ft_body], d.xmat[self._ft_body].reshape(-1, 3, 3)
-        R_sole = d.xmat[self._sole_body].reshape(-1, 3, 3)
-        self.p_sole[j], self.R_sole[j] = d.xpos[self._sole_body], R_sole
+        self.p_sole[j], self.R_sole[j] = d.xpos[self._sole_body], d.xmat[self._sole_body].reshape(-1, 3, 3)
         self.mu[j] = m.geom_friction[self._geom, 0]
-        foot, f_w, tau_w, rows = world.contact_forces()
-        if len(foot):
-            self._contacts.append((j, foot, d.contact.pos[rows], f_w, tau_w))
-        F = np.zeros((len(self.feet), 3))
-        for i, (k, fg) in enumerate(world.feet.items()):
-            sel = foot == i
-            if sel.any():
-                F[i] = f_w[sel].sum(axis=0)
+        self._contacts.append(world.contact_raw())
+        for i, fg in enumerate(world.feet.values()):
             mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, fg.sole_site, self._v6, 1)
             self.v6_sole[j, i] = self._v6
-        fz = np.matmul(R_sole.transpose(0, 2, 1), F[:, :, None])[:, 2, 0].tolist()   # sole frame, as finish() has it
-        self._fz_last.update(zip(self.feet, fz))
         self.i_s += 1
 
     def accumulate_imus(self) -> None:
@@ -334,14 +355,13 @@ class _Recorder:
         rec["p"] = self.qpos7[:n_s, :3]
         rec["quat"] = self.qpos7[:n_s][:, [4, 5, 6, 3]]
         rec["vw"], rec["wb"] = self.qvel6[:n_s, :3], self.qvel6[:n_s, 3:6]
-        cs = [c for c in self._contacts if c[0] < n_s]
-        if cs:
-            sample = np.concatenate([np.full(len(c[1]), c[0]) for c in cs])
-            foot = np.concatenate([c[1] for c in cs])
-            P, F, T = (np.concatenate([c[i] for c in cs]) for i in (2, 3, 4))
-        else:
-            sample = foot = np.zeros(0, dtype=np.int64)
-            P = F = T = np.zeros((0, 3))
+        cs = self._contacts[:n_s]
+        sample = np.repeat(np.arange(len(cs)), [len(c[0]) for c in cs])
+        w = max([c[4].shape[1] for c in cs], default=0)   # constraint forces per contact (zero-padded)
+        cs = [c if c[4].shape[1] == w else c[:4] + (np.pad(c[4], ((0, 0), (0, w - c[4].shape[1]))),) + c[5:]
+              for c in cs]
+        foot, F, T, P = self.world.decode_contacts(tuple(np.concatenate([c[i] for c in cs]) if cs else z
+                                                         for i, z in enumerate(_NO_CONTACTS)))
         for i, k in enumerate(self.feet):
             rec[f"{k}_fimu_w"], rec[f"{k}_fimu_a"] = sens[:, adr[f"{k}_foot_imu_gyro"]], sens[:, adr[f"{k}_foot_imu_acc"]]
             sel = foot == i
@@ -393,13 +413,14 @@ def _wrenches_about(sample, P, F, T_free, p_w, n_s: int):
 
 
 class _Controller:
-    """Whole-body control at 500 Hz (the command schedule with heading feedback, placo walk and IK, contact
-    wrench feedforward, load-dependent ankles, footstep patches) and the 1 kHz PD target between updates."""
+    """Whole-body control every ``decimation`` physics ticks (the command schedule with heading feedback, placo
+    walk and IK, contact wrench feedforward, load-dependent ankles, footstep patches) and the PD target at every
+    physics tick between updates."""
 
     def __init__(self, walker: Walker, pd: JointPD, rb: Robot, world: World, fmap: FrictionMap, rng_floor, schedule,
-                 footstep_patches, rec: _Recorder):
+                 footstep_patches, rec: _Recorder, decimation: int):
         self.walker, self.pd, self.rb, self.world, self.fmap, self.rng_floor = walker, pd, rb, world, fmap, rng_floor
-        self.schedule, self.fp, self.rec = schedule, footstep_patches, rec
+        self.schedule, self.fp, self.rec, self.decimation = schedule, footstep_patches, rec, decimation
         self.sched_i, self.cmd, self.yaw_des = 0, schedule[0][1], 0.0
         q_prev, _ = world.joint_state()
         self.q_tgt, self.v_tgt = q_prev.copy(), np.zeros(rb.nj)
@@ -415,7 +436,7 @@ class _Controller:
             self.cmd = self.schedule[self.sched_i][1]
         cmd = self.cmd
         R_wb = d.xmat[world.base_body].reshape(3, 3)
-        self.yaw_des = _wrap(self.yaw_des + cmd.wz * PHYSICS_DT_S * CONTROL_DECIMATION)
+        self.yaw_des = _wrap(self.yaw_des + cmd.wz * PHYSICS_DT_S * self.decimation)
         wz = cmd.wz + float(np.clip(HEADING_GAIN * _wrap(self.yaw_des - _yaw_of(R_wb)), -HEADING_MAX_RAD_S,
                                     HEADING_MAX_RAD_S))
         walker.set_command(Command(cmd.vx, cmd.vy, wz))
@@ -437,7 +458,7 @@ class _Controller:
     def target(self, k: int) -> np.ndarray:
         """The PD position target at the ``k``-th physics tick (0 ...) after the last update: the previous
         target moved linearly to the new one over the control period (reached at its last tick)."""
-        w = (k + 1) / CONTROL_DECIMATION
+        w = (k + 1) / self.decimation
         return self.q_tgt if w >= 1.0 else (1.0 - w) * self.q_prev + w * self.q_tgt
 
     def torques(self, q_cmd, qj, vj) -> np.ndarray:
@@ -453,6 +474,9 @@ def _run(world: World, ctrl: _Controller, rec: _Recorder, name: str, duration_s:
     loop therefore runs ``SETTLE_S`` before the log starts: log time 0 is simulation time ``SETTLE_S``, well
     inside the walk's initial double support (about 0.7 s), so every log starts standing still and settled."""
     m, d = world.model, world.data
+    sole_bodies = [fg.sole_body for fg in world.feet.values()]
+    sole_geoms = [fg.geom_id for fg in world.feet.values()]
+    mu_at, base_body, cos_tilt = ctrl.fmap.mu_at, world.base_body, math.cos(FALL_TILT_RAD)
     skip = round(SETTLE_S / PHYSICS_DT_S)
     n_ticks = round(duration_s / PHYSICS_DT_S) + skip
     bar = None
@@ -465,15 +489,18 @@ def _run(world: World, ctrl: _Controller, rec: _Recorder, name: str, duration_s:
         for tick_sim in range(n_ticks):
             t_sim, tick = tick_sim * PHYSICS_DT_S, tick_sim - skip  # walker time; log tick (< 0 while settling)
             t = tick * PHYSICS_DT_S
-            for k, fg in world.feet.items():  # friction under each sole (sole centre from the last step)
-                x, y = d.xpos[fg.sole_body][:2]
-                world.set_foot_friction(k, ctrl.fmap.mu_at(float(x), float(y)))
-            k_ctrl = tick_sim % CONTROL_DECIMATION
+            # friction under each sole (sole centre from the last step)
+            for (x, y), gid in zip(d.xpos[sole_bodies, :2].tolist(), sole_geoms):
+                m.geom_friction[gid, 0] = mu_at(x, y)
+            k_ctrl = tick_sim % ctrl.decimation
             if k_ctrl == 0:
                 ctrl.update(t_sim)
             q_cmd = ctrl.target(k_ctrl)
-            qpos_pre, qvel_pre = d.qpos.copy(), d.qvel.copy()
-            qj, vj = qpos_pre[world.qadr], qvel_pre[world.vadr]
+            qj, vj = d.qpos[world.qadr], d.qvel[world.vadr]   # copies (the state before the step)
+            sample = tick >= 0 and tick % SENSOR_DECIMATION == 0 and rec.i_s < rec.n_s
+            mocap = tick >= 0 and tick % MOCAP_DECIMATION == 0 and rec.i_m < rec.n_m
+            if sample or mocap:
+                base_pre = d.qpos[:7].copy(), d.qvel[:6].copy()   # free joint: pose, velocity
             tau = ctrl.torques(q_cmd, qj, vj)
             d.qfrc_applied[world.vadr] = tau
             mujoco.mj_step(m, d)
@@ -481,15 +508,15 @@ def _run(world: World, ctrl: _Controller, rec: _Recorder, name: str, duration_s:
                 if tick % SENSOR_DECIMATION == 0:
                     rec.measure_fz()
             else:
-                if tick % SENSOR_DECIMATION == 0 and rec.i_s < rec.n_s:
-                    rec.sample(t, qpos_pre, qvel_pre, qj, vj, tau)
+                if sample:
+                    rec.sample(t, *base_pre, qj, vj, tau)
                 else:
                     rec.accumulate_imus()
-                if tick % MOCAP_DECIMATION == 0 and rec.i_m < rec.n_m:
-                    rec.mocap(t, qpos_pre)
+                if mocap:
+                    rec.mocap(t, base_pre[0])
             if bar is not None and tick_sim % 100 == 99:
                 bar.update(1)
-            if d.qpos[2] < FALL_HEIGHT_M or d.xmat[world.base_body][8] < math.cos(FALL_TILT_RAD):
+            if d.qpos[2] < FALL_HEIGHT_M or d.xmat[base_body, 8] < cos_tilt:
                 return max(t, 0.0)
     finally:
         if bar is not None:

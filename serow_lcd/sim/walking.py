@@ -536,6 +536,7 @@ class JointPD:
                 self.ankles[foot] = np.array(idx)
         lim = np.asarray(robot.model.effortLimit[6:], dtype=float)
         self.tau_max = np.where(lim > 0, lim, np.inf)
+        self._tau_min = -self.tau_max
 
     def set_ankle_stiffness(self, foot: str, s: float) -> None:
         """Ankle stiffness of ``foot``: ``s`` = 0 gives ``kp_ankle_low``, 1 the full leg stiffness."""
@@ -554,4 +555,4 @@ class JointPD:
         tau = self.kp * (q_des - q) + self.kd * (v_des - v) + bias
         if tau_ff is not None:
             tau = tau + tau_ff
-        return np.clip(tau, -self.tau_max, self.tau_max)
+        return np.minimum(np.maximum(tau, self._tau_min), self.tau_max)   # np.clip, without its overhead

@@ -25,6 +25,10 @@ TORSIONAL_FRICTION_M = 0.005
 JOINT_ARMATURE_KG_M2 = 0.1            # reflected rotor inertia of each geared joint (not in the URDF)          # condim 4: torsional friction length scale (m)
 
 
+_NO_CONTACTS = (np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 9)), np.zeros((0, 6)),
+                np.zeros((0, 5)), np.zeros(0, dtype=np.int64))
+
+
 @dataclass
 class FootGeom:
     name: str           # "left", "right"
@@ -104,6 +108,13 @@ class World:
         for i, fg in enumerate(self.feet.values()):
             self._geom_foot[fg.geom_id] = i
         self._elliptic = m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+        # the usual case: only the soles collide (with the floor), all with one condim: no sorting of contacts
+        collide = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
+        dims = set(m.geom_condim[collide].tolist())
+        floor = m.geom("floor").id
+        self._all_soles = len(dims) == 1 and all(self._geom_foot[g] >= 0 or g == floor for g in np.flatnonzero(collide))
+        self._dim = dims.pop() if len(dims) == 1 else -1
+        self._efc_cols = np.arange(self._dim if self._elliptic else 2 * max(self._dim - 1, 1))
         self.imu_site = m.site("base_imu_site").id
         self._sensor_adr = {m.sensor(i).name: (m.sensor_adr[i], m.sensor_dim[i]) for i in range(m.nsensor)}
         self.mass_kg = float(np.sum(m.body_mass))
@@ -148,53 +159,70 @@ class World:
         self.model.geom_friction[self.feet[foot].geom_id, 0] = mu
 
     # ----- contacts
-    def contact_forces(self, torsional: bool = True):
-        """Every sole contact now, in MuJoCo's contact order: ``(foot (n,) int index into the feet, f_w (n, 3) N,
-        tau_w (n, 3) N m or None, rows (n,) int)``: the force and the torsional moment the floor applies to the
-        sole (world frame) and the contacts' indices in ``data.contact``. The contact-frame forces are decoded
-        from ``efc_force`` as ``mj_contactForce`` does (pyramid edges: normal = their sum in order, tangent i =
-        (edge 2i - edge 2i+1) mu_i; elliptic: as stored), for all contacts at once
-        (``tests/unit/test_sim_world.py`` checks it bit for bit against ``mj_contactForce``)."""
+    def contact_raw(self) -> tuple:
+        """Copies of what the sole contacts' forces are computed from, now (MuJoCo's contact order): ``(foot (n,)
+        index into the feet, sign (n,) +-1, pos (n, 3) m, frame (n, 9), efc (n, w) the contact's constraint
+        forces, mu (n, 5), dim (n,) with 0 for an excluded contact)``; :meth:`decode_contacts` turns any
+        concatenation of them into forces."""
         d = self.data
         n = d.ncon
         if n == 0:
-            z = np.zeros((0, 3))
-            return np.zeros(0, dtype=np.int64), z, z if torsional else None, np.zeros(0, dtype=np.int64)
+            return _NO_CONTACTS
         con = d.contact
         f1 = self._geom_foot[con.geom1]
         on1 = f1 >= 0                   # a sole-sole contact counts for geom1's foot
         foot = np.where(on1, f1, self._geom_foot[con.geom2])
         sign = np.where(on1, -1.0, 1.0)
+        adr, dim = con.efc_address, con.dim
+        if self._all_soles and dim.min() == self._dim and adr.min() >= 0:   # the usual case, in fewer steps
+            return foot, sign, con.pos.copy(), con.frame.copy(), d.efc_force[adr[:, None] + self._efc_cols], \
+                con.friction.copy(), dim.copy()
         rows = np.flatnonzero(foot >= 0)
-        if len(rows) < n:
-            foot, sign = foot[rows], sign[rows]
-        adr, dim, mu, efc = con.efc_address[rows], con.dim[rows], con.friction[rows], d.efc_force
+        adr, dim = adr[rows], np.where(adr[rows] >= 0, dim[rows], 0)
+        width = int(dim.max()) if self._elliptic else 2 * max(int(dim.max()) - 1, 1)
+        efc = d.efc_force[np.clip(adr[:, None] + np.arange(width), 0, max(d.nefc - 1, 0))] if d.nefc else \
+            np.zeros((len(rows), width))
+        return foot[rows], sign[rows], con.pos[rows], con.frame[rows], efc, con.friction[rows], dim
+
+    def decode_contacts(self, raw: tuple, torsional: bool = True):
+        """``(foot (n,), f_w (n, 3) N, tau_w (n, 3) N m or None, pos (n, 3) m)`` of :meth:`contact_raw`'s
+        contacts: the force and the torsional moment the floor applies to the sole (world frame) at each contact
+        point. The contact-frame forces are decoded as ``mj_contactForce`` does (pyramid edges: normal = their
+        sum in order, tangent i = (edge 2i - edge 2i+1) mu_i; elliptic: as stored), for all contacts at once
+        (``tests/unit/test_sim_world.py`` checks it bit for bit against ``mj_contactForce``)."""
+        foot, sign, pos, frame, efc, mu, dim = raw
+        n = len(foot)
+        f6 = np.zeros((n, 6))
         nf = 3 + 3 * torsional
-        f6 = np.zeros((len(rows), 6))
-        dms = (int(dim[0]),) if (dim == dim[0]).all() else np.unique(dim).tolist()
+        dms = (int(dim[0]),) if n and (dim == dim[0]).all() else np.unique(dim).tolist()
         for dm in dms:
-            sel = np.flatnonzero((dim == dm) & (adr >= 0)) if len(dms) > 1 or adr.min() < 0 else slice(None)
-            if self._elliptic or dm == 1:
-                f6[sel, :dm] = efc[adr[sel, None] + np.arange(dm)]
+            if dm == 0:
                 continue
-            pyr = efc[adr[sel, None] + np.arange(2 * (dm - 1))]
+            sel = slice(None) if len(dms) == 1 else np.flatnonzero(dim == dm)
+            if self._elliptic or dm == 1:
+                f6[sel, :dm] = efc[sel, :dm]
+                continue
+            pyr = efc[sel]
             fn = pyr[:, 0] + pyr[:, 1]
             for i in range(2, 2 * (dm - 1)):     # summed in MuJoCo's order
                 fn = fn + pyr[:, i]
             f6[sel, 0] = fn
             k = min(dm - 1, nf - 1)
             f6[sel, 1:1 + k] = (pyr[:, 0:2 * k:2] - pyr[:, 1:2 * k:2]) * mu[sel, :k]
-        frame_T = con.frame[rows].reshape(-1, 3, 3).transpose(0, 2, 1)   # contact frame rows: normal, tangents
+        frame_T = frame.reshape(-1, 3, 3).transpose(0, 2, 1)   # contact frame rows: normal, tangents
         s = sign[:, None]
         f_w = s * np.matmul(frame_T, f6[:, :3, None])[:, :, 0]
         tau_w = s * np.matmul(frame_T, f6[:, 3:, None])[:, :, 0] if torsional else None  # about the normal (condim 4)
-        return foot, f_w, tau_w, rows
+        return foot, f_w, tau_w, pos
+
+    def contact_forces(self, torsional: bool = True):
+        """:meth:`decode_contacts` of the contacts now."""
+        return self.decode_contacts(self.contact_raw(), torsional)
 
     def foot_contact_wrenches(self) -> dict:
         """Per foot: ``(P (n, 3) contact points m, F (n, 3) contact forces N, T (3,) summed torsional moments
         N m)`` the floor applies to the sole, world frame (for moments about any point: :meth:`wrench_about`)."""
-        foot, f_w, tau_w, rows = self.contact_forces()
-        pos = self.data.contact.pos[rows]
+        foot, f_w, tau_w, pos = self.contact_forces()
         res = {}
         for i, k in enumerate(self.feet):
             sel = foot == i

@@ -36,3 +36,6 @@ def test_bad_arguments():
         simulate("flat", 1.0, seed=-3, progress=False)
     with pytest.raises(ConfigError, match="no such scenario"):
         simulate("moon", 1.0, seed=1, progress=False)
+    for rate in (300.0, 0.0, 20.0, "fast"):   # not a divisor of the 1 kHz physics, or below 50 Hz
+        with pytest.raises(ConfigError, match="control rate"):
+            simulate("flat", 1.0, seed=1, progress=False, control_rate_hz=rate)

@@ -20,7 +20,8 @@ def standing(robot):
 
 
 def _reference(world):
-    """Per sole contact, with mj_contactForce: (foot index, f_w, tau_w), as the simulator computed them before."""
+    """Per sole contact, with mj_contactForce: (foot index, f_w, tau_w, point), as the simulator computed them
+    before."""
     m, d = world.model, world.data
     geom_foot = {fg.geom_id: i for i, fg in enumerate(world.feet.values())}
     f6, out = np.zeros(6), []
@@ -34,7 +35,7 @@ def _reference(world):
             continue
         mujoco.mj_contactForce(m, d, i, f6)
         frame = c.frame.reshape(3, 3)
-        out.append((foot, sign * (frame.T @ f6[:3]), sign * (frame.T @ f6[3:])))
+        out.append((foot, sign * (frame.T @ f6[:3]), sign * (frame.T @ f6[3:]), c.pos.copy()))
     return out
 
 
@@ -49,13 +50,16 @@ def test_contact_forces_equal_mj_contact_force_bit_for_bit(standing):
         mujoco.mj_step(m, d)
         if tick % 20:
             continue
-        foot, f_w, tau_w, rows = world.contact_forces()
         ref = _reference(world)
-        assert len(foot) == len(ref) > 0
-        np.testing.assert_array_equal(foot, [r[0] for r in ref])
-        np.testing.assert_array_equal(f_w, np.array([r[1] for r in ref]))
-        np.testing.assert_array_equal(tau_w, np.array([r[2] for r in ref]))
-        np.testing.assert_array_equal(d.contact.pos[rows], np.array([d.contact[i].pos for i in rows]))
+        for general in (False, True):   # the usual case (only soles collide) and the general one
+            world._all_soles = not general
+            foot, f_w, tau_w, pos = world.contact_forces()
+            assert len(foot) == len(ref) > 0
+            np.testing.assert_array_equal(foot, [r[0] for r in ref])
+            np.testing.assert_array_equal(f_w, np.array([r[1] for r in ref]))
+            np.testing.assert_array_equal(tau_w, np.array([r[2] for r in ref]))
+            np.testing.assert_array_equal(pos, np.array([r[3] for r in ref]))
+        world._all_soles = True
         checked += 1
         tangential += int(np.any(np.abs(f_w[:, :2]) > 1.0))
     assert checked == 20 and tangential > 10
