@@ -13,8 +13,8 @@ def register(sub) -> None:
     p.add_argument("--compression", choices=["lz4", "bz2"], default=None, help="ROS1 chunk compression")
     p.add_argument("--robot", default="talos", help="robot config (default: talos)")
     p.add_argument("--control-rate", type=float, default=None, metavar="HZ",
-                   help="whole-body control rate, a divisor of the 1 kHz physics (default 250; 500 reproduces the "
-                        "logs of releases before 250 Hz became the default)")
+                   help="whole-body control rate, a divisor of the 1 kHz physics (default 200; 500 reproduces the "
+                        "logs of releases before 200 Hz became the default)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--json", action="store_true", help="print the result as JSON")
     p.set_defaults(func=_simulate)

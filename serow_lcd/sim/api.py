@@ -1,7 +1,7 @@
 """``simulate``: TALOS walking in MuJoCo over a scenario's floor, every sensor recorded with noise, plus ground
 truth and contact labels, as a :class:`serow_lcd.log.Log` (written with :func:`serow_lcd.io.write_log`).
 
-Timing: physics 1 kHz (``PHYSICS_DT_S``); whole-body control (placo IK with DCM feedback) 250 Hz
+Timing: physics 1 kHz (``PHYSICS_DT_S``); whole-body control (placo IK with DCM feedback) 200 Hz
 (``CONTROL_RATE_HZ``; ``control_rate_hz=`` chooses another divisor of 1 kHz, 500 Hz reproduces the logs of
 the releases before it) with the PD target interpolated at 1 kHz and the feedforward torques held; base IMU,
 foot IMUs, F/T, joints, ground truth and labels 500 Hz; mocap 200 Hz.
@@ -43,7 +43,7 @@ from .walking import Command, GaitParams, JointPD, Walker
 from .world import _NO_CONTACTS, World
 
 PHYSICS_DT_S = 0.001
-CONTROL_RATE_HZ = 250.0     # whole-body control (placo IK) rate; the PD runs at the physics rate
+CONTROL_RATE_HZ = 200.0     # whole-body control (placo IK) rate; the PD runs at the physics rate
 SENSOR_DECIMATION = 2       # 500 Hz
 MOCAP_DECIMATION = 5        # 200 Hz
 HEADING_GAIN = 0.6          # rad/s per rad of heading error (ground-truth yaw feedback)
@@ -138,7 +138,7 @@ def simulate(scenario, duration_s: float, seed: int, out=None, progress: bool = 
     ``.mcap``, or a ROS2 directory) when given. If the robot falls the simulation stops there, the log ends
     at the fall and ``fell`` is true. ``keep_truth`` keeps noise-free sensor signals in ``result.truth``.
     ``control_rate_hz``: the whole-body controller's rate (default ``CONTROL_RATE_HZ``; a divisor of the 1 kHz
-    physics rate from 50 Hz up; 500 Hz gives the logs of releases before the 250 Hz default)."""
+    physics rate from 50 Hz up; 500 Hz gives the logs of releases before the 200 Hz default)."""
     t_wall0 = time.perf_counter()
     out_kind = _out_kind(out) if out is not None else None
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)

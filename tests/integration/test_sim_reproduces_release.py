@@ -1,5 +1,5 @@
 """At the release's 500 Hz control rate the simulator writes the logs of release 63306b6 bit for bit: the faster
-recorder and physics loop changed bookkeeping only (the 250 Hz default is the one intended change of physics,
+recorder and physics loop changed bookkeeping only (the 200 Hz default is the one intended change of physics,
 checked by bench/bench_sim.py --before 63306b6)."""
 import re
 import shutil

@@ -48,7 +48,7 @@ def test_contact_forces_equal_mj_contact_force_bit_for_bit(standing):
         qj, vj = d.qpos[world.qadr], d.qvel[world.vadr]
         d.qfrc_applied[world.vadr] = pd.torques(qj, vj, qj0, np.zeros_like(qj0), d.qfrc_bias[world.vadr])
         mujoco.mj_step(m, d)
-        if tick % 20:
+        if tick % 20 != 19:   # (the first ticks may have no contact yet: the kinematic placement touches lightly)
             continue
         ref = _reference(world)
         for general in (False, True):   # the usual case (only soles collide) and the general one
