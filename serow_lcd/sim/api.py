@@ -437,8 +437,8 @@ class _Controller:
         cmd = self.cmd
         R_wb = d.xmat[world.base_body].reshape(3, 3)
         self.yaw_des = _wrap(self.yaw_des + cmd.wz * PHYSICS_DT_S * self.decimation)
-        wz = cmd.wz + float(np.clip(HEADING_GAIN * _wrap(self.yaw_des - _yaw_of(R_wb)), -HEADING_MAX_RAD_S,
-                                    HEADING_MAX_RAD_S))
+        wz = cmd.wz + float(min(max(HEADING_GAIN * _wrap(self.yaw_des - _yaw_of(R_wb)), -HEADING_MAX_RAD_S),
+                                HEADING_MAX_RAD_S))   # np.clip of a scalar, without its overhead
         walker.set_command(Command(cmd.vx, cmd.vy, wz))
         mujoco.mj_subtreeVel(world.model, d)
         meas = {"R_base": R_wb.copy(), "com": d.subtree_com[world.base_body].copy(),
@@ -477,6 +477,9 @@ def _run(world: World, ctrl: _Controller, rec: _Recorder, name: str, duration_s:
     sole_bodies = [fg.sole_body for fg in world.feet.values()]
     sole_geoms = [fg.geom_id for fg in world.feet.values()]
     mu_at, base_body, cos_tilt = ctrl.fmap.mu_at, world.base_body, math.cos(FALL_TILT_RAD)
+    # MuJoCo's arrays (views that stay valid), looked up once: the loop body runs 1000 times per simulated second
+    qpos, qvel, xpos, xmat, qfrc_applied, friction = d.qpos, d.qvel, d.xpos, d.xmat, d.qfrc_applied, m.geom_friction
+    qadr, vadr, decimation, step = world.qadr, world.vadr, ctrl.decimation, mujoco.mj_step
     skip = round(SETTLE_S / PHYSICS_DT_S)
     n_ticks = round(duration_s / PHYSICS_DT_S) + skip
     bar = None
@@ -490,20 +493,20 @@ def _run(world: World, ctrl: _Controller, rec: _Recorder, name: str, duration_s:
             t_sim, tick = tick_sim * PHYSICS_DT_S, tick_sim - skip  # walker time; log tick (< 0 while settling)
             t = tick * PHYSICS_DT_S
             # friction under each sole (sole centre from the last step)
-            for (x, y), gid in zip(d.xpos[sole_bodies, :2].tolist(), sole_geoms):
-                m.geom_friction[gid, 0] = mu_at(x, y)
-            k_ctrl = tick_sim % ctrl.decimation
+            for (x, y), gid in zip(xpos[sole_bodies, :2].tolist(), sole_geoms):
+                friction[gid, 0] = mu_at(x, y)
+            k_ctrl = tick_sim % decimation
             if k_ctrl == 0:
                 ctrl.update(t_sim)
             q_cmd = ctrl.target(k_ctrl)
-            qj, vj = d.qpos[world.qadr], d.qvel[world.vadr]   # copies (the state before the step)
+            qj, vj = qpos[qadr], qvel[vadr]   # copies (the state before the step)
             sample = tick >= 0 and tick % SENSOR_DECIMATION == 0 and rec.i_s < rec.n_s
             mocap = tick >= 0 and tick % MOCAP_DECIMATION == 0 and rec.i_m < rec.n_m
             if sample or mocap:
-                base_pre = d.qpos[:7].copy(), d.qvel[:6].copy()   # free joint: pose, velocity
+                base_pre = qpos[:7].copy(), qvel[:6].copy()   # free joint: pose, velocity
             tau = ctrl.torques(q_cmd, qj, vj)
-            d.qfrc_applied[world.vadr] = tau
-            mujoco.mj_step(m, d)
+            qfrc_applied[vadr] = tau
+            step(m, d)
             if tick < 0:
                 if tick % SENSOR_DECIMATION == 0:
                     rec.measure_fz()
@@ -516,7 +519,7 @@ def _run(world: World, ctrl: _Controller, rec: _Recorder, name: str, duration_s:
                     rec.mocap(t, base_pre[0])
             if bar is not None and tick_sim % 100 == 99:
                 bar.update(1)
-            if d.qpos[2] < FALL_HEIGHT_M or d.xmat[base_body, 8] < cos_tilt:
+            if qpos[2] < FALL_HEIGHT_M or xmat[base_body, 8] < cos_tilt:
                 return max(t, 0.0)
     finally:
         if bar is not None:

@@ -275,7 +275,7 @@ class Walker:
         t0, t1 = tr.get_part_t_start(t), tr.get_part_t_end(t)
         u = (t - t0) / max(t1 - t0, 1e-6)
         g = self.gait
-        w = float(np.clip((u - g.swing_feedback_start) / 0.1, 0.0, 1.0))
+        w = _clip((u - g.swing_feedback_start) / 0.1, 0.0, 1.0)
         task_sw = self.tasks.left_foot_task if swing == "left" else self.tasks.right_foot_task
         task_st = self.tasks.left_foot_task if stance == "left" else self.tasks.right_foot_task
         if self._swing_shift_foot != swing:
@@ -373,7 +373,7 @@ class Walker:
         if tr.support_is_both(t):
             pl, pr = T["left"][:2, 3], T["right"][:2, 3]
             seg = pr - pl
-            s = float(np.clip(np.dot(zmp - pl, seg) / max(float(np.dot(seg, seg)), 1e-9), 0.0, 1.0))
+            s = _clip(np.dot(zmp - pl, seg) / max(float(np.dot(seg, seg)), 1e-9), 0.0, 1.0)
             shares = {"left": (1.0 - s, None), "right": (s, None)}
         else:
             side = "left" if str(tr.support_side(t)) == "left" else "right"
@@ -437,7 +437,7 @@ class Walker:
                 if a == 0.0:
                     self._offset[foot] = np.zeros(3)
                     self._fade[foot] = None
-            if not np.any(off):
+            if not (off[0] or off[1] or off[2]):
                 continue
             M = np.array(task.T_world_frame)
             M[:2, 3] += off[:2]
@@ -497,6 +497,11 @@ class Walker:
         if n > self.gait.dcm_max_m:
             corr *= self.gait.dcm_max_m / n
         return corr
+
+
+def _clip(x, lo: float, hi: float) -> float:
+    """``float(np.clip(x, lo, hi))`` of a scalar, without numpy's call overhead (the same value)."""
+    return float(min(max(x, lo), hi))
 
 
 def _yaw(R) -> float:
