@@ -454,6 +454,68 @@ def _messages(log: Log, roles: dict, f: _MsgFactory):
                                                position=st.q[i].copy(), velocity=st.v[i].copy(), effort=st.tau[i].copy())
 
 
+def _ros1_payloads(st, msgtype: str, f: _MsgFactory) -> list | None:
+    """Every sample of one stream serialised as ROS1 messages in one pass over its arrays (the fixed-layout
+    types this module writes; the same bytes as ``_messages`` + rosbags' ``serialize_ros1``, which
+    :func:`_fast_messages` checks on the first sample), or None for another type."""
+    n = len(st.t_ns)
+    t = np.asarray(st.t_ns, dtype=np.int64)
+    hdr = np.empty((n, 3), dtype="<u4")          # Header: seq, stamp sec, stamp nsec, then frame_id
+    hdr[:, 0], hdr[:, 1], hdr[:, 2] = np.arange(n), t // 1_000_000_000, t % 1_000_000_000
+
+    def text(s_: str) -> bytes:
+        b = s_.encode()
+        return len(b).to_bytes(4, "little") + b
+
+    def f8(*cols) -> np.ndarray:
+        return np.ascontiguousarray(np.column_stack([np.asarray(c, dtype=float).reshape(n, -1) for c in cols]), "<f8")
+
+    const = lambda *a: np.concatenate([np.asarray(x, "<f8") for x in a]).tobytes()  # noqa: E731
+    if msgtype == T_IMU:
+        segs = [text(st.frame_id), const([0.0, 0.0, 0.0, 1.0], f.cov_unknown), f8(st.omega), const(f.cov9),
+                f8(st.accel), const(f.cov9)]
+    elif msgtype == T_WRENCH:
+        segs = [text(st.frame_id), f8(st.force, st.torque)]
+    elif msgtype == T_POSE:
+        segs = [text(st.frame_id), f8(st.p_wb, st.quat_wb)]
+    elif msgtype == T_ODOM:
+        q = st.quat_wb
+        v_b = rotate_by_quats_xyzw(np.concatenate([-q[:, :3], q[:, 3:]], axis=1), st.v_wb)
+        segs = [text(st.frame_id), text("base_link"), f8(st.p_wb, q), const(f.cov36), f8(v_b, st.omega_b),
+                const(f.cov36)]
+    elif msgtype == T_LABEL:
+        segs = [text(""), f8(st.label, st.mu, st.f_normal)]
+    elif msgtype == T_JOINTS:
+        names = list(st.names)
+        cnt = len(names).to_bytes(4, "little")
+        segs = [text(""), cnt + b"".join(text(x) for x in names), cnt, f8(st.q), cnt, f8(st.v), cnt, f8(st.tau)]
+    else:
+        return None
+    parts = [hdr.view(np.uint8)] + [np.broadcast_to(np.frombuffer(x, np.uint8), (n, len(x))) if isinstance(x, bytes)
+                                    else x.view(np.uint8) for x in segs]
+    rows = np.concatenate(parts, axis=1) if n else np.zeros((0, 0), np.uint8)
+    buf, w = rows.tobytes(), rows.shape[1]
+    return [buf[i * w:(i + 1) * w] for i in range(n)]
+
+
+def _fast_messages(log: Log, role: str, spec, f: _MsgFactory, ser):
+    """``_messages`` of one role as ``(topic, msgtype, t_ns, payload bytes)``, serialised in bulk
+    (:func:`_ros1_payloads`) when the first sample's bytes equal rosbags' own, else one by one."""
+    topic, msgtype, _req = spec
+    st = log.streams()[role]
+    one = _messages(log, {role: spec}, f)
+    first = next(one, None)
+    payloads = _ros1_payloads(st, msgtype, f) if first is not None else None
+    if payloads is None or payloads[0] != bytes(ser(first[3], msgtype)):
+        if first is not None:
+            yield first[:3] + (ser(first[3], msgtype),)
+        for topic_, msgtype_, t, msg in one:
+            yield topic_, msgtype_, t, ser(msg, msgtype_)
+        return
+    for t, b in zip(st.t_ns, payloads):
+        yield topic, msgtype, t, b
+
+
 def write_bag(log: Log, path, config="talos", compression: str | None = None) -> Path:
     """Write a :class:`Log` as a bag (storage from the path; see the module docstring), atomically.
 
@@ -499,9 +561,10 @@ def write_bag(log: Log, path, config="talos", compression: str | None = None) ->
             gens = []
             for role, spec in roles.items():
                 if role in present:
-                    gens.append(_messages(log, {role: spec}, fac))
-            for topic, msgtype, t, msg in heapq.merge(*gens, key=lambda x: x[2]):
-                w.write(conns[topic], int(t), ser(msg, msgtype))
+                    gens.append(_fast_messages(log, role, spec, fac, ser) if ros1 else
+                                ((tp, mt, t, ser(msg, mt)) for tp, mt, t, msg in _messages(log, {role: spec}, fac)))
+            for topic, _msgtype, t, payload in heapq.merge(*gens, key=lambda x: x[2]):
+                w.write(conns[topic], int(t), payload)
         if ros1:
             os.replace(tmp, path)
         elif st == "mcap":

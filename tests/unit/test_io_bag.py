@@ -1,5 +1,7 @@
 """Bag I/O: round trips per storage (the bad-input cases through `serow-lcd info`: tests/integration/test_info_cli.py)."""
 
+from pathlib import Path
+
 import pytest
 from conftest import random_log
 
@@ -42,3 +44,27 @@ def test_write_is_atomic_and_leaves_no_temporaries(tmp_path):
 
 
 # ------------------------------------------------------------------ bags written directly with rosbags
+
+
+def test_ros1_bulk_serialisation_equals_rosbags_message_by_message():
+    """Every stream of the bundled walk (IMUs, joints, F/T, mocap, ground truth, labels), 1 s of it: the bulk
+    ROS1 payloads are rosbags' own bytes for every sample."""
+    from rosbags.typesys import Stores, get_typestore
+
+    from serow_lcd.io.bag import _messages, _MsgFactory, _ros1_payloads, role_topics
+    from serow_lcd.robot import RobotConfig
+
+    log = read_log(Path(__file__).resolve().parents[2] / "data" / "talos_mixed_friction_20s.bag")
+    log = log.between(*(lambda t0: (t0, t0 + 1_000_000_000))(log.time_span_ns()[0]))
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    fac = _MsgFactory(ts, True)
+    streams, types = log.streams(), set()
+    for role, spec in role_topics(RobotConfig.load("talos").topics, log.feet).items():
+        if role not in streams:
+            continue
+        msgs = list(_messages(log, {role: spec}, fac))
+        fast = _ros1_payloads(streams[role], spec[1], fac)
+        assert len(fast) == len(msgs) > 100
+        assert all(b == bytes(ts.serialize_ros1(m[3], spec[1])) for b, m in zip(fast, msgs)), role
+        types.add(spec[1])
+    assert len(types) == 6
