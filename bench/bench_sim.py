@@ -6,6 +6,8 @@ recorded), distance walked, falls, contact-label shares, and where slips happen.
     python bench/bench_sim.py --write out_dir       # also time writing each log (ROS1 bag, bz2)
     python bench/bench_sim.py --before 63306b6 --durations 20 60 --seeds 1 2 3 [--repeat 2]
                                                     # an earlier release (git archive) against this tree
+    python bench/bench_sim.py --before 63306b6 --durations 20 --seeds 1 --write DIR
+                                                    # ... also writing each log (ROS1 bag): the whole process
     python bench/bench_sim.py --before 63306b6 --identical 3 [--control-rate 500]
                                                     # are the two trees' logs of a 3 s walk bit-identical?
 
@@ -75,12 +77,21 @@ def _row(f: dict, label: str | None = None) -> str:
 
 
 def _worker(argv) -> int:
-    """``--worker SC SEED DURATION [RATE|-] [NPZ|-]``: one walk in this process, its figures as one JSON line;
-    with NPZ also every array of the log (for the bit-identity check)."""
+    """``--worker SC SEED DURATION [RATE|-] [NPZ|-] [BAG|-]``: one walk in this process, its figures as one JSON
+    line; with NPZ also every array of the log (for the bit-identity check); with BAG the log written there as
+    a ROS1 bag, timed (``write_cpu_s``), and the process's CPU from its start (``process_cpu_s``: imports, walk,
+    write: what ``serow-lcd simulate --out BAG`` costs)."""
     sc, seed, dur = argv[0], int(argv[1]), float(argv[2])
     rate = None if len(argv) < 4 or argv[3] == "-" else float(argv[3])
     f = _figures(sc, seed, dur, rate)
     r = f.pop("_result")
+    if len(argv) > 5 and argv[5] != "-":
+        from serow_lcd.io import write_log
+
+        c0 = time.process_time()
+        write_log(r.log, argv[5])
+        f["write_cpu_s"] = time.process_time() - c0
+        f["process_cpu_s"] = time.process_time()
     if len(argv) > 4 and argv[4] != "-":
         import dataclasses
 
@@ -143,7 +154,8 @@ def _compare_trees(a, old: Path) -> int:
               + (f"; differ: {', '.join(differ[:8])}" if differ else ""))
         print(f"cpu {fo['cpu_s']:.2f} s (old), {fn['cpu_s']:.2f} s (new)  load {_load()}")
         return 0 if not differ else 1
-    print(f"{'version':<8}{HDR}{'load':>16}")
+    extra = f"{'write_cpu':>10}{'proc_cpu':>9}{'x_proc':>7}" if a.write else ""
+    print(f"{'version':<8}{HDR}{extra}{'load':>16}")
     summary = {}
     for rep in range(a.repeat):
         for dur in a.durations:
@@ -152,12 +164,15 @@ def _compare_trees(a, old: Path) -> int:
                     order = ["old", "new"] if (rep + seed) % 2 else ["new", "old"]
                     res = {}
                     for k in order:
+                        bag = Path(a.write) / f"{k}_{sc}_{seed}_{dur:g}s.bag" if a.write else "-"
                         res[k] = _spawn(old if k == "old" else ROOT,
-                                        [sc, seed, dur, "-" if k == "old" else a.control_rate or "-"])
+                                        [sc, seed, dur, "-" if k == "old" else a.control_rate or "-", "-", bag])
                         res[k]["load"] = _load()
                     for k in ("old", "new"):
                         f = res[k]
-                        print(f"{k:<8}{_row(f)}{f['load']:>16}", flush=True)
+                        x = (f"{f['write_cpu_s']:>10.2f}{f['process_cpu_s']:>9.2f}{f['sim_s'] / f['process_cpu_s']:>7.2f}"
+                             if a.write else "")
+                        print(f"{k:<8}{_row(f)}{x}{f['load']:>16}", flush=True)
                         s = summary.setdefault((k, dur), [0.0, 0.0, 0.0])
                         s[0] += f["sim_s"]
                         s[1] += f["cpu_s"]
