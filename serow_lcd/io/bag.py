@@ -454,14 +454,15 @@ def _messages(log: Log, roles: dict, f: _MsgFactory):
                                                position=st.q[i].copy(), velocity=st.v[i].copy(), effort=st.tau[i].copy())
 
 
-def _ros1_payloads(st, msgtype: str, f: _MsgFactory) -> list | None:
+def _ros1_payloads(st, msgtype: str, f: _MsgFactory, seq0: int = 0) -> list | None:
     """Every sample of one stream serialised as ROS1 messages in one pass over its arrays (the fixed-layout
     types this module writes; the same bytes as ``_messages`` + rosbags' ``serialize_ros1``, which
-    :func:`_fast_messages` checks on the first sample), or None for another type."""
+    :func:`_fast_messages` checks on the first sample), or None for another type. ``seq0``: the header
+    sequence number of the first sample (the stream's index of it)."""
     n = len(st.t_ns)
     t = np.asarray(st.t_ns, dtype=np.int64)
     hdr = np.empty((n, 3), dtype="<u4")          # Header: seq, stamp sec, stamp nsec, then frame_id
-    hdr[:, 0], hdr[:, 1], hdr[:, 2] = np.arange(n), t // 1_000_000_000, t % 1_000_000_000
+    hdr[:, 0], hdr[:, 1], hdr[:, 2] = np.arange(seq0, seq0 + n), t // 1_000_000_000, t % 1_000_000_000
 
     def text(s_: str) -> bytes:
         b = s_.encode()
@@ -505,15 +506,19 @@ def _fast_messages(log: Log, role: str, spec, f: _MsgFactory, ser):
     st = log.streams()[role]
     one = _messages(log, {role: spec}, f)
     first = next(one, None)
-    payloads = _ros1_payloads(st, msgtype, f) if first is not None else None
+    chunk = 16384                               # samples serialised at once (bounds the memory held)
+    payloads = _ros1_payloads(st.take(slice(0, chunk)), msgtype, f) if first is not None else None
     if payloads is None or payloads[0] != bytes(ser(first[3], msgtype)):
         if first is not None:
             yield first[:3] + (ser(first[3], msgtype),)
         for topic_, msgtype_, t, msg in one:
             yield topic_, msgtype_, t, ser(msg, msgtype_)
         return
-    for t, b in zip(st.t_ns, payloads):
-        yield topic, msgtype, t, b
+    for lo in range(0, len(st.t_ns), chunk):
+        if lo:
+            payloads = _ros1_payloads(st.take(slice(lo, lo + chunk)), msgtype, f, seq0=lo)
+        for t, b in zip(st.t_ns[lo:lo + chunk], payloads):
+            yield topic, msgtype, t, b
 
 
 def write_bag(log: Log, path, config="talos", compression: str | None = None) -> Path:
