@@ -2,8 +2,8 @@
 
 Friction patches. The floor is one plane; each sole is a box geom with a higher contact ``priority``, so the
 sole's friction coefficient is the one MuJoCo uses for every sole-floor contact. Before each physics step
-:meth:`World.update_friction` writes into each sole geom the friction coefficient of the floor patch under
-the sole centre (``FrictionMap.mu_at``). This gives unbounded patch layouts (grids, explicit rectangles,
+the physics loop (``sim.api._run``) writes into each sole geom the friction coefficient of the floor patch
+under the sole centre (``FrictionMap.mu_at``). This gives unbounded patch layouts (grids, explicit rectangles,
 patches under planned footsteps) without thousands of floor geoms; a foot straddling two patches gets the
 coefficient under its centre, which is also the ``mu`` its label records.
 """
@@ -150,13 +150,6 @@ class World:
     def sensor_slices(self) -> dict:
         """Each sensor's slice of ``data.sensordata``, by name."""
         return {k: slice(a, a + n) for k, (a, n) in self._sensor_adr.items()}
-
-    def sensor(self, name: str) -> np.ndarray:
-        a, n = self._sensor_adr[name]
-        return self.data.sensordata[a:a + n].copy()
-
-    def set_foot_friction(self, foot: str, mu: float) -> None:
-        self.model.geom_friction[self.feet[foot].geom_id, 0] = mu
 
     # ----- contacts
     def contact_raw(self) -> tuple:
