@@ -181,9 +181,11 @@ def keyed(t: Task, digests: Digests) -> Task:
                           "params": s.get("params") or {}})
     elif t.kind == "simulate":
         t.group = ""
+        from ..sim.api import CONTROL_RATE_HZ
+
         t.key = task_key({"kind": "simulate", "scenario": digests.scenario(s["scenario"]),
                           "duration_s": float(s["duration_s"]), "seed": int(s["seed"]),
-                          "robot": digests.robot_cached(s["robot"])})
+                          "robot": digests.robot_cached(s["robot"]), "control_rate_hz": CONTROL_RATE_HZ})
     else:
         raise ValueError(f"unknown task kind {t.kind!r}")
     return t
