@@ -275,7 +275,7 @@ class Walker:
         t0, t1 = tr.get_part_t_start(t), tr.get_part_t_end(t)
         u = (t - t0) / max(t1 - t0, 1e-6)
         g = self.gait
-        w = float(np.clip((u - g.swing_feedback_start) / 0.1, 0.0, 1.0))
+        w = _clip((u - g.swing_feedback_start) / 0.1, 0.0, 1.0)
         task_sw = self.tasks.left_foot_task if swing == "left" else self.tasks.right_foot_task
         task_st = self.tasks.left_foot_task if stance == "left" else self.tasks.right_foot_task
         if self._swing_shift_foot != swing:
@@ -373,7 +373,7 @@ class Walker:
         if tr.support_is_both(t):
             pl, pr = T["left"][:2, 3], T["right"][:2, 3]
             seg = pr - pl
-            s = float(np.clip(np.dot(zmp - pl, seg) / max(float(np.dot(seg, seg)), 1e-9), 0.0, 1.0))
+            s = _clip(np.dot(zmp - pl, seg) / max(float(np.dot(seg, seg)), 1e-9), 0.0, 1.0)
             shares = {"left": (1.0 - s, None), "right": (s, None)}
         else:
             side = "left" if str(tr.support_side(t)) == "left" else "right"
@@ -437,7 +437,7 @@ class Walker:
                 if a == 0.0:
                     self._offset[foot] = np.zeros(3)
                     self._fade[foot] = None
-            if not np.any(off):
+            if not (off[0] or off[1] or off[2]):
                 continue
             M = np.array(task.T_world_frame)
             M[:2, 3] += off[:2]
@@ -499,6 +499,11 @@ class Walker:
         return corr
 
 
+def _clip(x, lo: float, hi: float) -> float:
+    """``float(np.clip(x, lo, hi))`` of a scalar, without numpy's call overhead (the same value)."""
+    return float(min(max(x, lo), hi))
+
+
 def _yaw(R) -> float:
     return math.atan2(R[1, 0], R[0, 0])
 
@@ -536,6 +541,7 @@ class JointPD:
                 self.ankles[foot] = np.array(idx)
         lim = np.asarray(robot.model.effortLimit[6:], dtype=float)
         self.tau_max = np.where(lim > 0, lim, np.inf)
+        self._tau_min = -self.tau_max
 
     def set_ankle_stiffness(self, foot: str, s: float) -> None:
         """Ankle stiffness of ``foot``: ``s`` = 0 gives ``kp_ankle_low``, 1 the full leg stiffness."""
@@ -554,4 +560,4 @@ class JointPD:
         tau = self.kp * (q_des - q) + self.kd * (v_des - v) + bias
         if tau_ff is not None:
             tau = tau + tau_ff
-        return np.clip(tau, -self.tau_max, self.tau_max)
+        return np.minimum(np.maximum(tau, self._tau_min), self.tau_max)   # np.clip, without its overhead

@@ -2,8 +2,8 @@
 
 Friction patches. The floor is one plane; each sole is a box geom with a higher contact ``priority``, so the
 sole's friction coefficient is the one MuJoCo uses for every sole-floor contact. Before each physics step
-:meth:`World.update_friction` writes into each sole geom the friction coefficient of the floor patch under
-the sole centre (``FrictionMap.mu_at``). This gives unbounded patch layouts (grids, explicit rectangles,
+the physics loop (``sim.api._run``) writes into each sole geom the friction coefficient of the floor patch
+under the sole centre (``FrictionMap.mu_at``). This gives unbounded patch layouts (grids, explicit rectangles,
 patches under planned footsteps) without thousands of floor geoms; a foot straddling two patches gets the
 coefficient under its centre, which is also the ``mu`` its label records.
 """
@@ -23,6 +23,10 @@ CONTACT_SOLREF = (0.005, 1.0)       # stiffer than MuJoCo's default: feet rock l
 CONTACT_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
 TORSIONAL_FRICTION_M = 0.005
 JOINT_ARMATURE_KG_M2 = 0.1            # reflected rotor inertia of each geared joint (not in the URDF)          # condim 4: torsional friction length scale (m)
+
+
+_NO_CONTACTS = (np.zeros(0, dtype=np.int64), np.zeros(0), np.zeros((0, 3)), np.zeros((0, 9)), np.zeros((0, 6)),
+                np.zeros((0, 5)), np.zeros(0, dtype=np.int64))
 
 
 @dataclass
@@ -100,11 +104,20 @@ class World:
             self.feet[k] = FootGeom(name=k, geom_id=m.geom(f"{k}_sole_box").id, sole_body=m.body(f.sole_frame).id,
                                     ft_body=m.body(f.ft_frame).id, sole_site=m.site(f"{k}_sole_site").id,
                                     half_size=np.array([f.length_m / 2, f.width_m / 2, SOLE_HALF_THICKNESS_M]))
-        self._geom_to_foot = {fg.geom_id: k for k, fg in self.feet.items()}
+        self._geom_foot = np.full(m.ngeom, -1, dtype=np.int64)   # geom id -> index of its foot (-1: no sole)
+        for i, fg in enumerate(self.feet.values()):
+            self._geom_foot[fg.geom_id] = i
+        self._elliptic = m.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
+        # the usual case: only the soles collide (with the floor), all with one condim: no sorting of contacts
+        collide = (m.geom_contype != 0) | (m.geom_conaffinity != 0)
+        dims = set(m.geom_condim[collide].tolist())
+        floor = m.geom("floor").id
+        self._all_soles = len(dims) == 1 and all(self._geom_foot[g] >= 0 or g == floor for g in np.flatnonzero(collide))
+        self._dim = dims.pop() if len(dims) == 1 else -1
+        self._efc_cols = np.arange(self._dim if self._elliptic else 2 * max(self._dim - 1, 1))
         self.imu_site = m.site("base_imu_site").id
         self._sensor_adr = {m.sensor(i).name: (m.sensor_adr[i], m.sensor_dim[i]) for i in range(m.nsensor)}
         self.mass_kg = float(np.sum(m.body_mass))
-        self._f6 = np.zeros(6)
 
     # ----- state
     def set_state(self, p_wb, quat_wb_xyzw, q_j, v_wb=None, omega_b=None, v_j=None) -> None:
@@ -134,43 +147,82 @@ class World:
         # free joint: qvel[:3] world linear velocity of the base origin, qvel[3:6] angular velocity in the base frame
         return d.qpos[:3].copy(), np.array([x, y, z, w]), d.qvel[:3].copy(), d.qvel[3:6].copy(), R_wb.copy()
 
-    def sensor(self, name: str) -> np.ndarray:
-        a, n = self._sensor_adr[name]
-        return self.data.sensordata[a:a + n].copy()
-
-    def set_foot_friction(self, foot: str, mu: float) -> None:
-        self.model.geom_friction[self.feet[foot].geom_id, 0] = mu
+    def sensor_slices(self) -> dict:
+        """Each sensor's slice of ``data.sensordata``, by name."""
+        return {k: slice(a, a + n) for k, (a, n) in self._sensor_adr.items()}
 
     # ----- contacts
-    def foot_contact_wrenches(self) -> dict:
-        """Per foot: total contact force f_w (3,) N in the world frame the floor applies to the sole, and the
-        contact points and forces as arrays (for moments about any point)."""
-        m, d = self.model, self.data
-        out = {k: ([], []) for k in self.feet}
-        for i in range(d.ncon):
-            c = d.contact[i]
-            g1, g2 = c.geom1, c.geom2
-            if g1 in self._geom_to_foot:
-                foot, sign = self._geom_to_foot[g1], -1.0
-            elif g2 in self._geom_to_foot:
-                foot, sign = self._geom_to_foot[g2], 1.0
-            else:
+    def contact_raw(self) -> tuple:
+        """Copies of what the sole contacts' forces are computed from, now (MuJoCo's contact order): ``(foot (n,)
+        index into the feet, sign (n,) +-1, pos (n, 3) m, frame (n, 9), efc (n, w) the contact's constraint
+        forces, mu (n, 5), dim (n,) with 0 for an excluded contact)``; :meth:`decode_contacts` turns any
+        concatenation of them into forces."""
+        d = self.data
+        n = d.ncon
+        if n == 0:
+            return _NO_CONTACTS
+        con = d.contact
+        f1 = self._geom_foot[con.geom1]
+        on1 = f1 >= 0                   # a sole-sole contact counts for geom1's foot
+        foot = np.where(on1, f1, self._geom_foot[con.geom2])
+        sign = np.where(on1, -1.0, 1.0)
+        adr, dim = con.efc_address, con.dim
+        if self._all_soles and dim.min() == self._dim and adr.min() >= 0:   # the usual case, in fewer steps
+            return foot, sign, con.pos.copy(), con.frame.copy(), d.efc_force[adr[:, None] + self._efc_cols], \
+                con.friction.copy(), dim.copy()
+        rows = np.flatnonzero(foot >= 0)
+        adr, dim = adr[rows], np.where(adr[rows] >= 0, dim[rows], 0)
+        width = int(dim.max()) if self._elliptic else 2 * max(int(dim.max()) - 1, 1)
+        efc = d.efc_force[np.clip(adr[:, None] + np.arange(width), 0, max(d.nefc - 1, 0))] if d.nefc else \
+            np.zeros((len(rows), width))
+        return foot[rows], sign[rows], con.pos[rows], con.frame[rows], efc, con.friction[rows], dim
+
+    def decode_contacts(self, raw: tuple, torsional: bool = True):
+        """``(foot (n,), f_w (n, 3) N, tau_w (n, 3) N m or None, pos (n, 3) m)`` of :meth:`contact_raw`'s
+        contacts: the force and the torsional moment the floor applies to the sole (world frame) at each contact
+        point. The contact-frame forces are decoded as ``mj_contactForce`` does (pyramid edges: normal = their
+        sum in order, tangent i = (edge 2i - edge 2i+1) mu_i; elliptic: as stored), for all contacts at once
+        (``tests/unit/test_sim_world.py`` checks it bit for bit against ``mj_contactForce``)."""
+        foot, sign, pos, frame, efc, mu, dim = raw
+        n = len(foot)
+        f6 = np.zeros((n, 6))
+        nf = 3 + 3 * torsional
+        dms = (int(dim[0]),) if n and (dim == dim[0]).all() else np.unique(dim).tolist()
+        for dm in dms:
+            if dm == 0:
                 continue
-            mujoco.mj_contactForce(m, d, i, self._f6)
-            frame = c.frame.reshape(3, 3)           # rows: normal, tangent 1, tangent 2 (world)
-            f_w = sign * (frame.T @ self._f6[:3])
-            tau_w = sign * (frame.T @ self._f6[3:])  # torsional (condim 4) about the normal
-            out[foot][0].append((c.pos.copy(), f_w))
-            out[foot][1].append(tau_w)
+            sel = slice(None) if len(dms) == 1 else np.flatnonzero(dim == dm)
+            if self._elliptic or dm == 1:
+                f6[sel, :dm] = efc[sel, :dm]
+                continue
+            pyr = efc[sel]
+            fn = pyr[:, 0] + pyr[:, 1]
+            for i in range(2, 2 * (dm - 1)):     # summed in MuJoCo's order
+                fn = fn + pyr[:, i]
+            f6[sel, 0] = fn
+            k = min(dm - 1, nf - 1)
+            f6[sel, 1:1 + k] = (pyr[:, 0:2 * k:2] - pyr[:, 1:2 * k:2]) * mu[sel, :k]
+        frame_T = frame.reshape(-1, 3, 3).transpose(0, 2, 1)   # contact frame rows: normal, tangents
+        s = sign[:, None]
+        f_w = s * np.matmul(frame_T, f6[:, :3, None])[:, :, 0]
+        tau_w = s * np.matmul(frame_T, f6[:, 3:, None])[:, :, 0] if torsional else None  # about the normal (condim 4)
+        return foot, f_w, tau_w, pos
+
+    def contact_forces(self, torsional: bool = True):
+        """:meth:`decode_contacts` of the contacts now."""
+        return self.decode_contacts(self.contact_raw(), torsional)
+
+    def foot_contact_wrenches(self) -> dict:
+        """Per foot: ``(P (n, 3) contact points m, F (n, 3) contact forces N, T (3,) summed torsional moments
+        N m)`` the floor applies to the sole, world frame (for moments about any point: :meth:`wrench_about`)."""
+        foot, f_w, tau_w, pos = self.contact_forces()
         res = {}
-        for k, (pf, taus) in out.items():
-            if pf:
-                P = np.array([p for p, _ in pf])
-                F = np.array([f for _, f in pf])
-                T = np.sum(np.array(taus), axis=0)
+        for i, k in enumerate(self.feet):
+            sel = foot == i
+            if sel.any():
+                res[k] = (pos[sel], f_w[sel], np.sum(tau_w[sel], axis=0))
             else:
-                P, F, T = np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3)
-            res[k] = (P, F, T)
+                res[k] = (np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(3))
         return res
 
     @staticmethod
