@@ -1,11 +1,17 @@
-"""Speed of the full-rate EKF with the LCD contact source, before (numpy reference back end) and now (numba
-back end), side by side in one run, on one core.
+"""Speed of the full-rate EKF with the LCD contact source: an older version of the package (default: main at
+63306b6, before the compiled event paths) against this tree, side by side in one run, each in its own process
+on one core, the numba back end (the default) in both.
 
     PYTHONPATH=. python bench/bench_speed.py [--logs data/talos_mixed_friction_20s.bag,/tmp/walk60.bag]
-                                             [--contact lcd] [--first-call]
+                                             [--contact lcd] [--old-rev 63306b6 | --old-dir DIR]
+                                             [--repeat 1] [--first-call]
 
-Rows per log (CPU = process time; wall-clock beside it; the machine is shared, so the load average is
-printed at the start and the end):
+The old version is ``git archive REV`` of the repository this script sits in, unpacked into a temporary
+folder (or ``--old-dir``, an unpacked tree), run as a subprocess with ``PYTHONPATH`` set to it (from that
+folder: ``python`` puts the working directory first on sys.path); the new one the same way from this tree.
+Rows per log (CPU = process time of the loop, wall-clock beside it; the machine may be shared, so the load
+average is printed at the start and the end; with ``--repeat N`` each figure is the minimum over N rounds
+run in alternating order):
 
 * streaming (``serow_lcd.pipeline.stream.stream_log``: per F/T sample the contact source's ``step``, per
   IMU and joint sample ``ContactEKF.step``, the estimate after every IMU stamp), kinematic update at every
@@ -13,11 +19,12 @@ printed at the start and the end):
 * batch (``serow_lcd.pipeline.run.run``: the vectorised contact batch, then the same EKF loop), both rates;
 * ``LcdSource.step`` alone (per call, one foot's F/T and foot IMU sample) and ``LegKinematics.measure``
   alone (per joint sample: Pinocchio FK, both sole Jacobians, the IMU mount, the covariances);
-* with ``--first-call``: the cost of the numba back end in a fresh process, with its on-disk cache warm
-  (import and cache load) and cold (compilation into an empty ``NUMBA_CACHE_DIR``).
+* with ``--first-call``: the new tree's cost in a fresh process, numpy and numba back ends, numba's on-disk
+  cache warm (import and cache load) and cold (compilation into an empty ``NUMBA_CACHE_DIR``).
 
-Every row also checks that both back ends give the same trajectory (max position difference). A 60 s
-walk: ``serow-lcd simulate --scenario mixed-friction --duration 60 --seed 11 --out /tmp/walk60.bag``.
+The last column is the largest difference between the two versions' outputs (base positions, P(stable),
+Sigma relative), which shows the speed-up changed no result. A 60 s walk:
+``serow-lcd simulate --scenario mixed-friction --duration 60 --seed 11 --out /tmp/walk60.bag``.
 """
 from __future__ import annotations
 
@@ -27,14 +34,22 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")  # one core: before numpy loads it
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse
+import json
 import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
-BACKENDS = ("numpy", "numba")
+HERE = Path(__file__).resolve().parent
+ROWS = [("stream", None, "EKF streaming, {c}, kinematics at every joint sample"),
+        ("stream", 100.0, "EKF streaming, {c}, kinematics at 100 Hz"),
+        ("batch", 100.0, "EKF batch (run), {c}, kinematics at 100 Hz"),
+        ("batch", None, "EKF batch (run), {c}, kinematics at every joint sample"),
+        ("lcd", None, "LCD step() per call"),
+        ("kin", None, "leg kinematics (LegKinematics.measure) per joint sample")]
 
 
 def _timed(fn):
@@ -43,70 +58,81 @@ def _timed(fn):
     return out, time.perf_counter() - t0w, time.process_time() - t0c
 
 
-def _stream_rows(log, contact, model, hz):
-    from serow_lcd.pipeline.stream import stream_log
+def _worker(path: str, contact: str, model: str | None, out_npz: str) -> None:
+    """In the version under test (``serow_lcd`` from PYTHONPATH): every row of one log; prints JSON
+    {row: [cpu_us, wall_us]} and saves the outputs compared across versions into ``out_npz``."""
+    import torch
 
-    res = {be: stream_log(log, contact=contact, model=model, backend=be, kin_update_hz=hz) for be in BACKENDS}
-    n = res["numpy"].n_imu
-    dp = float(np.abs(res["numpy"].trajectory.p_wb - res["numba"].trajectory.p_wb).max())
-    return {be: (r.timings_s["cpu_s"] / n * 1e6, r.timings_s["wall_s"] / n * 1e6) for be, r in res.items()}, dp
-
-
-def _batch_rows(log, contact, model, hz):
-    from serow_lcd.pipeline.run import run
-
-    out, traj = {}, {}
-    for be in BACKENDS:
-        opts = {"backend": be, "kin_update_hz": hz}
-        r, wall, cpu = _timed(lambda o=opts: run(log, contact=contact, model=model, estimator_options=o))
-        n = len(log.base_imu)  # the whole run: contact batch (the same numpy code for both), EKF loop
-        out[be] = (cpu / n * 1e6, wall / n * 1e6)
-        traj[be] = r.trajectory
-    return out, float(np.abs(traj["numpy"].p_wb - traj["numba"].p_wb).max())
-
-
-def _lcd_step_rows(log, robot, model, n_max=4000):
+    torch.set_num_threads(1)
     from serow_lcd.contact import get_source
     from serow_lcd.contact.base import foot_samples
-
-    out, p = {}, {}
-    for be in BACKENDS:
-        src = get_source("lcd", robot, model=model, backend=be)
-        samples = [foot_samples(log, f, need_imu=True) for f in robot.feet]
-        calls = [(f, s, i) for f, s in zip(robot.feet, samples) for i in range(min(n_max, len(s.t_ns)))]
-        src.step(*_args(*calls[0]))  # first call (numba: cache load) outside the timing
-        src.reset()
-        vals = np.empty(len(calls))
-
-        def loop(src=src, calls=calls, vals=vals):
-            for c, (f, s, i) in enumerate(calls):
-                vals[c] = src.step(f, int(s.t_ns[i]), s.f_ft[i], s.tau_ft[i], s.accel_foot[i], s.omega_foot[i])
-
-        _, wall, cpu = _timed(loop)
-        out[be] = (cpu / len(calls) * 1e6, wall / len(calls) * 1e6)
-        p[be] = vals.copy()
-    return out, float(np.abs(p["numpy"] - p["numba"]).max())
-
-
-def _args(f, s, i):
-    return f, int(s.t_ns[i]), s.f_ft[i], s.tau_ft[i], s.accel_foot[i], s.omega_foot[i]
-
-
-def _kin_rows(log, robot, n_max=4000):
     from serow_lcd.estimation.base import prepare_inputs
     from serow_lcd.estimation.models import LegKinematics
+    from serow_lcd.io import read_log
+    from serow_lcd.pipeline.common import load_robot
+    from serow_lcd.pipeline.run import run
+    from serow_lcd.pipeline.stream import stream_log
 
-    q = prepare_inputs(log, robot, None).q_j[:n_max]
-    out, frames = {}, {}
-    for be in BACKENDS:
-        kin = LegKinematics(robot, backend=be)
-        kin.measure(q[0])
-        res, wall, cpu = _timed(lambda kin=kin: [kin.measure(x) for x in q])
-        out[be] = (cpu / len(q) * 1e6, wall / len(q) * 1e6)
-        frames[be] = res
-    d = max(float(np.abs(a.feet[f].Sigma - b.feet[f].Sigma).max() / np.abs(a.feet[f].Sigma).max())
-            for a, b in zip(frames["numpy"], frames["numba"]) for f in robot.feet)
-    return out, d
+    robot = load_robot("talos")
+    log = read_log(path, config=robot.config)
+    n_imu = len(log.base_imu)
+    times, arrays = {}, {}
+    t0 = int(log.base_imu.t_ns[0])
+    stream_log(log.between(t0, t0 + 1_000_000_000), contact=contact, model=model)  # warm: numba cache, model
+    for i, (kind, hz, _) in enumerate(ROWS):
+        if kind == "stream":
+            r = stream_log(log, contact=contact, model=model, kin_update_hz=hz)
+            times[i] = (r.timings_s["cpu_s"] / r.n_imu * 1e6, r.timings_s["wall_s"] / r.n_imu * 1e6)
+            arrays[f"r{i}"] = r.trajectory.p_wb
+        elif kind == "batch":  # the whole run: contact batch, EKF loop
+            res, wall, cpu = _timed(lambda hz=hz: run(log, contact=contact, model=model,
+                                                      estimator_options={"kin_update_hz": hz}))
+            times[i] = (cpu / n_imu * 1e6, wall / n_imu * 1e6)
+            arrays[f"r{i}"] = res.trajectory.p_wb
+        elif kind == "lcd":
+            src = get_source("lcd", robot, model=model)
+            calls = [(f, s, j) for f in robot.feet for s in [foot_samples(log, f, need_imu=True)]
+                     for j in range(min(4000, len(s.t_ns)))]
+            f, s, j = calls[0]
+            src.step(f, int(s.t_ns[j]), s.f_ft[j], s.tau_ft[j], s.accel_foot[j], s.omega_foot[j])
+            src.reset()
+            vals = np.empty(len(calls))
+
+            def loop(src=src, calls=calls, vals=vals):
+                for c, (f, s, j) in enumerate(calls):
+                    vals[c] = src.step(f, int(s.t_ns[j]), s.f_ft[j], s.tau_ft[j], s.accel_foot[j], s.omega_foot[j])
+
+            _, wall, cpu = _timed(loop)
+            times[i] = (cpu / len(calls) * 1e6, wall / len(calls) * 1e6)
+            arrays[f"r{i}"] = vals
+        else:
+            q = prepare_inputs(log, robot, None).q_j[:4000]
+            kin = LegKinematics(robot)
+            kin.measure(q[0])
+            frames, wall, cpu = _timed(lambda kin=kin: [kin.measure(x) for x in q])
+            times[i] = (cpu / len(q) * 1e6, wall / len(q) * 1e6)
+            arrays[f"r{i}"] = np.array([[fr.feet[f].Sigma for f in robot.feet] for fr in frames])
+    np.savez(out_npz, **arrays)
+    print(json.dumps({"times": times, "rate_hz": n_imu / log.duration_s}))
+
+
+def _run_version(tree: Path, path: str, contact: str, model: str | None, out_npz: str) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    cmd = [sys.executable, str(HERE / "bench_speed.py"), "--worker", str(Path(path).resolve()), "--contact", contact,
+           "--out-npz", out_npz] + (["--model", model] if model else [])
+    out = subprocess.run(cmd, env=env, cwd=str(tree), check=True, capture_output=True, text=True).stdout
+    res = json.loads(out.strip().splitlines()[-1])
+    res["times"] = {int(k): v for k, v in res["times"].items()}
+    return res
+
+
+def _diff(i: int, a, b) -> str:
+    kind = ROWS[i][0]
+    if kind == "lcd":
+        return f"{np.abs(a - b).max():.1e} (P)"
+    if kind == "kin":
+        return f"{(np.abs(a - b).max() / np.abs(a).max()):.1e} (Sigma, rel.)"
+    return f"{np.abs(a - b).max():.1e} m" if a.shape == b.shape else "rows differ"
 
 
 _FIRST_CALL = """
@@ -131,11 +157,11 @@ print(t1 - t0, time.perf_counter() - t1)
 """
 
 
-def _first_call(be: str, cache_dir: str | None) -> tuple[float, float]:
-    env = dict(os.environ)
+def _first_call(tree: Path, be: str, cache_dir: str | None) -> tuple[float, float]:
+    env = dict(os.environ, PYTHONPATH=str(tree))
     if cache_dir is not None:
         env["NUMBA_CACHE_DIR"] = cache_dir
-    out = subprocess.run([sys.executable, "-c", _FIRST_CALL.format(be=be)], env=env, check=True,
+    out = subprocess.run([sys.executable, "-c", _FIRST_CALL.format(be=be)], env=env, cwd=str(tree), check=True,
                          capture_output=True, text=True).stdout.split()
     return float(out[0]), float(out[1])
 
@@ -146,52 +172,60 @@ def main(argv=None) -> int:
                     help="comma-separated logs (default: the bundled 20 s log)")
     ap.add_argument("--contact", default="lcd")
     ap.add_argument("--model", default=None)
+    ap.add_argument("--old-rev", default="63306b6", help="git revision of the old version (default 63306b6)")
+    ap.add_argument("--old-dir", default=None, help="an unpacked tree of the old version instead of --old-rev")
+    ap.add_argument("--repeat", type=int, default=1, help="rounds per version, alternating order; minimum kept")
     ap.add_argument("--first-call", action="store_true", help="also time the numba back end's first call")
+    ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--out-npz", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
-    import torch
-
-    torch.set_num_threads(1)
-    from serow_lcd.io import read_log
-    from serow_lcd.pipeline.common import load_robot
-
-    robot = load_robot("talos")
-    print(f"load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())} (2 cores, shared)")
-    print("us per IMU sample (streaming, batch) or per call (LCD step, kinematics); CPU = process time\n")
-    print("| log | path | before: numpy CPU [us] | now: numba CPU [us] | speed-up (CPU) | before wall [us] | "
-          "now wall [us] | now x real time (CPU) | max difference |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
-    for path in [p for p in args.logs.split(",") if p]:  # --logs "": only the first-call table
-        log = read_log(path, config=robot.config)
-        name = os.path.basename(path)
-        rate = len(log.base_imu) / log.duration_s
-        rows = []
-        for hz, label in ((None, "every joint sample"), (100.0, "100 Hz")):
-            t, dp = _stream_rows(log, args.contact, args.model, hz)
-            rows.append((f"EKF streaming, {args.contact}, kinematics at {label}", t, f"{dp:.1e} m"))
-        for hz, label in ((100.0, "100 Hz"), (None, "every joint sample")):
-            t, dp = _batch_rows(log, args.contact, args.model, hz)
-            rows.append((f"EKF batch (run), {args.contact}, kinematics at {label}", t, f"{dp:.1e} m"))
-        t, dp = _lcd_step_rows(log, robot, args.model)
-        rows.append(("LCD step() per call", t, f"{dp:.1e} (P)"))
-        t, d = _kin_rows(log, robot)
-        rows.append(("leg kinematics (LegKinematics.measure) per joint sample", t, f"{d:.1e} (Sigma, rel.)"))
-        for label, t, diff in rows:
-            a, b = t["numpy"], t["numba"]
-            rt = 1e6 / (b[0] * rate) if label.startswith("EKF") else float("nan")
-            rts = f"{rt:.1f}x" if np.isfinite(rt) else ""
-            print(f"| {name} | {label} | {a[0]:.1f} | {b[0]:.1f} | {a[0] / b[0]:.1f}x | {a[1]:.1f} | {b[1]:.1f} | "
-                  f"{rts} | {diff} |", flush=True)
-    if args.first_call:
-        print("\nfirst call in a fresh process (import of the package and robot model; then constructing the "
-              "EKF and LCD source and three IMU + joint + F/T samples):")
-        print("| back end | numba cache | import + robot [s] | construct + first samples [s] |")
-        print("|---|---|---:|---:|")
-        for be, cache in (("numpy", None), ("numba", None)):
-            a, b = _first_call(be, cache)
-            print(f"| {be} | {'warm' if be == 'numba' else '-'} | {a:.2f} | {b:.2f} |")
-        with tempfile.TemporaryDirectory() as tmp:
-            a, b = _first_call("numba", tmp)
-            print(f"| numba | cold (empty NUMBA_CACHE_DIR: compiles) | {a:.2f} | {b:.2f} |")
+    if args.worker:
+        _worker(args.worker, args.contact, args.model, args.out_npz)
+        return 0
+    new = HERE.parent
+    with tempfile.TemporaryDirectory(prefix="bench_speed_") as tmp:
+        if args.old_dir:
+            old, old_name = Path(args.old_dir).resolve(), args.old_dir
+        else:
+            old, old_name = Path(tmp) / "old", args.old_rev
+            old.mkdir()
+            arch = subprocess.run(["git", "-C", str(new), "archive", args.old_rev], check=True,
+                                  capture_output=True).stdout
+            subprocess.run(["tar", "-x", "-C", str(old)], input=arch, check=True)
+        print(f"load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())} ({os.cpu_count()} cores)")
+        print(f"old: {old_name}; new: {new}; numba back end; us per IMU sample (streaming, batch) or per call "
+              f"(LCD step, kinematics); CPU = process time; minimum over {args.repeat} round(s)\n")
+        print("| log | path | old CPU [us] | new CPU [us] | speed-up (CPU) | old wall [us] | new wall [us] | "
+              "new x real time (CPU) | max difference old-new |")
+        print("|---|---|---:|---:|---:|---:|---:|---:|---:|")
+        for path in [p for p in args.logs.split(",") if p]:  # --logs "": only the first-call table
+            best, npz = {"old": {}, "new": {}}, {}
+            for r in range(args.repeat):
+                for ver in (("old", "new") if r % 2 == 0 else ("new", "old")):
+                    npz[ver] = os.path.join(tmp, f"{ver}.npz")
+                    res = _run_version(old if ver == "old" else new, path, args.contact, args.model, npz[ver])
+                    rate = res["rate_hz"]
+                    for i, t in res["times"].items():
+                        b = best[ver].get(i)
+                        best[ver][i] = t if b is None else (min(b[0], t[0]), min(b[1], t[1]))
+            a_old, a_new = np.load(npz["old"]), np.load(npz["new"])
+            name = os.path.basename(path)
+            for i, (kind, _, label) in enumerate(ROWS):
+                a, b = best["old"][i], best["new"][i]
+                rts = f"{1e6 / (b[0] * rate):.1f}x" if kind in ("stream", "batch") else ""
+                print(f"| {name} | {label.format(c=args.contact)} | {a[0]:.1f} | {b[0]:.1f} | {a[0] / b[0]:.2f}x | "
+                      f"{a[1]:.1f} | {b[1]:.1f} | {rts} | {_diff(i, a_old[f'r{i}'], a_new[f'r{i}'])} |", flush=True)
+        if args.first_call:
+            print("\nfirst call in a fresh process, new tree (import of the package and robot model; then "
+                  "constructing the EKF and LCD source and three IMU + joint + F/T samples):")
+            print("| back end | numba cache | import + robot [s] | construct + first samples [s] |")
+            print("|---|---|---:|---:|")
+            for be in ("numpy", "numba"):
+                a, b = _first_call(new, be, None)
+                print(f"| {be} | {'warm' if be == 'numba' else '-'} | {a:.2f} | {b:.2f} |")
+            with tempfile.TemporaryDirectory() as cache:
+                a, b = _first_call(new, "numba", cache)
+                print(f"| numba | cold (empty NUMBA_CACHE_DIR: compiles) | {a:.2f} | {b:.2f} |")
     print(f"\nload average at the end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 

@@ -75,6 +75,7 @@ from .models import (
     BG,
     NB,
     TH,
+    CompiledFrame,
     LegKinematics,
     NoiseParams,
     P,
@@ -222,6 +223,12 @@ class ContactEKF(Estimator):
             self._k = k
             self._work = np.zeros(k.work_size(self.n, nf))
             self._scale = np.ones(nf)
+        # the posterior the slip gate starts from: p_wi (3), R_wi (9), P_vv (9), per foot p_if (3)
+        self._post_x = np.zeros(21 + 3 * nf)
+        self._pib = np.zeros(3)  # the previous joint sample's p_ib (IMU mount, IMU frame), m
+        self._test = np.zeros(nf, dtype=np.bool_)
+        self._ratio = np.zeros(nf)
+        self._limits = np.zeros(nf)
 
     # ----- initialisation
     def initialize(self, init: InitialState, b_a=None) -> None:
@@ -246,7 +253,7 @@ class ContactEKF(Estimator):
             self._anchor(f, frame.feet[f], 1.0)
         self._imu_prev = None  # (t_ns, omega, accel) of the latest IMU reading
         self._omega = np.zeros(3)
-        self._p_ib_prev = None
+        self._pib_t = None  # stamp of self._pib (None: no previous joint sample to difference)
         self._p_ib_dot = np.zeros(3)
         self.counters = {"imu_samples": 0, "kin_updates": 0, "kin_skipped": 0, "reanchors": 0,
                          "gated": 0, "imu_gaps": 0, "imu_blind_s": 0.0, "kin_gaps": 0, "imu_saturated": 0}
@@ -255,7 +262,8 @@ class ContactEKF(Estimator):
         self._prev_sat = (False, False)
         self._blind = False
         self._support = None  # the stance foot assumed while the IMU is silent and no foot is trusted
-        self._post = None  # (t_ns, p_wi, R_wi, P_vv, {foot: p_if}, {foot: trusted}) after the latest update
+        self._post_t = None  # stamp of the posterior in self._post_x (None: none the gate may use)
+        self._post_trusted = [False] * len(self.feet)  # which feet were trusted then
         self._slipping = {}
         self._all_gated_since = None
         self.gated_at = []  # (t_ns, foot) of every gated foot, for tools (bench/slip_gate.py)
@@ -274,10 +282,28 @@ class ContactEKF(Estimator):
             raise TypeError(f"ekf.step: unknown sample type {type(sample).__name__}")
 
     def _on_imu(self, s: ImuSample) -> None:
+        k = self._k
+        if k is not None:  # compiled fast path: a float64 reading after one, no clipping, no gap
+            w, a, prev, t = s.omega_i, s.accel_i, self._imu_prev, s.t_ns
+            if (prev is not None and t > self.t and w.__class__ is a.__class__ is np.ndarray
+                    and w.dtype == a.dtype == np.float64 and w.shape == a.shape == (3,)
+                    and not (s.accel_saturated or s.gyro_saturated or self._prev_sat[0] or self._prev_sat[1])
+                    and not (self._imu_gap_ns and t - prev[0] > self._imu_gap_ns)):
+                dt_total = (t - self.t) * 1e-9
+                nsub = max(1, math.ceil(dt_total / self.max_substep_s - 1e-9))
+                dt = dt_total / nsub
+                span = t - prev[0]
+                alpha = (0.5 * (self.t + t) - prev[0]) / span if span > 0 else 1.0
+                if k.imu_step(self._S, self._L, self._process_noise(dt), nsub, dt, prev[1], prev[2], w, a, alpha):
+                    self._reject_imu(s)
+                self.t = int(t)
+                self._imu_prev = (t, w, a)
+                self._blind = False
+                self.counters["imu_samples"] += 1
+                return
         w, a = s.omega_i, s.accel_i
         if not (len(w) == 3 and len(a) == 3 and all(math.isfinite(x) for x in w) and all(math.isfinite(x) for x in a)):
-            raise LogError(f"base_imu sample at t = {s.t_ns} ns is not finite or not 3-D "
-                           f"(omega {list(w)}, accel {list(a)}); rejected")
+            self._reject_imu(s)
         w, a = np.asarray(w, dtype=float), np.asarray(a, dtype=float)
         prev = self._imu_prev
         if s.t_ns < self.t:
@@ -309,6 +335,12 @@ class ContactEKF(Estimator):
         self._blind = False
         self._omega = w - self.bg
         self.counters["imu_samples"] += 1
+
+    @staticmethod
+    def _reject_imu(s: ImuSample) -> None:
+        w, a = s.omega_i, s.accel_i
+        raise LogError(f"base_imu sample at t = {s.t_ns} ns is not finite or not 3-D "
+                       f"(omega {list(w)}, accel {list(a)}); rejected")
 
     # ----- degraded inputs (serow_lcd.estimation.degraded)
     def _advance_without_imu(self, t_ns: int) -> None:
@@ -365,37 +397,41 @@ class ContactEKF(Estimator):
             if self.w[f] >= 0.5 and weights[f] >= 0.5 and r <= 3.0 * sig + 0.01:
                 continue
             self._anchor(f, m, weights[f])
-        self._post = None  # no slip-gate velocity across the gap
+        self._post_t = None  # no slip-gate velocity across the gap
         self.counters["kin_gaps"] += 1
 
     def _on_kinematics(self, s: KinematicsSample) -> None:
-        q = np.asarray(s.q_j, dtype=float)
-        if q.shape != (self.robot.nj,) or not np.all(np.isfinite(q)):
+        q = s.q_j
+        if q.__class__ is not np.ndarray or q.dtype != np.float64:
+            q = np.asarray(q, dtype=float)
+        # q @ q is finite when every joint is (the exact test only when it is not)
+        if q.shape != (self.robot.nj,) or not (math.isfinite(q @ q) or np.all(np.isfinite(q))):
             raise LogError(f"joints sample at t = {s.t_ns} ns is not finite or has {q.size} joints "
                            f"(robot has {self.robot.nj}); rejected")
+        ps = s.p_stable
         for f in self.feet:
-            pv = s.p_stable.get(f, 1.0)
-            if not (math.isfinite(pv) and -1e-9 <= pv <= 1.0 + 1e-9):
+            pv = ps.get(f, 1.0)
+            if not -1e-9 <= pv <= 1.0 + 1e-9:  # NaN fails too
                 raise LogError(f"contact probability of foot '{f}' at t = {s.t_ns} ns is {pv}, not in [0, 1]; rejected")
-        if s.t_ns < self.t:
+        t = s.t_ns
+        if t < self.t:
             return  # before the initial time
-        last_joint, self._last_joint_ns = self._last_joint_ns, s.t_ns
-        kin_gap = bool(self._kin_gap_ns and last_joint is not None and s.t_ns - last_joint > self._kin_gap_ns)
-        if not self._kin_schedule.ready(s.t_ns) and not kin_gap:
+        last_joint, self._last_joint_ns = self._last_joint_ns, t
+        kin_gap = bool(self._kin_gap_ns and last_joint is not None and t - last_joint > self._kin_gap_ns)
+        if not self._kin_schedule.ready(t) and not kin_gap:
             self.counters["kin_skipped"] += 1
             return  # decimated: the kinematic update runs at kin_update_hz (schedule.RateScheduler)
-        if s.t_ns > self.t and self._imu_prev is not None:
-            self._advance_without_imu(s.t_ns)
+        if t > self.t and self._imu_prev is not None:
+            self._advance_without_imu(t)
         frame = self.kin.measure(q)
         self._frame = frame
         if kin_gap:
-            self._p_ib_prev = None  # no mount velocity differenced across the gap
+            self._pib_t = None  # no mount velocity differenced across the gap
         # IMU-mount velocity (torso joints), backward difference between joint samples
-        p_ib = -frame.R_bi.T @ frame.p_bi
-        if self._p_ib_prev is not None and s.t_ns > self._p_ib_prev[0]:
-            self._p_ib_dot = (p_ib - self._p_ib_prev[1]) / ((s.t_ns - self._p_ib_prev[0]) * 1e-9)
-        self._p_ib_prev = (s.t_ns, p_ib)
-        weights = {f: contact_scale(s.p_stable.get(f, 1.0), self.weighting, self.noise.p_min) for f in self.feet}
+        pib_dt = (t - self._pib_t) * 1e-9 if self._pib_t is not None and t > self._pib_t else 0.0
+        self._pib_t = t
+        weighting, p_min = self.weighting, self.noise.p_min
+        weights = {f: contact_scale(ps.get(f, 1.0), weighting, p_min) for f in self.feet}
         if self._blind and self.faults.blind_support_weight and max(weights.values()) < 0.5:
             # no IMU and no trusted foot: the robot is carried by its stance foot (walking has no flight phase)
             f = self._support = support_foot(self.R, frame, self._support, self.faults.blind_support_switch_m)
@@ -404,15 +440,37 @@ class ContactEKF(Estimator):
             self._support = None
         if kin_gap:
             self._after_kin_gap(frame, weights)
+        w_prev = self.w
         for f in self.feet:
-            if weights[f] >= 0.5 > self.w[f]:
+            if weights[f] >= 0.5 > w_prev[f]:
                 self._anchor(f, frame.feet[f], weights[f])
                 self.counters["reanchors"] += 1
         self.w = weights
-        self._update(frame, weights)
+        k = self._k
+        if k is not None and frame.__class__ is CompiledFrame:
+            # compiled: the gate's tests, the update, the mount velocity and the posterior in two kernels
+            gated = self._gate(frame, weights) if self.gate is not None and not self._blind else ()
+            sc = self._scale
+            for i, f in enumerate(self.feet):
+                # a gated foot was just re-anchored at this very measurement: it carries no information now
+                sc[i] = 1e6 if f in gated else 1.0 / weights[f]
+            status = k.kin_update(self._S, self._L, frame.buf, sc, self._work, self.check_spd, self._post_x,
+                                  self._pib, pib_dt)
+            if status:
+                self._raise_status(status)
+        else:
+            p_ib = -frame.R_bi.T @ frame.p_bi
+            if pib_dt > 0.0:
+                self._p_ib_dot = (p_ib - self._pib) / pib_dt
+            self._pib[:] = p_ib
+            self._update(frame, weights)
+            px = self._post_x
+            px[0:3], px[3:12], px[12:21] = self.p, self.R.ravel(), self.Pc[V, V].ravel()
+            for i, f in enumerate(self.feet):
+                px[21 + 3 * i:24 + 3 * i] = frame.feet[f].p_if
         self.counters["kin_updates"] += 1
-        self._post = (self.t, self.p.copy(), self.R.copy(), self.Pc[V, V].copy(),
-                      {f: m.p_if for f, m in frame.feet.items()}, {f: weights[f] >= 0.5 for f in self.feet})
+        self._post_t = self.t
+        self._post_trusted = [weights[f] >= 0.5 for f in self.feet]
 
     # ----- prediction
     def _propagate(self, t_ns: int, w_m: np.ndarray, a_m: np.ndarray, q_extra: np.ndarray | None = None) -> None:
@@ -613,29 +671,24 @@ class ContactEKF(Estimator):
         A single trusted foot may be gated for at most ``max_all_gated_s`` (0.1 s, longer than a real slip of
         the support foot); past that it stays in, because a gate that may reject every measurement loses
         lock once the velocity is off. Returns the gated feet (docs/estimation.md, "Slip gate")."""
-        P, post, nz = self.Pc, self._post, self.noise
-        trusted, tests = 0, {}
-        for f in self.feet:
-            m = frame.feet[f]
+        test, limits = self._test, self._limits
+        trusted = n_test = 0
+        post_t = self._post_t
+        usable = post_t is not None and post_t < self.t <= post_t + 3 * max(self._kin_period_ns, 2_000_000)
+        for i, f in enumerate(self.feet):
+            test[i] = False
             if weights[f] < 0.5:
                 self._slipping[f] = False
                 continue
             trusted += 1
-            if post is None or not post[5].get(f) or self.t <= post[0] or \
-                    self.t - post[0] > 3 * max(self._kin_period_ns, 2_000_000):
-                continue
-            dt = (self.t - post[0]) * 1e-9
-            v_f = ((self.p + self.R @ m.p_if) - (post[1] + post[2] @ post[4][f])) / dt
-            J = m.J_q[:3]
-            S_i = (2.0 / dt ** 2) * ((J * self.kin.var_q) @ J.T)
-            S_i[np.diag_indices(3)] += self.slip_speed_floor ** 2
-            A = so3.skew(self.R @ m.p_if) @ self.R
-            S_w = P[BG, BG].copy()
-            S_w[np.diag_indices(3)] += nz.gyro_noise_rad_s_sqrt_hz ** 2 / dt
-            S = post[3] + self.R @ S_i @ self.R.T + A @ S_w @ A.T
-            d2 = float(v_f @ np.linalg.solve(S, v_f))
-            limit = self._release_d2 if self._slipping.get(f) else self._gate_d2
-            tests[f] = d2 / limit
+            if usable and self._post_trusted[i]:
+                test[i] = True
+                n_test += 1
+                limits[i] = self._release_d2 if self._slipping.get(f) else self._gate_d2
+        tests = {}
+        if n_test:
+            ratio = self._gate_ratios(frame, (self.t - post_t) * 1e-9)
+            tests = {f: float(ratio[i]) for i, f in enumerate(self.feet) if test[i]}
         slipping = [f for f, ratio in tests.items() if ratio > 1.0]
         if slipping and len(slipping) == trusted:
             if trusted >= 2:  # every trusted foot at once: the base velocity, not the feet
@@ -656,6 +709,32 @@ class ContactEKF(Estimator):
             self.gated_at.append((self.t, f))
         self.counters["gated"] += len(slipping)
         return slipping
+
+    def _gate_ratios(self, frame, dt: float) -> np.ndarray:
+        """The gate's ``d2 / limit`` (see :meth:`_gate`) of the feet in ``self._test``, over ``dt`` s since the
+        posterior ``self._post_x``, into ``self._ratio`` (compiled: :func:`kernels.gate_ratios`)."""
+        ratio, nz = self._ratio, self.noise
+        if self._k is not None and frame.__class__ is CompiledFrame:
+            self._k.gate_ratios(self._S, self._L, frame.buf, self.robot.nj, self.kin.var_q, self._post_x,
+                                self._test, dt, self.slip_speed_floor ** 2, nz.gyro_noise_rad_s_sqrt_hz ** 2,
+                                self._limits, ratio)
+            return ratio
+        P, px = self.Pc, self._post_x
+        p_post, R_post, Pvv_post = px[0:3], px[3:12].reshape(3, 3), px[12:21].reshape(3, 3)
+        for i, f in enumerate(self.feet):
+            if not self._test[i]:
+                continue
+            m = frame.feet[f]
+            v_f = ((self.p + self.R @ m.p_if) - (p_post + R_post @ px[21 + 3 * i:24 + 3 * i])) / dt
+            J = m.J_q[:3]
+            S_i = (2.0 / dt ** 2) * ((J * self.kin.var_q) @ J.T)
+            S_i[np.diag_indices(3)] += self.slip_speed_floor ** 2
+            A = so3.skew(self.R @ m.p_if) @ self.R
+            S_w = P[BG, BG].copy()
+            S_w[np.diag_indices(3)] += nz.gyro_noise_rad_s_sqrt_hz ** 2 / dt
+            S = Pvv_post + self.R @ S_i @ self.R.T + A @ S_w @ A.T
+            ratio[i] = float(v_f @ np.linalg.solve(S, v_f)) / self._limits[i]
+        return ratio
 
     def _inject(self, dx: np.ndarray, Pn: np.ndarray) -> None:
         if not np.all(np.isfinite(dx)):

@@ -468,3 +468,97 @@ def leg_kinematics(HM, JJ, cols, nj, R_frame_imu, var_q, var_r, floor, out):
         for a in range(6):
             for c in range(nr):
                 out[oj + a * nj + cols[c]] = J[a, c]
+
+
+@njit
+def gate_ratios(S, L, K, nj, var_q, post, test, dt, floor2, gyro_var, limits, ratio):
+    """The slip gate's test ratios ``d2 / limit`` (``ContactEKF._gate``) of the feet with ``test[i]``, into
+    ``ratio``: each foot's world velocity over the ``dt`` s since the posterior ``post`` (``ContactEKF``'s
+    post layout: ``p_wi``, ``R_wi``, ``P_vv``, per foot ``p_if``) against zero, with the covariance from the
+    encoder noise through ``J_q``'s position rows (``K``: :func:`leg_kinematics`' output), the velocity
+    floor ``floor2`` m^2/s^2, the gyro noise ``gyro_var`` rad^2/s and bias error, and ``P_vv``."""
+    n, nf = L[0], L[1]
+    R = S[O_R:O_R + 9].reshape(3, 3)
+    P = S[L[2]:L[2] + n * n].reshape(n, n)
+    pR = post[3:12].reshape(3, 3)
+    Si = np.empty((3, 3))
+    Sw = np.empty((3, 3))
+    v = np.empty(3)
+    c2 = 2.0 / dt ** 2
+    for i in range(nf):
+        if not test[i]:
+            continue
+        o = 12 + 48 * i
+        Rp = _mv(R, K[o:o + 3])
+        pRp = _mv(pR, post[21 + 3 * i:24 + 3 * i])
+        for a in range(3):
+            v[a] = ((S[O_P + a] + Rp[a]) - (post[a] + pRp[a])) / dt
+        oj = 12 + 48 * nf + 6 * nj * i
+        J = K[oj:oj + 3 * nj].reshape(3, nj)
+        for a in range(3):
+            for b in range(3):
+                s = 0.0
+                for c in range(nj):
+                    s += J[a, c] * var_q[c] * J[b, c]
+                Si[a, b] = c2 * s
+                Sw[a, b] = P[9 + a, 9 + b]
+            Si[a, a] += floor2
+            Sw[a, a] += gyro_var / dt
+        A = _mm(_skew(Rp), R)
+        RSi = _mm(_mm(R, Si), R.T.copy())
+        ASw = _mm(_mm(A, Sw), A.T.copy())
+        Sm = np.empty((3, 3))
+        for a in range(3):
+            for b in range(3):
+                Sm[a, b] = post[12 + 3 * a + b] + RSi[a, b] + ASw[a, b]
+        x = np.linalg.solve(Sm, v)
+        ratio[i] = (v[0] * x[0] + v[1] * x[1] + v[2] * x[2]) / limits[i]
+
+
+@njit
+def kin_update(S, L, K, scale, Wk, check_spd, post, pib, pib_dt):
+    """The kinematic update (:func:`update`) with the feet of ``K`` (:func:`leg_kinematics`' output), then
+    the IMU mount's velocity ``dp_ib/dt`` from ``pib`` (the previous ``p_ib``, ``pib_dt`` s ago; 0: none),
+    ``pib`` <- this ``p_ib``, and the posterior the next slip gate starts from into ``post``. Returns
+    :func:`update`'s status."""
+    n, nf = L[0], L[1]
+    p_ib = np.empty(3)
+    for a in range(3):
+        p_ib[a] = -(K[a] * K[9] + K[3 + a] * K[10] + K[6 + a] * K[11])
+    if pib_dt > 0.0:
+        for a in range(3):
+            S[O_PIBD + a] = (p_ib[a] - pib[a]) / pib_dt
+    for a in range(3):
+        pib[a] = p_ib[a]
+    status = update(S, L, K[12:12 + 48 * nf].reshape(nf, 48), scale, Wk, check_spd)
+    if status:
+        return status
+    P = S[L[2]:L[2] + n * n].reshape(n, n)
+    for a in range(3):
+        post[a] = S[O_P + a]
+        for b in range(3):
+            post[3 + 3 * a + b] = S[O_R + 3 * a + b]
+            post[12 + 3 * a + b] = P[6 + a, 6 + b]
+    for i in range(nf):
+        for a in range(3):
+            post[21 + 3 * i + a] = K[12 + 48 * i + a]
+    return STATUS_OK
+
+
+@njit
+def imu_step(S, L, qd, nsub, dt, w0, a0, w1, a1, alpha):
+    """One base-IMU sample: the readings interpolated ``w0 + alpha (w1 - w0)`` (and ``a``), :func:`predict`
+    over ``nsub`` substeps of ``dt`` s, then the bias-free rate ``omega_i = w1 - b_g``. Returns 1 (nothing
+    changed) when a reading is not finite, else 0."""
+    for k in range(3):
+        if not (math.isfinite(w1[k]) and math.isfinite(a1[k])):
+            return STATUS_NONFINITE
+    wm = np.empty(3)
+    am = np.empty(3)
+    for k in range(3):
+        wm[k] = w0[k] + alpha * (w1[k] - w0[k])
+        am[k] = a0[k] + alpha * (a1[k] - a0[k])
+    predict(S, L, qd, nsub, dt, wm, am)
+    for k in range(3):
+        S[O_OM + k] = w1[k] - S[O_BG + k]
+    return STATUS_OK

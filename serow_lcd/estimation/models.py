@@ -119,6 +119,38 @@ class KinematicsFrame:
         return self.packed
 
 
+class CompiledFrame:
+    """A :class:`KinematicsFrame` as the compiled kinematics write it: everything in one buffer ``buf``
+    (:func:`serow_lcd.estimation.kernels.leg_kinematics`: ``R_bi`` (9), ``p_bi`` (3), per foot ``p_if``,
+    ``R_if``, ``Sigma`` (48), then per foot ``J_q`` (6 nj)); ``R_bi``, ``p_bi``, ``packed`` and the feet's
+    :class:`FootMeasurement` fields are views into it, the feet built on first use (the EKF's hot path reads
+    the buffer)."""
+
+    __slots__ = ("buf", "R_bi", "p_bi", "packed", "_feet", "_kin")
+
+    def __init__(self, buf: np.ndarray, kin: "LegKinematics"):
+        nf = len(kin.feet)
+        self.buf, self._kin, self._feet = buf, kin, None
+        self.R_bi, self.p_bi = buf[0:9].reshape(3, 3), buf[9:12]
+        self.packed = buf[12:12 + 48 * nf].reshape(nf, 48)
+
+    @property
+    def feet(self) -> dict:
+        if self._feet is None:
+            kin, buf, pk = self._kin, self.buf, self.packed
+            nf, nj = len(kin.feet), kin.robot.nj
+            J = buf[12 + 48 * nf:].reshape(nf, 6, nj)
+            self._feet = {k: FootMeasurement(pk[i, 3:12].reshape(3, 3), pk[i, 0:3], pk[i, 12:48].reshape(6, 6),
+                                             kin.flat[k], J[i]) for i, k in enumerate(kin.feet)}
+        return self._feet
+
+    def packed_feet(self, feet) -> np.ndarray:
+        """(n_feet, 48), as :meth:`KinematicsFrame.packed_feet` (rebuilt from the feet when ``packed`` is None)."""
+        if self.packed is None:
+            self.packed = KinematicsFrame.packed_feet(self, feet)
+        return self.packed
+
+
 class LegKinematics:
     """Leg-kinematics measurement model for a :class:`serow_lcd.robot.Robot` (see the module docstring)."""
 
@@ -131,13 +163,16 @@ class LegKinematics:
         self._floor = np.diag([n.kin_floor_position_m ** 2] * 3 + [n.kin_floor_orientation_rad ** 2] * 3)
         self.backend = resolve_backend(backend)
         self._k = None
-        km = robot._kin() if self.backend == "numba" else None
+        km = robot.kinematic_model() if self.backend == "numba" else None
         if km is not None and km.base_fixed and list(km.sole_ids) == self.feet:
             from . import kernels
 
             self._k, self._km = kernels, km
             self._cols = np.ascontiguousarray(km.cols, dtype=np.int64)
             self._R_frame_imu = np.ascontiguousarray(km.R_frame_imu, dtype=np.float64)
+            self._nj = robot.nj
+            self._out_size = kernels.kin_out_size(len(self.feet), robot.nj)
+            self._frames, self._leg = km.sensor_frames, kernels.leg_kinematics  # bound once (hot path)
         self.set_encoder_steps(None)
 
     def set_encoder_steps(self, steps_rad) -> None:
@@ -172,22 +207,18 @@ class LegKinematics:
             out[k] = FootMeasurement(R_if=R_if, p_if=p_if, Sigma=Sigma, flat=self.flat[k], J_q=J)
         return KinematicsFrame(R_bi=R_bi, p_bi=p_bi, feet=out)
 
-    def _measure_compiled(self, q_j: np.ndarray) -> KinematicsFrame:
+    def _measure_compiled(self, q_j: np.ndarray) -> "CompiledFrame":
         """:meth:`measure` with Pinocchio's poses and Jacobians turned into the measurements by one compiled
-        kernel (:func:`serow_lcd.estimation.kernels.leg_kinematics`); every array a view of one buffer."""
-        q_j = np.asarray(q_j, dtype=np.float64)
-        nj, nf = self.robot.nj, len(self.feet)
-        if q_j.shape != (nj,):
-            raise ValueError(f"q_j has shape {q_j.shape}, expected ({nj},)")
-        HM, JJ = self._km.sensor_frames(q_j)
-        out = np.empty(self._k.kin_out_size(nf, nj))
-        self._k.leg_kinematics(HM, JJ, self._cols, nj, self._R_frame_imu, self._var_u, self._var_r, self._floor,
-                                  out)
-        packed = out[12:12 + 48 * nf].reshape(nf, 48)
-        J = out[12 + 48 * nf:].reshape(nf, 6, nj)
-        p, R, Sig = packed[:, 0:3], packed[:, 3:12].reshape(nf, 3, 3), packed[:, 12:48].reshape(nf, 6, 6)
-        feet = {k: FootMeasurement(R[i], p[i], Sig[i], self.flat[k], J[i]) for i, k in enumerate(self.feet)}
-        return KinematicsFrame(R_bi=out[0:9].reshape(3, 3), p_bi=out[9:12], feet=feet, packed=packed)
+        kernel (:func:`serow_lcd.estimation.kernels.leg_kinematics`) into one buffer; the feet's
+        :class:`FootMeasurement` views are built only when asked for (:class:`CompiledFrame`)."""
+        if q_j.__class__ is not np.ndarray or q_j.dtype != np.float64:
+            q_j = np.asarray(q_j, dtype=np.float64)
+        if q_j.shape != (self._nj,):
+            raise ValueError(f"q_j has shape {q_j.shape}, expected ({self._nj},)")
+        HM, JJ = self._frames(q_j)
+        out = np.empty(self._out_size)
+        self._leg(HM, JJ, self._cols, self._nj, self._R_frame_imu, self._var_u, self._var_r, self._floor, out)
+        return CompiledFrame(out, self)
 
     @staticmethod
     def relative_pose(robot, q_j: np.ndarray) -> dict:

@@ -276,7 +276,12 @@ class Robot:
     # IMU and sole frames (legs and torso for TALOS; arms, head and grippers cannot move these frames).
     # Poses relative to the base and their joint Jacobians are the same as in the full floating-base model,
     # at about a tenth of the cost.
-    def _kin(self) -> "_KinModel":
+    def kinematic_model(self) -> "_KinModel":
+        """The reduced fixed-base model the kinematics run on (built once, on first use): ``cols`` (nr,)
+        the reduced joints' indices into :attr:`joint_names`, ``sole_ids`` {foot: frame id}, ``R_frame_imu``
+        the config's mounting rotation, ``base_fixed`` (the base frame is the model's root: poses and
+        Jacobians are then in the base frame) and ``sensor_frames(q_j)``, Pinocchio's poses and Jacobians of
+        the IMU frame and the soles (the compiled leg kinematics' input)."""
         km = getattr(self, "_kin_model", None)
         if km is None:
             km = self._kin_model = _KinModel(self)
@@ -285,11 +290,11 @@ class Robot:
     def kinematic_joint_indices(self) -> np.ndarray:
         """Indices (into :attr:`joint_names`) of the joints that move the base, IMU and sole frames relative
         to each other: the joints the kinematics read."""
-        return self._kin().cols.copy()
+        return self.kinematic_model().cols.copy()
 
     def foot_kinematics(self, q_j: np.ndarray, jacobians: bool = True) -> dict:
         """Every foot's sole pose in the base frame (and its Jacobian wrt ``q_j``): ``{foot: FootKinematics}``."""
-        feet, _ = self._kin().compute(np.asarray(q_j, dtype=float), jacobians, imu=False)
+        feet, _ = self.kinematic_model().compute(np.asarray(q_j, dtype=float), jacobians, imu=False)
         return feet
 
     def sensor_kinematics(self, q_j: np.ndarray, jacobians: bool = True) -> tuple[dict, "FootKinematics"]:
@@ -297,12 +302,12 @@ class Robot:
         where ``imu`` is a :class:`FootKinematics` of the IMU sensor frame in the base frame (``R_bf`` is
         ``R_bi`` including the config's mounting rotation, ``p_bf`` is ``p_bi`` m, ``J_bf`` its (6, nj)
         Jacobian wrt ``q_j`` with the same conventions as the feet's; nonzero only in the torso columns)."""
-        return self._kin().compute(np.asarray(q_j, dtype=float), jacobians, imu=True)
+        return self.kinematic_model().compute(np.asarray(q_j, dtype=float), jacobians, imu=True)
 
     def imu_pose(self, q_j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Base-to-IMU transform ``(R_bi, p_bi)``: the IMU sensor frame (including the config's mounting
         rotation) in the base frame, for joint positions ``q_j``."""
-        _, imu = self._kin().compute(np.asarray(q_j, dtype=float), False, imu=True, feet=False)
+        _, imu = self.kinematic_model().compute(np.asarray(q_j, dtype=float), False, imu=True, feet=False)
         return imu.R_bf, imu.p_bf
 
     def frame_pose_world(self, frame: str, q: np.ndarray) -> pin.SE3:
@@ -313,7 +318,7 @@ class Robot:
 
 
 class _KinModel:
-    """Fixed-base model reduced to the joints that move the base, IMU and sole frames (see Robot._kin)."""
+    """Fixed-base model reduced to the joints that move the base, IMU and sole frames (see Robot.kinematic_model)."""
 
     def __init__(self, robot: "Robot"):
         cfg = robot.config
