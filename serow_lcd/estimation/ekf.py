@@ -191,7 +191,8 @@ class ContactEKF(Estimator):
             self._gate_d2, self._release_d2 = float(chi2.ppf(gate, 3)), float(chi2.ppf(gate_release, 3))
         self._I3 = np.eye(3)
         self._diag = np.arange(n)
-        self._q_key, self._qd, self._q_dt, self._q_w = None, None, None, None
+        # the process-noise diagonal (n,), written in place (_process_noise; callers never keep it)
+        self._q_key, self._qd, self._q_dt, self._q_w = None, np.zeros(n), None, None
         self._H = None
         self._zero_x = np.zeros(n)
         self.faults = FaultParams.make(faults)
@@ -524,23 +525,24 @@ class ContactEKF(Estimator):
         changed in place, when the weights change)."""
         if dt == self._q_dt and self.w is self._q_w:  # same step and the same weights object: cached
             return self._qd
-        self._q_dt, self._q_w = dt, self.w
-        key = (dt, tuple(self.w.values()))
-        if key != self._q_key:
-            nz = self.noise
-            qd = np.zeros(self.n)
+        nz, qd = self.noise, self._qd
+        if dt != self._q_dt:  # the base entries depend on dt only
             qd[TH] = nz.gyro_noise_rad_s_sqrt_hz ** 2 * dt
             qd[V] = nz.accel_noise_m_s2_sqrt_hz ** 2 * dt
             qd[BG] = nz.gyro_bias_rw_rad_s2_sqrt_hz ** 2 * dt
             qd[BA] = nz.accel_bias_rw_m_s3_sqrt_hz ** 2 * dt
-            for f in self.feet:
-                o, wf = self.off[f], self.w[f]
+            self._q_key = None
+        self._q_dt, self._q_w = dt, self.w
+        key = tuple(self.w.values())
+        if key != self._q_key:  # the feet's entries: dt and the weights
+            for f, wf in zip(self.feet, key):
+                o = self.off[f]
                 var_p, var_r = contact_random_walk_var(nz, dt, wf)
                 qd[o:o + 3] = var_p
                 if self.flat[f]:
                     qd[o + 3:o + 6] = var_r
-            self._q_key, self._qd = key, qd
-        return self._qd
+            self._q_key = key
+        return qd
 
     def _predict(self, dt: float, w_m: np.ndarray, a_m: np.ndarray, q_extra: np.ndarray | None = None) -> None:
         """One prediction step of ``dt`` s (``q_extra``: see :meth:`_propagate`)."""
@@ -862,12 +864,7 @@ class ContactEKF(Estimator):
         init = self.start(inputs, init)
         sat = self.saturation
         t0 = int(init.t_ns)
-        n_rows = int(np.count_nonzero(inputs.imu.t_ns >= t0))
-        if self._imu_gap_ns:  # room for the rows of the kinematic updates inside IMU gaps
-            ti, tk = inputs.imu.t_ns, inputs.t_kin_ns
-            j = np.searchsorted(ti, tk, side="right") - 1
-            n_rows += int(np.count_nonzero((j >= 0) & (tk - ti[np.maximum(j, 0)] > self._imu_gap_ns)))
-        buf = _RowBuffer(n_rows) if self._k is None else _KernelRows(n_rows)
+        buf = self.row_buffer(inputs, t0)
         pending = None
         for s in iter_samples(inputs, saturation=sat):  # samples before t0 only give the first IMU reading
             if pending is not None and s.t_ns > pending:
@@ -881,10 +878,25 @@ class ContactEKF(Estimator):
                 buf.add(self)  # the IMU is silent: a row per kinematic update
         if pending is not None:
             buf.add(self)
+        return self.rows_trajectory(buf, init, inputs.contact_source)
+
+    def row_buffer(self, inputs: EstimatorInputs, t0_ns: int):
+        """A buffer for the trajectory rows of a run over ``inputs`` from ``t0_ns``: ``buf.add(self)`` stores
+        the current estimate (the row :meth:`estimate` gives), :meth:`rows_trajectory` turns it into a
+        Trajectory (the batch :meth:`run` and the streaming driver both record their rows this way)."""
+        n_rows = int(np.count_nonzero(inputs.imu.t_ns >= t0_ns))
+        if self._imu_gap_ns:  # room for the rows of the kinematic updates inside IMU gaps
+            ti, tk = inputs.imu.t_ns, inputs.t_kin_ns
+            j = np.searchsorted(ti, tk, side="right") - 1
+            n_rows += int(np.count_nonzero((j >= 0) & (tk - ti[np.maximum(j, 0)] > self._imu_gap_ns)))
+        return _RowBuffer(n_rows) if self._k is None else _KernelRows(n_rows)
+
+    def rows_trajectory(self, buf, init: InitialState, contact_source) -> Trajectory:
+        """The Trajectory of the rows in ``buf`` (:meth:`row_buffer`), with the counters in its info."""
         t, R_wb, p_wb, v_wb, cov, bg, ba = buf.finish()
         traj = Trajectory(t_ns=t, p_wb=p_wb, quat_wb=so3.Rs_to_quats_xyzw(R_wb), v_wb=v_wb, cov_diag=cov, b_g=bg, b_a=ba,
                           info=dict(self.counters, init=init.source, weighting=self.weighting,
-                                    contact_source=inputs.contact_source))
+                                    contact_source=contact_source))
         traj.check_finite()
         return traj
 

@@ -34,7 +34,6 @@ from ..estimation.base import (
     Trajectory,
     prepare_inputs,
 )
-from ..geometry import so3
 from ..log import Log
 from ..results import Result
 from .common import load_robot
@@ -60,6 +59,7 @@ class StreamingEstimator:
         self.source = get_source(contact, self.robot, model=model, **copts)
         self.ekf = ContactEKF(self.robot, weighting=weighting, backend=backend, **ekf_options)
         self.p_stable = {f: 1.0 for f in self.robot.feet}
+        self._ekf_step, self._source_step = self.ekf.step, self.source.step  # bound once (per-sample calls)
 
     def initialize(self, init: InitialState) -> None:
         """Start at ``init`` (``init.omega_i``, the gyro reading then, gives the IMU's lever-arm velocity)."""
@@ -70,18 +70,18 @@ class StreamingEstimator:
     def imu(self, t_ns: int, omega_i, accel_i, accel_saturated: bool = False, gyro_saturated: bool = False) -> None:
         """One base-IMU sample: ``omega_i`` (3,) rad/s, ``accel_i`` (3,) m/s^2 specific force, IMU frame;
         ``accel_saturated`` / ``gyro_saturated``: the reading is clipped (extra process noise)."""
-        self.ekf.step(ImuSample(t_ns, omega_i, accel_i, accel_saturated, gyro_saturated))
+        self._ekf_step(ImuSample(t_ns, omega_i, accel_i, accel_saturated, gyro_saturated))
 
     def foot(self, foot: str, t_ns: int, f_ft, tau_ft, accel_foot=None, omega_foot=None) -> float:
         """One F/T sample of ``foot`` (``f_ft`` N, ``tau_ft`` N m) with its foot IMU (``accel_foot`` m/s^2,
         ``omega_foot`` rad/s; the latest reading when it runs on its own clock): returns P(stable)."""
-        p = self.source.step(foot, t_ns, f_ft, tau_ft, accel_foot, omega_foot)
+        p = self._source_step(foot, t_ns, f_ft, tau_ft, accel_foot, omega_foot)
         self.p_stable[foot] = p
         return p
 
     def joints(self, t_ns: int, q_j) -> None:
         """One joint-encoder sample ``q_j`` (nj,) rad in ``robot.joint_names`` order."""
-        self.ekf.step(KinematicsSample(t_ns, q_j, dict(self.p_stable)))
+        self._ekf_step(KinematicsSample(t_ns, q_j, dict(self.p_stable)))
 
     def estimate(self):
         """The current base estimate (:class:`serow_lcd.estimation.ekf.BaseEstimate`)."""
@@ -139,18 +139,21 @@ def stream_log(log, robot="talos", contact: str = "lcd", model: str | None = Non
     est.source.reset()
     t0 = int(init.t_ns)
     ni, nk = len(t_imu), len(t_kin)
-    rows = []
+    rows = ekf.row_buffer(inputs, t0)  # the rows est.estimate() gives, written in place
+    imu, joints, foot, add_row = est.imu, est.joints, est.foot, rows.add  # bound once: the loop's calls
     pending = None
     i = k = 0
     t0w, t0c = time.perf_counter(), time.process_time()
+    t_imu_l, t_kin_l, sat_a, sat_g = t_imu.tolist(), t_kin.tolist(), sat_a.tolist(), sat_g.tolist()
+    fts = [ts.tolist() for ts in fts]
     while i < ni or k < nk:
-        imu_next = k >= nk or (i < ni and t_imu[i] <= t_kin[k])
-        t = int(t_imu[i]) if imu_next else int(t_kin[k])
+        imu_next = k >= nk or (i < ni and t_imu_l[i] <= t_kin_l[k])
+        t = t_imu_l[i] if imu_next else t_kin_l[k]
         if pending is not None and t > pending:
-            rows.append(est.estimate())
+            add_row(ekf)
             pending = None
         if imu_next:
-            est.imu(t, om[i], ac[i], bool(sat_a[i]), bool(sat_g[i]))
+            imu(t, om[i], ac[i], sat_a[i], sat_g[i])
             i += 1
             if t >= t0:
                 pending = t
@@ -158,24 +161,18 @@ def stream_log(log, robot="talos", contact: str = "lcd", model: str | None = Non
             for n, f in enumerate(feet):  # every F/T sample of this foot up to the joint stamp
                 s, ts, j = fs[n], fts[n], jf[n]
                 while j < len(ts) and ts[j] <= t:
-                    est.foot(f, int(ts[j]), s.f_ft[j], s.tau_ft[j],
-                             None if s.accel_foot is None else s.accel_foot[j],
-                             None if s.omega_foot is None else s.omega_foot[j])
+                    foot(f, ts[j], s.f_ft[j], s.tau_ft[j], None if s.accel_foot is None else s.accel_foot[j],
+                         None if s.omega_foot is None else s.omega_foot[j])
                     j += 1
                 jf[n] = j
-            est.joints(t, q[k])
+            joints(t, q[k])
             k += 1
             if ekf._blind and ekf.t == t:
-                rows.append(est.estimate())  # the IMU is silent: a row per kinematic update (as run())
+                add_row(ekf)  # the IMU is silent: a row per kinematic update (as run())
     if pending is not None:
-        rows.append(est.estimate())
+        add_row(ekf)
     wall, cpu = time.perf_counter() - t0w, time.process_time() - t0c
-    traj = Trajectory(t_ns=[r.t_ns for r in rows], p_wb=[r.p_wb for r in rows],
-                      quat_wb=so3.Rs_to_quats_xyzw(np.array([r.R_wb for r in rows])),
-                      v_wb=[r.v_wb for r in rows], cov_diag=[r.cov_diag for r in rows],
-                      b_g=[r.b_g for r in rows], b_a=[r.b_a for r in rows],
-                      info=dict(ekf.counters, init=init.source, weighting=weighting, contact_source=est.source.name))
-    traj.check_finite()
+    traj = ekf.rows_trajectory(rows, init, est.source.name)
     return StreamResult(log=str(log.meta.get("source", "<log>")), contact=contact, backend=ekf.backend,
                         duration_s=inputs.duration_s, n_imu=ni, timings_s={"wall_s": wall, "cpu_s": cpu},
                         info=dict(traj.info), _trajectory=traj)
