@@ -1,7 +1,7 @@
 """Compiled (numba) streaming step of the LCD contact source: one call per F/T sample does the foot-IMU
 debiasing (:class:`serow_lcd.contact.features.StanceDebias`), the robot-unit scaling |x| / scale, the
 temporal window and the float64 forward pass of the MLP (``LcdModel.predict_one_scaled``; its products
-are BLAS gemv calls, as numpy's).
+written as axpys over the weight rows of the nonzero inputs, equal to numpy's gemv to round-off).
 
 The ``numba`` back end of :meth:`serow_lcd.contact.lcd.LcdSource.step` for models on raw channels (see
 :mod:`serow_lcd.jit`); checked against the numpy step to 1e-9 in tests/unit/test_backends.py.
@@ -50,12 +50,20 @@ def foot_state(threshold_n: float, div: np.ndarray, window: int, gravity_m_s2: f
 
 @njit
 def _layer(x, nin, Pm, o, nout, h, relu):
-    """h = x @ W + b (W (nin, nout) at Pm[o:], b after it; one BLAS gemv); ReLU if ``relu``. Returns the
-    offset after this layer."""
-    y = np.dot(x[:nin], Pm[o:o + nin * nout].reshape(nin, nout))
+    """h = x @ W + b (W (nin, nout) at Pm[o:], b after it); ReLU if ``relu``. Returns the offset after this
+    layer. Written as one axpy per input over W's contiguous rows, skipping the inputs that are zero (after
+    a ReLU about half of them: their rows add exactly nothing), so only the weights that count are read."""
+    for j in range(nout):
+        h[j] = 0.0
+    for i in range(nin):
+        xi = x[i]
+        if xi != 0.0:
+            r = o + i * nout
+            for j in range(nout):
+                h[j] += xi * Pm[r + j]
     ob = o + nin * nout
     for j in range(nout):
-        v = y[j] + Pm[ob + j]
+        v = h[j] + Pm[ob + j]
         h[j] = v if (v > 0.0 or not relu) else 0.0
     return ob + nout
 
