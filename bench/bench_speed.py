@@ -16,7 +16,8 @@ run in alternating order):
 * streaming (``serow_lcd.pipeline.stream.stream_log``: per F/T sample the contact source's ``step``, per
   IMU and joint sample ``ContactEKF.step``, the estimate after every IMU stamp), kinematic update at every
   joint sample and at 100 Hz;
-* batch (``serow_lcd.pipeline.run.run``: the vectorised contact batch, then the same EKF loop), both rates;
+* batch (``serow_lcd.pipeline.run.run`` with ``checks=False``: the vectorised contact batch, the same EKF
+  loop, the metrics; the input checks, which cost the same in both versions, left out), both rates;
 * ``LcdSource.step`` alone (per call, one foot's F/T and foot IMU sample) and ``LegKinematics.measure``
   alone (per joint sample: Pinocchio FK, both sole Jacobians, the IMU mount, the covariances);
 * with ``--first-call``: the new tree's cost in a fresh process, numpy and numba back ends, numba's on-disk
@@ -46,8 +47,8 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 ROWS = [("stream", None, "EKF streaming, {c}, kinematics at every joint sample"),
         ("stream", 100.0, "EKF streaming, {c}, kinematics at 100 Hz"),
-        ("batch", 100.0, "EKF batch (run), {c}, kinematics at 100 Hz"),
-        ("batch", None, "EKF batch (run), {c}, kinematics at every joint sample"),
+        ("batch", 100.0, "EKF batch (run, checks off), {c}, kinematics at 100 Hz"),
+        ("batch", None, "EKF batch (run, checks off), {c}, kinematics at every joint sample"),
         ("lcd", None, "LCD step() per call"),
         ("kin", None, "leg kinematics (LegKinematics.measure) per joint sample")]
 
@@ -84,8 +85,8 @@ def _worker(path: str, contact: str, model: str | None, out_npz: str) -> None:
             r = stream_log(log, contact=contact, model=model, kin_update_hz=hz)
             times[i] = (r.timings_s["cpu_s"] / r.n_imu * 1e6, r.timings_s["wall_s"] / r.n_imu * 1e6)
             arrays[f"r{i}"] = r.trajectory.p_wb
-        elif kind == "batch":  # the whole run: contact batch, EKF loop
-            res, wall, cpu = _timed(lambda hz=hz: run(log, contact=contact, model=model,
+        elif kind == "batch":  # the whole run without the input checks: contact batch, EKF loop, metrics
+            res, wall, cpu = _timed(lambda hz=hz: run(log, contact=contact, model=model, checks=False,
                                                       estimator_options={"kin_update_hz": hz}))
             times[i] = (cpu / n_imu * 1e6, wall / n_imu * 1e6)
             arrays[f"r{i}"] = res.trajectory.p_wb

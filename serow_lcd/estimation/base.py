@@ -226,12 +226,14 @@ def iter_samples(inputs: EstimatorInputs, t_start_ns: int | None = None, saturat
     sat_a = sat_g = np.zeros(ni, dtype=bool)
     if saturation is not None:
         sat_a, sat_g = saturation.accel, saturation.gyro
+    # Python ints, bools and floats once (vectorised), not a conversion per sample
+    ti, tk, sat_a, sat_g, P = ti.tolist(), tk.tolist(), np.asarray(sat_a).tolist(), np.asarray(sat_g).tolist(), P.tolist()
     while i < ni or k < nk:
         if k >= nk or (i < ni and ti[i] <= tk[k]):
-            yield ImuSample(int(ti[i]), om[i], ac[i], bool(sat_a[i]), bool(sat_g[i]))
+            yield ImuSample(ti[i], om[i], ac[i], sat_a[i], sat_g[i])
             i += 1
         else:
-            yield KinematicsSample(int(tk[k]), q[k], {f: float(P[k, j]) for j, f in enumerate(feet)})
+            yield KinematicsSample(tk[k], q[k], dict(zip(feet, P[k])))
             k += 1
 
 
