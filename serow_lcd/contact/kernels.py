@@ -53,17 +53,17 @@ def _layer(x, nin, Pm, o, nout, h, relu):
     """h = x @ W + b (W (nin, nout) at Pm[o:], b after it); ReLU if ``relu``. Returns the offset after this
     layer. Written as one axpy per input over W's contiguous rows, skipping the inputs that are zero (after
     a ReLU about half of them: their rows add exactly nothing), so only the weights that count are read."""
-    for j in range(nout):
-        h[j] = 0.0
+    W = Pm[o:o + nin * nout].reshape(nin, nout)
+    acc = np.zeros(nout)  # a fresh array: provably not aliasing W, so the compiler vectorises the axpys
     for i in range(nin):
         xi = x[i]
         if xi != 0.0:
-            r = o + i * nout
+            w = W[i]
             for j in range(nout):
-                h[j] += xi * Pm[r + j]
+                acc[j] += xi * w[j]
     ob = o + nin * nout
     for j in range(nout):
-        v = h[j] + Pm[ob + j]
+        v = acc[j] + Pm[ob + j]
         h[j] = v if (v > 0.0 or not relu) else 0.0
     return ob + nout
 

@@ -195,6 +195,7 @@ class ContactEKF(Estimator):
         self._q_key, self._qd, self._q_dt, self._q_w = None, np.zeros(n), None, None
         self._H = None
         self._zero_x = np.zeros(n)
+        self._sub_span, self._sub = None, None  # (interval ns) -> (substeps, their dt s): imu()'s cache
         self.faults = FaultParams.make(faults)
         fp = self.faults
         self._imu_gap_ns = int(fp.imu_gap_s * 1e9) if fp.imu_gap_s is not None else 0
@@ -272,75 +273,82 @@ class ContactEKF(Estimator):
 
     # ----- streaming
     def step(self, sample) -> None:
-        """Process one :class:`ImuSample` or :class:`KinematicsSample` (in time order)."""
-        if not self._initialized:
-            raise EstimationError("ekf: step() before initialize()")
-        if isinstance(sample, ImuSample):
-            self._on_imu(sample)
+        """Process one :class:`ImuSample` or :class:`KinematicsSample` (in time order): :meth:`imu` or
+        :meth:`joints`."""
+        if sample.__class__ is ImuSample or isinstance(sample, ImuSample):
+            self.imu(sample.t_ns, sample.omega_i, sample.accel_i, sample.accel_saturated, sample.gyro_saturated)
         elif isinstance(sample, KinematicsSample):
-            self._on_kinematics(sample)
+            self.joints(sample.t_ns, sample.q_j, sample.p_stable)
         else:
             raise TypeError(f"ekf.step: unknown sample type {type(sample).__name__}")
 
-    def _on_imu(self, s: ImuSample) -> None:
+    def imu(self, t_ns: int, omega_i, accel_i, accel_saturated: bool = False, gyro_saturated: bool = False) -> None:
+        """One base-IMU sample (what :meth:`step` does with an :class:`ImuSample`): ``omega_i`` (3,) rad/s,
+        ``accel_i`` (3,) m/s^2 specific force, IMU frame; the flags: the reading is clipped."""
+        if not self._initialized:
+            raise EstimationError("ekf: step() before initialize()")
         k = self._k
         if k is not None:  # compiled fast path: a float64 reading after one, no clipping, no gap
-            w, a, prev, t = s.omega_i, s.accel_i, self._imu_prev, s.t_ns
+            w, a, prev, t = omega_i, accel_i, self._imu_prev, t_ns
             if (prev is not None and t > self.t and w.__class__ is a.__class__ is np.ndarray
                     and w.dtype == a.dtype == np.float64 and w.shape == a.shape == (3,)
-                    and not (s.accel_saturated or s.gyro_saturated or self._prev_sat[0] or self._prev_sat[1])
+                    and not (accel_saturated or gyro_saturated or self._prev_sat[0] or self._prev_sat[1])
                     and not (self._imu_gap_ns and t - prev[0] > self._imu_gap_ns)):
-                dt_total = (t - self.t) * 1e-9
-                nsub = max(1, math.ceil(dt_total / self.max_substep_s - 1e-9))
-                dt = dt_total / nsub
+                span = t - self.t
+                if span == self._sub_span:  # the substeps of the previous interval's length (cached)
+                    nsub, dt = self._sub
+                else:
+                    dt_total = span * 1e-9
+                    nsub = max(1, math.ceil(dt_total / self.max_substep_s - 1e-9))
+                    dt = dt_total / nsub
+                    self._sub_span, self._sub = span, (nsub, dt)
                 span = t - prev[0]
                 alpha = (0.5 * (self.t + t) - prev[0]) / span if span > 0 else 1.0
                 if k.imu_step(self._S, self._L, self._process_noise(dt), nsub, dt, prev[1], prev[2], w, a, alpha):
-                    self._reject_imu(s)
+                    self._reject_imu(t_ns, omega_i, accel_i)
                 self.t = int(t)
                 self._imu_prev = (t, w, a)
                 self._blind = False
                 self.counters["imu_samples"] += 1
                 return
-        w, a = s.omega_i, s.accel_i
+        w, a = omega_i, accel_i
         if not (len(w) == 3 and len(a) == 3 and all(math.isfinite(x) for x in w) and all(math.isfinite(x) for x in a)):
-            self._reject_imu(s)
+            self._reject_imu(t_ns, omega_i, accel_i)
         w, a = np.asarray(w, dtype=float), np.asarray(a, dtype=float)
         prev = self._imu_prev
-        if s.t_ns < self.t:
+        if t_ns < self.t:
             if self.counters["imu_samples"] == 0:  # readings from before the initial time: keep the latest
-                self._imu_prev = (s.t_ns, w, a)
+                self._imu_prev = (t_ns, w, a)
                 return
-            raise EstimationError(f"ekf: IMU sample at t = {s.t_ns} ns is older than the filter time {self.t} ns")
-        sat = (s.accel_saturated, s.gyro_saturated)
-        if s.t_ns > self.t:
-            if prev is not None and self._imu_gap_ns and s.t_ns - prev[0] > self._imu_gap_ns:
-                self._advance_without_imu(s.t_ns)  # the IMU returns: no reading bridges the gap
+            raise EstimationError(f"ekf: IMU sample at t = {t_ns} ns is older than the filter time {self.t} ns")
+        sat = (accel_saturated, gyro_saturated)
+        if t_ns > self.t:
+            if prev is not None and self._imu_gap_ns and t_ns - prev[0] > self._imu_gap_ns:
+                self._advance_without_imu(t_ns)  # the IMU returns: no reading bridges the gap
             else:
                 if prev is None:
                     wm, am = w, a
                 else:
-                    tm = 0.5 * (self.t + s.t_ns)
-                    span = s.t_ns - prev[0]
+                    tm = 0.5 * (self.t + t_ns)
+                    span = t_ns - prev[0]
                     alpha = (tm - prev[0]) / span if span > 0 else 1.0
                     wm = prev[1] + alpha * (w - prev[1])
                     am = prev[2] + alpha * (a - prev[2])
                 t_from = self.t
-                self._propagate(s.t_ns, wm, am)
+                self._propagate(t_ns, wm, am)
                 if sat[0] or sat[1] or self._prev_sat[0] or self._prev_sat[1]:
-                    self._saturation_noise((s.t_ns - t_from) * 1e-9, sat, self._prev_sat)
+                    self._saturation_noise((t_ns - t_from) * 1e-9, sat, self._prev_sat)
         if sat[0] or sat[1]:
             self.counters["imu_saturated"] += 1
-        self._imu_prev = (s.t_ns, w, a)
+        self._imu_prev = (t_ns, w, a)
         self._prev_sat = sat
         self._blind = False
         self._omega = w - self.bg
         self.counters["imu_samples"] += 1
 
     @staticmethod
-    def _reject_imu(s: ImuSample) -> None:
-        w, a = s.omega_i, s.accel_i
-        raise LogError(f"base_imu sample at t = {s.t_ns} ns is not finite or not 3-D "
+    def _reject_imu(t_ns, w, a) -> None:
+        raise LogError(f"base_imu sample at t = {t_ns} ns is not finite or not 3-D "
                        f"(omega {list(w)}, accel {list(a)}); rejected")
 
     # ----- degraded inputs (serow_lcd.estimation.degraded)
@@ -401,20 +409,24 @@ class ContactEKF(Estimator):
         self._post_t = None  # no slip-gate velocity across the gap
         self.counters["kin_gaps"] += 1
 
-    def _on_kinematics(self, s: KinematicsSample) -> None:
-        q = s.q_j
+    def joints(self, t_ns: int, q_j, p_stable: dict) -> None:
+        """One joint-encoder sample (what :meth:`step` does with a :class:`KinematicsSample`): ``q_j`` (nj,)
+        rad in ``robot.joint_names`` order, ``p_stable`` {foot: P(stable)} (a foot missing: 1)."""
+        if not self._initialized:
+            raise EstimationError("ekf: step() before initialize()")
+        q = q_j
         if q.__class__ is not np.ndarray or q.dtype != np.float64:
             q = np.asarray(q, dtype=float)
         # q @ q is finite when every joint is (the exact test only when it is not)
         if q.shape != (self.robot.nj,) or not (math.isfinite(q @ q) or np.all(np.isfinite(q))):
-            raise LogError(f"joints sample at t = {s.t_ns} ns is not finite or has {q.size} joints "
+            raise LogError(f"joints sample at t = {t_ns} ns is not finite or has {q.size} joints "
                            f"(robot has {self.robot.nj}); rejected")
-        ps = s.p_stable
+        ps = p_stable
         for f in self.feet:
             pv = ps.get(f, 1.0)
             if not -1e-9 <= pv <= 1.0 + 1e-9:  # NaN fails too
-                raise LogError(f"contact probability of foot '{f}' at t = {s.t_ns} ns is {pv}, not in [0, 1]; rejected")
-        t = s.t_ns
+                raise LogError(f"contact probability of foot '{f}' at t = {t_ns} ns is {pv}, not in [0, 1]; rejected")
+        t = t_ns
         if t < self.t:
             return  # before the initial time
         last_joint, self._last_joint_ns = self._last_joint_ns, t

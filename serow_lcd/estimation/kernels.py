@@ -95,13 +95,14 @@ def _f_rows(F, P, n, T):
     nonzeros in those rows: theta/bias-g columns for the theta rows, theta/p/v/bias-a columns for the p and
     v rows), as axpys over contiguous rows; ``T`` (9, n) scratch."""
     for i in range(9):
-        for j in range(n):
-            T[i, j] = 0.0
+        acc = np.zeros(n)  # a fresh row: provably not aliasing P, so the axpys vectorise
         for k in range(15):
             f = F[i, k]
             if f != 0.0:
+                row = P[k]
                 for j in range(n):
-                    T[i, j] += f * P[k, j]
+                    acc[j] += f * row[j]
+        T[i, :] = acc
     for i in range(9):
         for j in range(n):
             P[i, j] = T[i, j]
@@ -241,18 +242,20 @@ def update(S, L, M, scale, Wk, check_spd):
             cstart[r0 + a] = o
             clen[r0 + a] = mf
         r0 += mf
-    # U^T = H P: row k is a combination of P's rows (H's nonzeros: columns 0..5 and the foot's block)
+    # U^T = H P: row k is a combination of P's rows (H's nonzeros: columns 0..5 and the foot's block).
+    # Rows are accumulated in fresh arrays (provably not aliasing the inputs: the axpys vectorise)
     for k in range(m):
-        for j in range(n):
-            UT[k, j] = 0.0
+        acc = np.zeros(n)
         o = cstart[k]
         for c in range(o + clen[k]):
             if c >= 6 and c < o:
                 continue
             h = H[k, c]
             if h != 0.0:
+                row = P[c]
                 for j in range(n):
-                    UT[k, j] += h * P[c, j]
+                    acc[j] += h * row[j]
+        UT[k, :] = acc
     # S = H U + Rn, symmetric: the lower triangle, mirrored
     for k1 in range(m):
         o = cstart[k1]
@@ -268,23 +271,25 @@ def update(S, L, M, scale, Wk, check_spd):
         return STATUS_S_NOT_SPD
     # K^T = S^-1 U^T (S = Lc Lc^T): forward then backward substitution, on rows of length n
     for k in range(m):
-        for j in range(n):
-            KT[k, j] = UT[k, j]
+        acc = UT[k].copy()
         for i in range(k):
             c = Lc[k, i]
+            row = KT[i]
             for j in range(n):
-                KT[k, j] -= c * KT[i, j]
+                acc[j] -= c * row[j]
         d = 1.0 / Lc[k, k]
         for j in range(n):
-            KT[k, j] *= d
+            KT[k, j] = acc[j] * d
     for k in range(m - 1, -1, -1):
+        acc = KT[k].copy()
         for i in range(k + 1, m):
             c = Lc[i, k]
+            row = KT[i]
             for j in range(n):
-                KT[k, j] -= c * KT[i, j]
+                acc[j] -= c * row[j]
         d = 1.0 / Lc[k, k]
         for j in range(n):
-            KT[k, j] *= d
+            KT[k, j] = acc[j] * d
     for j in range(n):
         dx[j] = 0.0
     for k in range(m):
@@ -297,12 +302,13 @@ def update(S, L, M, scale, Wk, check_spd):
     # Joseph form (I - K H) P (I - K H)^T + K Rn K^T = P - K U^T - U K^T + K S K^T
     #   = P - K U^T - E K^T with E = U - K S (~ 0: the gain's own error), for any gain K
     for k in range(m):
-        for j in range(n):
-            ET[k, j] = UT[k, j]
+        acc = UT[k].copy()
         for i in range(m):
             c = Sm[k, i]
+            row = KT[i]
             for j in range(n):
-                ET[k, j] -= c * KT[i, j]
+                acc[j] -= c * row[j]
+        ET[k, :] = acc
     X = np.dot(UKE[m:3 * m].T, UKE[0:2 * m])  # [K E] [U K]^T = K U^T + E K^T, one BLAS product
     for a in range(n):
         for b in range(a, n):

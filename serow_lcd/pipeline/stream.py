@@ -9,9 +9,10 @@
     est.joints(t_ns, q_j)                         # joint encoders: the kinematic update, latest P(stable)
     x = est.estimate()                            # BaseEstimate: R_wb, p_wb, v_wb, cov_diag, b_g, b_a
 
-Every call goes straight to the contact source's ``step`` and the EKF's ``step``: nothing is buffered or
-reordered, so samples must come in time order per stream, and a joint sample uses the probabilities of
-the F/T samples fed before it (a foot not yet seen counts as stable, p = 1).
+Every call goes straight to the contact source's ``step`` and the EKF's ``imu`` / ``joints`` (what its
+``step`` does with a sample): nothing is buffered or reordered, so samples must come in time order per
+stream, and a joint sample uses the probabilities of the F/T samples fed before it (a foot not yet seen
+counts as stable, p = 1).
 
 :func:`stream_log` feeds a :class:`~serow_lcd.log.Log` through these calls in time order (at one stamp:
 IMU, then the feet's F/T, then joints; a foot's IMU interpolated onto its F/T stamps, as the batch
@@ -28,9 +29,7 @@ import numpy as np
 
 from ..errors import LogError
 from ..estimation.base import (
-    ImuSample,
     InitialState,
-    KinematicsSample,
     Trajectory,
     prepare_inputs,
 )
@@ -59,7 +58,7 @@ class StreamingEstimator:
         self.source = get_source(contact, self.robot, model=model, **copts)
         self.ekf = ContactEKF(self.robot, weighting=weighting, backend=backend, **ekf_options)
         self.p_stable = {f: 1.0 for f in self.robot.feet}
-        self._ekf_step, self._source_step = self.ekf.step, self.source.step  # bound once (per-sample calls)
+        self._ekf_imu, self._ekf_joints, self._source_step = self.ekf.imu, self.ekf.joints, self.source.step  # bound once
 
     def initialize(self, init: InitialState) -> None:
         """Start at ``init`` (``init.omega_i``, the gyro reading then, gives the IMU's lever-arm velocity)."""
@@ -70,7 +69,7 @@ class StreamingEstimator:
     def imu(self, t_ns: int, omega_i, accel_i, accel_saturated: bool = False, gyro_saturated: bool = False) -> None:
         """One base-IMU sample: ``omega_i`` (3,) rad/s, ``accel_i`` (3,) m/s^2 specific force, IMU frame;
         ``accel_saturated`` / ``gyro_saturated``: the reading is clipped (extra process noise)."""
-        self._ekf_step(ImuSample(t_ns, omega_i, accel_i, accel_saturated, gyro_saturated))
+        self._ekf_imu(t_ns, omega_i, accel_i, accel_saturated, gyro_saturated)
 
     def foot(self, foot: str, t_ns: int, f_ft, tau_ft, accel_foot=None, omega_foot=None) -> float:
         """One F/T sample of ``foot`` (``f_ft`` N, ``tau_ft`` N m) with its foot IMU (``accel_foot`` m/s^2,
@@ -81,7 +80,7 @@ class StreamingEstimator:
 
     def joints(self, t_ns: int, q_j) -> None:
         """One joint-encoder sample ``q_j`` (nj,) rad in ``robot.joint_names`` order."""
-        self._ekf_step(KinematicsSample(t_ns, q_j, dict(self.p_stable)))
+        self._ekf_joints(t_ns, q_j, self.p_stable)  # (the EKF reads the probabilities, never keeps them)
 
     def estimate(self):
         """The current base estimate (:class:`serow_lcd.estimation.ekf.BaseEstimate`)."""
