@@ -4,7 +4,9 @@ temporal window and the float64 forward pass of the MLP (``LcdModel.predict_one_
 written as axpys over the weight rows of the nonzero inputs, equal to numpy's gemv to round-off).
 
 The ``numba`` back end of :meth:`serow_lcd.contact.lcd.LcdSource.step` for models on raw channels (see
-:mod:`serow_lcd.jit`); checked against the numpy step to 1e-9 in tests/unit/test_backends.py.
+:mod:`serow_lcd.jit`), and :func:`forward_batch` the same forward pass over a batch of inputs (the
+``batch`` of that source: float64, where the numpy back end's batch runs in float32); checked against the
+numpy step to 1e-9 in tests/unit/test_backends.py.
 
 Parameters ``Pm`` (float64): the weights and biases of the 5 layers in order, ``W_k`` (in, out) row-major
 then ``b_k``; the output layer only its stable unit (column 0). Dims ``I`` (int64): ``[d_in, h1, h2, h3, h4,
@@ -113,8 +115,23 @@ def lcd_step(f_ft, tau_ft, accel_foot, omega_foot, st, Pm, I):  # noqa: E741  (I
         for k in range(d):
             z[k] = abs(x[I[9 + k]]) * st[ST_DIV + k]
     nmax = max(I[1], I[2], I[3], I[4])
+    return _forward(z, Pm, I, np.empty(nmax), np.empty(nmax))
+
+
+@njit
+def forward_batch(Z, Pm, I, out):  # noqa: E741  (I: the layer-dims array)
+    """P(stable) of every row of ``Z`` (N, d_in), the scaled network inputs, into ``out`` (N,): the batch
+    form of the step's forward pass (float64, the same sums)."""
+    nmax = max(I[1], I[2], I[3], I[4])
     ha = np.empty(nmax)
     hb = np.empty(nmax)
+    for r in range(Z.shape[0]):
+        out[r] = _forward(Z[r], Pm, I, ha, hb)
+
+
+@njit
+def _forward(z, Pm, I, ha, hb):  # noqa: E741
+    """P(stable) of one scaled input ``z`` (d_in,); ``ha``, ``hb`` scratch of the widest hidden layer."""
     o = _layer(z, I[0], Pm, 0, I[1], ha, True)
     o = _layer(ha, I[1], Pm, o, I[2], hb, True)
     o = _layer(hb, I[2], Pm, o, I[3], ha, True)

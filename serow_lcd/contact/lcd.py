@@ -8,8 +8,9 @@ Channels go into robot-independent units with the robot's weight and that foot's
 |x| / the model's training scale. ``step`` (streaming) and ``batch`` (vectorised) compute the same thing.
 Set ``debias_imu=False`` when the foot IMU has gravity and bias already removed (the paper's CSVs).
 ``backend`` (``numpy`` | ``numba``, default :func:`serow_lcd.jit.resolve_backend`): the ``numba`` step is
-one compiled call per sample (serow_lcd/contact/kernels.py) for models on raw channels; models with derived
-ratio features always step in numpy. It keeps its own per-foot state; ``reset()`` clears both.
+one compiled call per sample (serow_lcd/contact/kernels.py) for models on raw channels, and its ``batch``
+the same float64 forward pass over the whole log (the numpy batch runs in float32); models with derived
+ratio features always run in numpy. It keeps its own per-foot state; ``reset()`` clears both.
 ``calibration=[walks]`` replaces the model's training scale by the per-feature max of calibration walks
 of the same robot (Logs or log paths; labels unused). Temporal models (metadata ``window`` > 1) take the current and the previous window-1 samples of the foot;
 before a foot has that many samples, its first sample is repeated.
@@ -192,7 +193,14 @@ class LcdSource(ContactSource):
         return s.t_ns, np.column_stack([s.f_ft, s.tau_ft, a, w])
 
     def predict_channels(self, X: np.ndarray, foot: str) -> np.ndarray:
-        """(N,12) raw SI channels of ``foot`` -> (N,) P(stable)."""
+        """(N,12) raw SI channels of ``foot`` -> (N,) P(stable) (numba back end: the compiled float64 forward
+        pass of the step, :func:`serow_lcd.contact.kernels.forward_batch`; numpy: the float32 batch)."""
+        if self._kern is not None:
+            Z = np.ascontiguousarray(self.model.inputs(to_robot_units(X, self.units(foot)), self.scale),
+                                     dtype=np.float64)
+            out = np.empty(len(Z))
+            self._kern.forward_batch(Z, self._params, self._dims, out)
+            return out
         return self.model.predict_units(to_robot_units(X, self.units(foot)), scale=self.scale)
 
     def calibrate(self, walks) -> np.ndarray:

@@ -2,10 +2,12 @@
 the whole EKF, to 1e-9 on short synthetic logs; errors raised the same way. (The first run on a machine
 compiles the kernels, ~20-30 s; numba caches them on disk for later runs.)"""
 import itertools
+from pathlib import Path
 
 import numpy as np
 import pytest
 
+from serow_lcd import faults as F
 from serow_lcd.contact import foot_samples, get_source
 from serow_lcd.contact.model import LcdModel, load_model
 from serow_lcd.errors import ConfigError
@@ -96,6 +98,10 @@ def test_lcd_step_matches(robot, logs, kind):
         spread.append(np.ptp(pa))
         assert np.allclose(pa, pb, atol=1e-9, rtol=0), (kind, foot, np.abs(np.subtract(pa, pb)).max())
         first[foot] = (s, pb[0])
+        if b._kern is not None:  # the compiled batch: the step's float64 forward pass over the log
+            _, X = b.channels(log, foot)
+            assert np.allclose(b.predict_channels(X, foot), pa, atol=1e-9, rtol=0)
+            assert np.allclose(a.predict_channels(X, foot), pa, atol=1e-4, rtol=0)  # numpy's batch: float32
     assert max(spread) > 0.1  # the log moves the probability
     b.reset()  # forgets the debiasing and the window: the first sample again, given as lists
     foot = robot.feet[0]
@@ -187,3 +193,50 @@ def test_point_foot_backends_agree():
     assert ta.info == tb.info
     assert np.allclose(ta.p_wb, tb.p_wb, atol=1e-9, rtol=0) and np.allclose(ta.quat_wb, tb.quat_wb, atol=1e-9)
     assert np.allclose(a.covariance, b.covariance, rtol=1e-6, atol=1e-15)
+
+
+BAG = Path(__file__).resolve().parents[2] / "data" / "talos_mixed_friction_20s.bag"
+# the fault variants of the bundled walk (faults at 1 s into the 3 s slice): each takes its own path in both
+# back ends (the compiled event paths only for clean samples)
+FAULTS = {"clean": lambda w: w,
+          "imu-gap": lambda w: F.drop(w, "base_imu", 1.0, 0.3),
+          "joint-gap": lambda w: F.drop(w, "joint_states", 1.0, 0.3),
+          "clipped": lambda w: F.clip_imu(w, 1.5 * 9.81)}
+
+
+@pytest.fixture(scope="module")
+def walk(robot):
+    """4 s to 7 s of the bundled walk (walking, feet slipping on the mixed floor)."""
+    from serow_lcd.io import read_log
+
+    return read_log(BAG, config=robot.config).between(4_000_000_000, 7_000_000_000)
+
+
+@pytest.mark.parametrize("hz", [100.0, None], ids=["100Hz", "every-sample"])
+@pytest.mark.parametrize("fault", list(FAULTS))
+def test_ekf_backends_agree_on_the_bundled_walk(robot, walk, fault, hz):
+    """The bundled log with LCD probabilities, clean and with each fault the EKF handles, kinematic updates
+    at 100 Hz and at every joint sample: the two back ends to 1e-9 m, the same counters (gate included)."""
+    log = FAULTS[fault](walk)
+    inputs = prepare_inputs(log, robot, get_source("lcd", robot).batch(log))
+    a, b = ContactEKF(robot, backend="numpy", kin_update_hz=hz), ContactEKF(robot, backend="numba", kin_update_hz=hz)
+    ta, tb = a.run(inputs), b.run(inputs)
+    assert ta.info == tb.info
+    key = {"clean": "kin_updates", "imu-gap": "imu_gaps", "joint-gap": "kin_gaps", "clipped": "imu_saturated"}[fault]
+    assert tb.info[key] >= 1  # the fault is seen
+    assert np.array_equal(ta.t_ns, tb.t_ns)
+    assert np.allclose(ta.p_wb, tb.p_wb, atol=1e-9, rtol=0), (fault, np.abs(ta.p_wb - tb.p_wb).max())
+    assert np.allclose(ta.quat_wb, tb.quat_wb, atol=1e-9, rtol=0) and np.allclose(ta.v_wb, tb.v_wb, atol=1e-9, rtol=0)
+    assert np.allclose(ta.cov_diag, tb.cov_diag, rtol=1e-6, atol=1e-15)
+    assert a.gated_at == b.gated_at
+
+
+def test_slip_gate_decisions_agree(robot, walk):
+    """A stricter gate (it fires, and feet are released again): both back ends gate the same feet at the same
+    stamps and end at the same trajectory."""
+    inputs = prepare_inputs(walk, robot, get_source("lcd", robot).batch(walk))
+    opts = {"gate": 0.9, "gate_release": 0.5, "kin_update_hz": None}
+    a, b = ContactEKF(robot, backend="numpy", **opts), ContactEKF(robot, backend="numba", **opts)
+    ta, tb = a.run(inputs), b.run(inputs)
+    assert tb.info["gated"] >= 5 and ta.info == tb.info and a.gated_at == b.gated_at
+    assert np.allclose(ta.p_wb, tb.p_wb, atol=1e-9, rtol=0)

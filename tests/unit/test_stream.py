@@ -1,7 +1,10 @@
 """The streaming driver (contact step + EKF step, sample by sample) against the batch run."""
+from pathlib import Path
+
 import numpy as np
 import pytest
 
+from serow_lcd import faults as F
 from serow_lcd.errors import SerowError
 from serow_lcd.estimation.base import initial_state, prepare_inputs
 from serow_lcd.estimation.synthetic import synthetic_log
@@ -32,8 +35,9 @@ def test_stream_equals_batch_exact_source(robot, log, backend):
 
 
 def test_stream_equals_batch_lcd(robot, log):
-    """LCD: the batch runs its network in float32 (logits within ~1e-5 of float64), the streaming step in
-    float64; the trajectories agree to well below a micrometre."""
+    """LCD: the batch runs its network in float32 in the numpy back end (logits within ~1e-5 of float64) and
+    the step's float64 forward pass in the numba one, the streaming step in float64; the trajectories agree
+    to well below a micrometre."""
     b = run(log, contact="lcd", robot=robot).trajectory
     s = stream_log(log, robot=robot, contact="lcd").trajectory
     assert np.array_equal(s.t_ns, b.t_ns)
@@ -62,3 +66,28 @@ def test_streaming_estimator_by_hand(robot, log):
     assert np.allclose(x.p_wb, ref.p_wb[-1], atol=1e-12)
     with pytest.raises(SerowError, match="truth"):
         StreamingEstimator(robot, contact="truth").foot("left", 0, np.zeros(3), np.zeros(3))
+
+
+BAG = Path(__file__).resolve().parents[2] / "data" / "talos_mixed_friction_20s.bag"
+
+
+@pytest.fixture(scope="module")
+def walk(robot):
+    """4 s to 7 s of the bundled walk."""
+    from serow_lcd.io import read_log
+
+    return read_log(BAG, config=robot.config).between(4_000_000_000, 7_000_000_000)
+
+
+@pytest.mark.parametrize("fault", ["clean", "imu-gap", "joint-gap", "clipped"])
+def test_stream_equals_batch_on_the_bundled_walk(robot, walk, fault):
+    """The streaming driver (compiled event paths for clean samples) against the batch run, at every joint
+    sample, clean and with each fault the EKF handles: the same rows to round-off."""
+    log = {"clean": lambda w: w, "imu-gap": lambda w: F.drop(w, "base_imu", 1.0, 0.3),
+           "joint-gap": lambda w: F.drop(w, "joint_states", 1.0, 0.3),
+           "clipped": lambda w: F.clip_imu(w, 1.5 * 9.81)}[fault](walk)
+    b = run(log, contact="schmitt", robot=robot, checks=False, estimator_options={"kin_update_hz": None}).trajectory
+    s = stream_log(log, robot=robot, contact="schmitt", kin_update_hz=None).trajectory
+    assert np.array_equal(s.t_ns, b.t_ns) and s.info == b.info
+    assert np.allclose(s.p_wb, b.p_wb, atol=1e-12, rtol=0) and np.allclose(s.v_wb, b.v_wb, atol=1e-12, rtol=0)
+    assert np.allclose(s.cov_diag, b.cov_diag, rtol=1e-9, atol=1e-18)
