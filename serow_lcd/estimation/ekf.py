@@ -88,6 +88,7 @@ from .models import (
 from .schedule import RateScheduler
 
 _I3, _I15 = np.eye(3), np.eye(NB)  # copied, never written
+_F64 = np.dtype(np.float64)
 
 
 def _state_view(name: str, doc: str) -> property:
@@ -291,7 +292,7 @@ class ContactEKF(Estimator):
         if k is not None:  # compiled fast path: a float64 reading after one, no clipping, no gap
             w, a, prev, t = omega_i, accel_i, self._imu_prev, t_ns
             if (prev is not None and t > self.t and w.__class__ is a.__class__ is np.ndarray
-                    and w.dtype == a.dtype == np.float64 and w.shape == a.shape == (3,)
+                    and w.dtype is a.dtype is _F64 and w.shape == a.shape == (3,)
                     and not (accel_saturated or gyro_saturated or self._prev_sat[0] or self._prev_sat[1])
                     and not (self._imu_gap_ns and t - prev[0] > self._imu_gap_ns)):
                 span = t - self.t
@@ -415,7 +416,7 @@ class ContactEKF(Estimator):
         if not self._initialized:
             raise EstimationError("ekf: step() before initialize()")
         q = q_j
-        if q.__class__ is not np.ndarray or q.dtype != np.float64:
+        if q.__class__ is not np.ndarray or q.dtype is not _F64:
             q = np.asarray(q, dtype=float)
         # q @ q is finite when every joint is (the exact test only when it is not)
         if q.shape != (self.robot.nj,) or not (math.isfinite(q @ q) or np.all(np.isfinite(q))):
@@ -699,11 +700,17 @@ class ContactEKF(Estimator):
                 test[i] = True
                 n_test += 1
                 limits[i] = self._release_d2 if self._slipping.get(f) else self._gate_d2
-        tests = {}
-        if n_test:
-            ratio = self._gate_ratios(frame, (self.t - post_t) * 1e-9)
-            tests = {f: float(ratio[i]) for i, f in enumerate(self.feet) if test[i]}
+        if not n_test:
+            self._all_gated_since = None
+            return ()
+        ratio = self._gate_ratios(frame, (self.t - post_t) * 1e-9)
+        tests = {f: float(ratio[i]) for i, f in enumerate(self.feet) if test[i]}
         slipping = [f for f, ratio in tests.items() if ratio > 1.0]
+        if not slipping:  # the usual case: every tested foot stood still
+            self._all_gated_since = None
+            for f in tests:
+                self._slipping[f] = False
+            return ()
         if slipping and len(slipping) == trusted:
             if trusted >= 2:  # every trusted foot at once: the base velocity, not the feet
                 slipping.remove(min(slipping, key=tests.get))

@@ -517,8 +517,27 @@ def gate_ratios(S, L, K, nj, var_q, post, test, dt, floor2, gyro_var, limits, ra
         for a in range(3):
             for b in range(3):
                 Sm[a, b] = post[12 + 3 * a + b] + RSi[a, b] + ASw[a, b]
-        x = np.linalg.solve(Sm, v)
-        ratio[i] = (v[0] * x[0] + v[1] * x[1] + v[2] * x[2]) / limits[i]
+        ratio[i] = _quad_inv3(Sm, v) / limits[i]
+
+
+@njit
+def _quad_inv3(A, v) -> float:
+    """``v^T A^-1 v`` for a nonsingular (3,3) ``A``: the solve by the adjugate, written out."""
+    c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
+    c01 = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
+    c02 = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
+    det = A[0, 0] * c00 + A[0, 1] * c01 + A[0, 2] * c02
+    c10 = A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]
+    c11 = A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]
+    c12 = A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]
+    c20 = A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]
+    c21 = A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]
+    c22 = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    # x = adj(A) v / det, adj(A)[i, j] = c_ji
+    x0 = (c00 * v[0] + c10 * v[1] + c20 * v[2]) / det
+    x1 = (c01 * v[0] + c11 * v[1] + c21 * v[2]) / det
+    x2 = (c02 * v[0] + c12 * v[1] + c22 * v[2]) / det
+    return v[0] * x0 + v[1] * x1 + v[2] * x2
 
 
 @njit
