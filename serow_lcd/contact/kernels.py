@@ -53,16 +53,30 @@ def foot_state(threshold_n: float, div: np.ndarray, window: int, gravity_m_s2: f
 @njit
 def _layer(x, nin, Pm, o, nout, h, relu):
     """h = x @ W + b (W (nin, nout) at Pm[o:], b after it); ReLU if ``relu``. Returns the offset after this
-    layer. Written as one axpy per input over W's contiguous rows, skipping the inputs that are zero (after
-    a ReLU about half of them: their rows add exactly nothing), so only the weights that count are read."""
+    layer. Written as axpys over W's contiguous rows, four rows per pass, for the inputs that are not zero
+    (after a ReLU most of them are zero: their rows add exactly nothing), so only the weights that count are
+    read; equal to numpy's gemv to round-off."""
     W = Pm[o:o + nin * nout].reshape(nin, nout)
-    acc = np.zeros(nout)  # a fresh array: provably not aliasing W, so the compiler vectorises the axpys
+    nz = np.empty(nin, dtype=np.int64)
+    k = 0
     for i in range(nin):
-        xi = x[i]
-        if xi != 0.0:
-            w = W[i]
-            for j in range(nout):
-                acc[j] += xi * w[j]
+        if x[i] != 0.0:
+            nz[k] = i
+            k += 1
+    acc = np.zeros(nout)  # a fresh array: provably not aliasing W, so the compiler vectorises the axpys
+    q = 0
+    while q + 3 < k:
+        x0, x1, x2, x3 = x[nz[q]], x[nz[q + 1]], x[nz[q + 2]], x[nz[q + 3]]
+        w0, w1, w2, w3 = W[nz[q]], W[nz[q + 1]], W[nz[q + 2]], W[nz[q + 3]]
+        for j in range(nout):
+            acc[j] += (x0 * w0[j] + x1 * w1[j]) + (x2 * w2[j] + x3 * w3[j])
+        q += 4
+    while q < k:
+        x0 = x[nz[q]]
+        w0 = W[nz[q]]
+        for j in range(nout):
+            acc[j] += x0 * w0[j]
+        q += 1
     ob = o + nin * nout
     for j in range(nout):
         v = acc[j] + Pm[ob + j]
