@@ -86,7 +86,7 @@ class LcdSource(ContactSource):
         if self.backend == "numba" and self._raw:  # the compiled forward pass, for this model
             from . import kernels
 
-            self._kern = kernels
+            self._kern, self._lcd_step = kernels, kernels.lcd_step
             self._params = kernels.pack_model(self.model.W, self.model.b)
             self._dims = kernels.dims(self.model.W, self._window, self._idx, self.debias_imu)
         self._kst: dict = {}
@@ -139,6 +139,11 @@ class LcdSource(ContactSource):
 
     # ----- streaming
     def step(self, foot, t_ns, f_ft, tau_ft, accel_foot=None, omega_foot=None) -> float:
+        if self._kern is not None:  # the compiled step, the foot's state made and the readings arrays
+            st = self._kst.get(foot)
+            if st is not None and (f_ft.__class__ is tau_ft.__class__ is accel_foot.__class__
+                                   is omega_foot.__class__ is np.ndarray):
+                return self._lcd_step(f_ft, tau_ft, accel_foot, omega_foot, st, self._params, self._dims)
         if accel_foot is None or omega_foot is None:
             raise SerowError(f"contact source '{self.name}' needs the foot IMU (accel_foot, omega_foot) of "
                              f"foot '{foot}'")

@@ -128,6 +128,8 @@ def stream_log(log, robot="talos", contact: str = "lcd", model: str | None = Non
     feet = rob.feet
     fs = [foot_samples(log, f, need_imu=est.source.needs_imu) for f in feet]
     fts = [s.t_ns for s in fs]
+    # per foot (F/T, torque, foot IMU accel and rate), None where the log has no foot IMU
+    fch = [(s.f_ft, s.tau_ft, s.accel_foot, s.omega_foot) for s in fs]
     jf = [0] * len(feet)
     t_imu, om, ac = inputs.imu.t_ns, inputs.imu.omega, inputs.imu.accel
     t_kin, q = inputs.t_kin_ns, inputs.q_j
@@ -158,10 +160,9 @@ def stream_log(log, robot="talos", contact: str = "lcd", model: str | None = Non
                 pending = t
         else:
             for n, f in enumerate(feet):  # every F/T sample of this foot up to the joint stamp
-                s, ts, j = fs[n], fts[n], jf[n]
+                (F, T, A, W), ts, j = fch[n], fts[n], jf[n]
                 while j < len(ts) and ts[j] <= t:
-                    foot(f, ts[j], s.f_ft[j], s.tau_ft[j], None if s.accel_foot is None else s.accel_foot[j],
-                         None if s.omega_foot is None else s.omega_foot[j])
+                    foot(f, ts[j], F[j], T[j], None if A is None else A[j], None if W is None else W[j])
                     j += 1
                 jf[n] = j
             joints(t, q[k])
