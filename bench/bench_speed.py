@@ -16,8 +16,9 @@ run in alternating order):
 * streaming (``serow_lcd.pipeline.stream.stream_log``: per F/T sample the contact source's ``step``, per
   IMU and joint sample ``ContactEKF.step``, the estimate after every IMU stamp), kinematic update at every
   joint sample and at 100 Hz;
-* batch (``serow_lcd.pipeline.run.run`` with ``checks=False``: the vectorised contact batch, the same EKF
-  loop, the metrics; the input checks, which cost the same in both versions, left out), both rates;
+* batch (the pipeline's stages ``contact_probabilities``, the vectorised contact batch, and ``estimate``,
+  the same EKF loop, of ``serow_lcd.pipeline.run``), both rates, and the whole ``run`` at 100 Hz (the input
+  checks, ~15 us per sample in both versions, and the metrics on top);
 * ``LcdSource.step`` alone (per call, one foot's F/T and foot IMU sample) and ``LegKinematics.measure``
   alone (per joint sample: Pinocchio FK, both sole Jacobians, the IMU mount, the covariances);
 * with ``--first-call``: the new tree's cost in a fresh process, numpy and numba back ends, numba's on-disk
@@ -47,8 +48,9 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 ROWS = [("stream", None, "EKF streaming, {c}, kinematics at every joint sample"),
         ("stream", 100.0, "EKF streaming, {c}, kinematics at 100 Hz"),
-        ("batch", 100.0, "EKF batch (run, checks off), {c}, kinematics at 100 Hz"),
-        ("batch", None, "EKF batch (run, checks off), {c}, kinematics at every joint sample"),
+        ("batch", 100.0, "EKF batch (contact batch + estimate), {c}, kinematics at 100 Hz"),
+        ("batch", None, "EKF batch (contact batch + estimate), {c}, kinematics at every joint sample"),
+        ("run", 100.0, "whole run() (input checks, contact, EKF, metrics), {c}, 100 Hz"),
         ("lcd", None, "LCD step() per call"),
         ("kin", None, "leg kinematics (LegKinematics.measure) per joint sample")]
 
@@ -71,7 +73,7 @@ def _worker(path: str, contact: str, model: str | None, out_npz: str) -> None:
     from serow_lcd.estimation.models import LegKinematics
     from serow_lcd.io import read_log
     from serow_lcd.pipeline.common import load_robot
-    from serow_lcd.pipeline.run import run
+    from serow_lcd.pipeline.run import contact_probabilities, estimate, run
     from serow_lcd.pipeline.stream import stream_log
 
     robot = load_robot("talos")
@@ -85,8 +87,16 @@ def _worker(path: str, contact: str, model: str | None, out_npz: str) -> None:
             r = stream_log(log, contact=contact, model=model, kin_update_hz=hz)
             times[i] = (r.timings_s["cpu_s"] / r.n_imu * 1e6, r.timings_s["wall_s"] / r.n_imu * 1e6)
             arrays[f"r{i}"] = r.trajectory.p_wb
-        elif kind == "batch":  # the whole run without the input checks: contact batch, EKF loop, metrics
-            res, wall, cpu = _timed(lambda hz=hz: run(log, contact=contact, model=model, checks=False,
+        elif kind == "batch":  # the pipeline's stages: the vectorised contact batch, then the EKF loop
+            def batch(hz=hz):
+                probs = contact_probabilities(log, robot, contact, model=model)
+                return estimate(log, robot, probs, "ekf", options={"kin_update_hz": hz})
+
+            traj, wall, cpu = _timed(batch)
+            times[i] = (cpu / n_imu * 1e6, wall / n_imu * 1e6)
+            arrays[f"r{i}"] = traj.p_wb
+        elif kind == "run":  # what `serow-lcd run` does (without writing files)
+            res, wall, cpu = _timed(lambda hz=hz: run(log, contact=contact, model=model,
                                                       estimator_options={"kin_update_hz": hz}))
             times[i] = (cpu / n_imu * 1e6, wall / n_imu * 1e6)
             arrays[f"r{i}"] = res.trajectory.p_wb
@@ -213,7 +223,7 @@ def main(argv=None) -> int:
             name = os.path.basename(path)
             for i, (kind, _, label) in enumerate(ROWS):
                 a, b = best["old"][i], best["new"][i]
-                rts = f"{1e6 / (b[0] * rate):.1f}x" if kind in ("stream", "batch") else ""
+                rts = f"{1e6 / (b[0] * rate):.1f}x" if kind in ("stream", "batch", "run") else ""
                 print(f"| {name} | {label.format(c=args.contact)} | {a[0]:.1f} | {b[0]:.1f} | {a[0] / b[0]:.2f}x | "
                       f"{a[1]:.1f} | {b[1]:.1f} | {rts} | {_diff(i, a_old[f'r{i}'], a_new[f'r{i}'])} |", flush=True)
         if args.first_call:

@@ -94,8 +94,9 @@ def _f_rows(F, P, n, T):
     """Rows 0..8 of ``P`` <- rows 0..8 of F P, F the base transition (identity outside rows 0..8; its
     nonzeros in those rows: theta/bias-g columns for the theta rows, theta/p/v/bias-a columns for the p and
     v rows), as axpys over contiguous rows; ``T`` (9, n) scratch."""
+    acc = np.empty(n)  # a row of this function's own: provably not aliasing P, so the axpys vectorise
     for i in range(9):
-        acc = np.zeros(n)  # a fresh row: provably not aliasing P, so the axpys vectorise
+        acc[:] = 0.0
         for k in range(15):
             f = F[i, k]
             if f != 0.0:
@@ -243,9 +244,11 @@ def update(S, L, M, scale, Wk, check_spd):
             clen[r0 + a] = mf
         r0 += mf
     # U^T = H P: row k is a combination of P's rows (H's nonzeros: columns 0..5 and the foot's block).
-    # Rows are accumulated in fresh arrays (provably not aliasing the inputs: the axpys vectorise)
+    # Rows are accumulated in an array of this function's own (provably not aliasing the inputs: the axpys
+    # vectorise)
+    acc = np.empty(n)
     for k in range(m):
-        acc = np.zeros(n)
+        acc[:] = 0.0
         o = cstart[k]
         for c in range(o + clen[k]):
             if c >= 6 and c < o:
@@ -271,7 +274,7 @@ def update(S, L, M, scale, Wk, check_spd):
         return STATUS_S_NOT_SPD
     # K^T = S^-1 U^T (S = Lc Lc^T): forward then backward substitution, on rows of length n
     for k in range(m):
-        acc = UT[k].copy()
+        acc[:] = UT[k]
         for i in range(k):
             c = Lc[k, i]
             row = KT[i]
@@ -281,7 +284,7 @@ def update(S, L, M, scale, Wk, check_spd):
         for j in range(n):
             KT[k, j] = acc[j] * d
     for k in range(m - 1, -1, -1):
-        acc = KT[k].copy()
+        acc[:] = KT[k]
         for i in range(k + 1, m):
             c = Lc[i, k]
             row = KT[i]
@@ -302,7 +305,7 @@ def update(S, L, M, scale, Wk, check_spd):
     # Joseph form (I - K H) P (I - K H)^T + K Rn K^T = P - K U^T - U K^T + K S K^T
     #   = P - K U^T - E K^T with E = U - K S (~ 0: the gain's own error), for any gain K
     for k in range(m):
-        acc = UT[k].copy()
+        acc[:] = UT[k]
         for i in range(m):
             c = Sm[k, i]
             row = KT[i]
