@@ -120,9 +120,14 @@ def _worker(path: str, contact: str, model: str | None, out_npz: str) -> None:
             q = prepare_inputs(log, robot, None).q_j[:4000]
             kin = LegKinematics(robot)
             kin.measure(q[0])
-            frames, wall, cpu = _timed(lambda kin=kin: [kin.measure(x) for x in q])
+
+            def loop(kin=kin, q=q):  # each frame dropped at once, as a filter does (no heap of 4000 frames)
+                for x in q:
+                    kin.measure(x)
+
+            _, wall, cpu = _timed(loop)
             times[i] = (cpu / len(q) * 1e6, wall / len(q) * 1e6)
-            arrays[f"r{i}"] = np.array([[fr.feet[f].Sigma for f in robot.feet] for fr in frames])
+            arrays[f"r{i}"] = np.array([[kin.measure(x).feet[f].Sigma for f in robot.feet] for x in q[:500]])
     np.savez(out_npz, **arrays)
     print(json.dumps({"times": times, "rate_hz": n_imu / log.duration_s}))
 
