@@ -18,7 +18,7 @@ run in alternating order):
   joint sample and at 100 Hz;
 * batch (the pipeline's stages ``contact_probabilities``, the vectorised contact batch, and ``estimate``,
   the same EKF loop, of ``serow_lcd.pipeline.run``), both rates, and the whole ``run`` at 100 Hz (the input
-  checks, ~15 us per sample in both versions, and the metrics on top);
+  checks and the metrics on top, ~20-30 us per sample, the same code in both versions);
 * ``LcdSource.step`` alone (per call, one foot's F/T and foot IMU sample) and ``LegKinematics.measure``
   alone (per joint sample: Pinocchio FK, both sole Jacobians, the IMU mount, the covariances);
 * with ``--first-call``: the new tree's cost in a fresh process, numpy and numba back ends, numba's on-disk
