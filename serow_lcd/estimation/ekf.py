@@ -24,8 +24,9 @@ and additive errors elsewhere.
   is re-anchored; intervals propagated with a saturated reading get extra process noise.
 
 Compute back ends (``backend=``, :mod:`serow_lcd.jit`): ``numpy``, the reference written below, and ``numba``,
-the same maths in compiled kernels (:mod:`serow_lcd.estimation.kernels`: the prediction substeps, the
-update with injection and checks, the estimate), the two equal to 1e-9 (tests/unit/test_backends.py). Both
+the same maths in compiled kernels (:mod:`serow_lcd.estimation.kernels`: a clean IMU sample in one call,
+the slip gate's tests, the update with injection and checks, the mount velocity and the gate's posterior,
+the estimate; samples with a fault take the Python path), the two equal to 1e-9 (tests/unit/test_backends.py). Both
 keep the nominal state and the covariance in one packed vector; ``R``, ``p``, ``v``, ``bg``, ``ba``,
 ``Pc`` and the feet's ``pf[f]``, ``Rf[f]`` are views into it (assigning one writes into its view).
 
@@ -131,9 +132,10 @@ class ContactEKF(Estimator):
     ``use_mocap_init`` (default True), ``sigma_bg0_rad_s`` / ``sigma_ba0_m_s2`` initial bias std,
     ``max_substep_s`` the longest single prediction step (longer gaps are split), ``check_spd`` (default True),
     ``kin_update_hz``: run the kinematic update at most at this rate (default 100 Hz; None: every joint
-    sample). On the 60 s simulated walks 100 Hz is both faster and slightly more accurate than every 500 Hz
-    joint sample: the kinematic errors are correlated in time, and treating 500 independent measurements a
-    second as such makes the filter over-confident (bench/eval_estimators.py, docs/estimation.md).
+    sample). On the 60 s simulated walks 100 Hz costs about half the CPU of every 500 Hz joint sample at a
+    position accuracy level with it (every sample better on three of four walks, worse on ice; the
+    kinematic errors are correlated in time, and 500 "independent" measurements a second make the filter
+    over-confident): bench/eval_kin_rate.py, docs/estimation.md.
     ``backend``: ``numpy`` (the reference) or ``numba`` (compiled kernels); default
     :func:`serow_lcd.jit.resolve_backend` (``$SEROW_LCD_BACKEND``, else numba when installed).
     Slip gate (:meth:`_gate`): ``gate`` its chi-square level (default 0.999; None: off), ``gate_release`` the
