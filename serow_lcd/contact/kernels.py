@@ -1,10 +1,12 @@
 """Compiled (numba) streaming step of the LCD contact source: one call per F/T sample does the foot-IMU
 debiasing (:class:`serow_lcd.contact.features.StanceDebias`), the robot-unit scaling |x| / scale, the
 temporal window and the float64 forward pass of the MLP (``LcdModel.predict_one_scaled``; its products
-are BLAS gemv calls, as numpy's).
+written as axpys over the weight rows of the nonzero inputs, equal to numpy's gemv to round-off).
 
 The ``numba`` back end of :meth:`serow_lcd.contact.lcd.LcdSource.step` for models on raw channels (see
-:mod:`serow_lcd.jit`); checked against the numpy step to 1e-9 in tests/unit/test_backends.py.
+:mod:`serow_lcd.jit`), and :func:`forward_batch` the same forward pass over a batch of inputs (the
+``batch`` of that source: float64, where the numpy back end's batch runs in float32); checked against the
+numpy step to 1e-9 in tests/unit/test_backends.py.
 
 Parameters ``Pm`` (float64): the weights and biases of the 5 layers in order, ``W_k`` (in, out) row-major
 then ``b_k``; the output layer only its stable unit (column 0). Dims ``I`` (int64): ``[d_in, h1, h2, h3, h4,
@@ -50,12 +52,34 @@ def foot_state(threshold_n: float, div: np.ndarray, window: int, gravity_m_s2: f
 
 @njit
 def _layer(x, nin, Pm, o, nout, h, relu):
-    """h = x @ W + b (W (nin, nout) at Pm[o:], b after it; one BLAS gemv); ReLU if ``relu``. Returns the
-    offset after this layer."""
-    y = np.dot(x[:nin], Pm[o:o + nin * nout].reshape(nin, nout))
+    """h = x @ W + b (W (nin, nout) at Pm[o:], b after it); ReLU if ``relu``. Returns the offset after this
+    layer. Written as axpys over W's contiguous rows, four rows per pass, for the inputs that are not zero
+    (after a ReLU most of them are zero: their rows add exactly nothing), so only the weights that count are
+    read; equal to numpy's gemv to round-off."""
+    W = Pm[o:o + nin * nout].reshape(nin, nout)
+    nz = np.empty(nin, dtype=np.int64)
+    k = 0
+    for i in range(nin):
+        if x[i] != 0.0:
+            nz[k] = i
+            k += 1
+    acc = np.zeros(nout)  # a fresh array: provably not aliasing W, so the compiler vectorises the axpys
+    q = 0
+    while q + 3 < k:
+        x0, x1, x2, x3 = x[nz[q]], x[nz[q + 1]], x[nz[q + 2]], x[nz[q + 3]]
+        w0, w1, w2, w3 = W[nz[q]], W[nz[q + 1]], W[nz[q + 2]], W[nz[q + 3]]
+        for j in range(nout):
+            acc[j] += (x0 * w0[j] + x1 * w1[j]) + (x2 * w2[j] + x3 * w3[j])
+        q += 4
+    while q < k:
+        x0 = x[nz[q]]
+        w0 = W[nz[q]]
+        for j in range(nout):
+            acc[j] += x0 * w0[j]
+        q += 1
     ob = o + nin * nout
     for j in range(nout):
-        v = y[j] + Pm[ob + j]
+        v = acc[j] + Pm[ob + j]
         h[j] = v if (v > 0.0 or not relu) else 0.0
     return ob + nout
 
@@ -105,8 +129,23 @@ def lcd_step(f_ft, tau_ft, accel_foot, omega_foot, st, Pm, I):  # noqa: E741  (I
         for k in range(d):
             z[k] = abs(x[I[9 + k]]) * st[ST_DIV + k]
     nmax = max(I[1], I[2], I[3], I[4])
+    return _forward(z, Pm, I, np.empty(nmax), np.empty(nmax))
+
+
+@njit
+def forward_batch(Z, Pm, I, out):  # noqa: E741  (I: the layer-dims array)
+    """P(stable) of every row of ``Z`` (N, d_in), the scaled network inputs, into ``out`` (N,): the batch
+    form of the step's forward pass (float64, the same sums)."""
+    nmax = max(I[1], I[2], I[3], I[4])
     ha = np.empty(nmax)
     hb = np.empty(nmax)
+    for r in range(Z.shape[0]):
+        out[r] = _forward(Z[r], Pm, I, ha, hb)
+
+
+@njit
+def _forward(z, Pm, I, ha, hb):  # noqa: E741
+    """P(stable) of one scaled input ``z`` (d_in,); ``ha``, ``hb`` scratch of the widest hidden layer."""
     o = _layer(z, I[0], Pm, 0, I[1], ha, True)
     o = _layer(ha, I[1], Pm, o, I[2], hb, True)
     o = _layer(hb, I[2], Pm, o, I[3], ha, True)

@@ -8,8 +8,9 @@ Channels go into robot-independent units with the robot's weight and that foot's
 |x| / the model's training scale. ``step`` (streaming) and ``batch`` (vectorised) compute the same thing.
 Set ``debias_imu=False`` when the foot IMU has gravity and bias already removed (the paper's CSVs).
 ``backend`` (``numpy`` | ``numba``, default :func:`serow_lcd.jit.resolve_backend`): the ``numba`` step is
-one compiled call per sample (serow_lcd/contact/kernels.py) for models on raw channels; models with derived
-ratio features always step in numpy. It keeps its own per-foot state; ``reset()`` clears both.
+one compiled call per sample (serow_lcd/contact/kernels.py) for models on raw channels, and its ``batch``
+the same float64 forward pass over the whole log (the numpy batch runs in float32); models with derived
+ratio features always run in numpy. It keeps its own per-foot state; ``reset()`` clears both.
 ``calibration=[walks]`` replaces the model's training scale by the per-feature max of calibration walks
 of the same robot (Logs or log paths; labels unused). Temporal models (metadata ``window`` > 1) take the current and the previous window-1 samples of the foot;
 before a foot has that many samples, its first sample is repeated.
@@ -85,7 +86,7 @@ class LcdSource(ContactSource):
         if self.backend == "numba" and self._raw:  # the compiled forward pass, for this model
             from . import kernels
 
-            self._kern = kernels
+            self._kern, self._lcd_step = kernels, kernels.lcd_step
             self._params = kernels.pack_model(self.model.W, self.model.b)
             self._dims = kernels.dims(self.model.W, self._window, self._idx, self.debias_imu)
         self._kst: dict = {}
@@ -138,6 +139,11 @@ class LcdSource(ContactSource):
 
     # ----- streaming
     def step(self, foot, t_ns, f_ft, tau_ft, accel_foot=None, omega_foot=None) -> float:
+        if self._kern is not None:  # the compiled step, the foot's state made and the readings arrays
+            st = self._kst.get(foot)
+            if st is not None and (f_ft.__class__ is tau_ft.__class__ is accel_foot.__class__
+                                   is omega_foot.__class__ is np.ndarray):
+                return self._lcd_step(f_ft, tau_ft, accel_foot, omega_foot, st, self._params, self._dims)
         if accel_foot is None or omega_foot is None:
             raise SerowError(f"contact source '{self.name}' needs the foot IMU (accel_foot, omega_foot) of "
                              f"foot '{foot}'")
@@ -192,7 +198,14 @@ class LcdSource(ContactSource):
         return s.t_ns, np.column_stack([s.f_ft, s.tau_ft, a, w])
 
     def predict_channels(self, X: np.ndarray, foot: str) -> np.ndarray:
-        """(N,12) raw SI channels of ``foot`` -> (N,) P(stable)."""
+        """(N,12) raw SI channels of ``foot`` -> (N,) P(stable) (numba back end: the compiled float64 forward
+        pass of the step, :func:`serow_lcd.contact.kernels.forward_batch`; numpy: the float32 batch)."""
+        if self._kern is not None:
+            Z = np.ascontiguousarray(self.model.inputs(to_robot_units(X, self.units(foot)), self.scale),
+                                     dtype=np.float64)
+            out = np.empty(len(Z))
+            self._kern.forward_batch(Z, self._params, self._dims, out)
+            return out
         return self.model.predict_units(to_robot_units(X, self.units(foot)), scale=self.scale)
 
     def calibrate(self, walks) -> np.ndarray:

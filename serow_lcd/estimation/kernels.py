@@ -94,14 +94,16 @@ def _f_rows(F, P, n, T):
     """Rows 0..8 of ``P`` <- rows 0..8 of F P, F the base transition (identity outside rows 0..8; its
     nonzeros in those rows: theta/bias-g columns for the theta rows, theta/p/v/bias-a columns for the p and
     v rows), as axpys over contiguous rows; ``T`` (9, n) scratch."""
+    acc = np.empty(n)  # a row of this function's own: provably not aliasing P, so the axpys vectorise
     for i in range(9):
-        for j in range(n):
-            T[i, j] = 0.0
+        acc[:] = 0.0
         for k in range(15):
             f = F[i, k]
             if f != 0.0:
+                row = P[k]
                 for j in range(n):
-                    T[i, j] += f * P[k, j]
+                    acc[j] += f * row[j]
+        T[i, :] = acc
     for i in range(9):
         for j in range(n):
             P[i, j] = T[i, j]
@@ -241,18 +243,22 @@ def update(S, L, M, scale, Wk, check_spd):
             cstart[r0 + a] = o
             clen[r0 + a] = mf
         r0 += mf
-    # U^T = H P: row k is a combination of P's rows (H's nonzeros: columns 0..5 and the foot's block)
+    # U^T = H P: row k is a combination of P's rows (H's nonzeros: columns 0..5 and the foot's block).
+    # Rows are accumulated in an array of this function's own (provably not aliasing the inputs: the axpys
+    # vectorise)
+    acc = np.empty(n)
     for k in range(m):
-        for j in range(n):
-            UT[k, j] = 0.0
+        acc[:] = 0.0
         o = cstart[k]
         for c in range(o + clen[k]):
             if c >= 6 and c < o:
                 continue
             h = H[k, c]
             if h != 0.0:
+                row = P[c]
                 for j in range(n):
-                    UT[k, j] += h * P[c, j]
+                    acc[j] += h * row[j]
+        UT[k, :] = acc
     # S = H U + Rn, symmetric: the lower triangle, mirrored
     for k1 in range(m):
         o = cstart[k1]
@@ -268,23 +274,25 @@ def update(S, L, M, scale, Wk, check_spd):
         return STATUS_S_NOT_SPD
     # K^T = S^-1 U^T (S = Lc Lc^T): forward then backward substitution, on rows of length n
     for k in range(m):
-        for j in range(n):
-            KT[k, j] = UT[k, j]
+        acc[:] = UT[k]
         for i in range(k):
             c = Lc[k, i]
+            row = KT[i]
             for j in range(n):
-                KT[k, j] -= c * KT[i, j]
+                acc[j] -= c * row[j]
         d = 1.0 / Lc[k, k]
         for j in range(n):
-            KT[k, j] *= d
+            KT[k, j] = acc[j] * d
     for k in range(m - 1, -1, -1):
+        acc[:] = KT[k]
         for i in range(k + 1, m):
             c = Lc[i, k]
+            row = KT[i]
             for j in range(n):
-                KT[k, j] -= c * KT[i, j]
+                acc[j] -= c * row[j]
         d = 1.0 / Lc[k, k]
         for j in range(n):
-            KT[k, j] *= d
+            KT[k, j] = acc[j] * d
     for j in range(n):
         dx[j] = 0.0
     for k in range(m):
@@ -297,12 +305,13 @@ def update(S, L, M, scale, Wk, check_spd):
     # Joseph form (I - K H) P (I - K H)^T + K Rn K^T = P - K U^T - U K^T + K S K^T
     #   = P - K U^T - E K^T with E = U - K S (~ 0: the gain's own error), for any gain K
     for k in range(m):
-        for j in range(n):
-            ET[k, j] = UT[k, j]
+        acc[:] = UT[k]
         for i in range(m):
             c = Sm[k, i]
+            row = KT[i]
             for j in range(n):
-                ET[k, j] -= c * KT[i, j]
+                acc[j] -= c * row[j]
+        ET[k, :] = acc
     X = np.dot(UKE[m:3 * m].T, UKE[0:2 * m])  # [K E] [U K]^T = K U^T + E K^T, one BLAS product
     for a in range(n):
         for b in range(a, n):
@@ -468,3 +477,116 @@ def leg_kinematics(HM, JJ, cols, nj, R_frame_imu, var_q, var_r, floor, out):
         for a in range(6):
             for c in range(nr):
                 out[oj + a * nj + cols[c]] = J[a, c]
+
+
+@njit
+def gate_ratios(S, L, K, nj, var_q, post, test, dt, floor2, gyro_var, limits, ratio):
+    """The slip gate's test ratios ``d2 / limit`` (``ContactEKF._gate``) of the feet with ``test[i]``, into
+    ``ratio``: each foot's world velocity over the ``dt`` s since the posterior ``post`` (``ContactEKF``'s
+    post layout: ``p_wi``, ``R_wi``, ``P_vv``, per foot ``p_if``) against zero, with the covariance from the
+    encoder noise through ``J_q``'s position rows (``K``: :func:`leg_kinematics`' output), the velocity
+    floor ``floor2`` m^2/s^2, the gyro noise ``gyro_var`` rad^2/s and bias error, and ``P_vv``."""
+    n, nf = L[0], L[1]
+    R = S[O_R:O_R + 9].reshape(3, 3)
+    P = S[L[2]:L[2] + n * n].reshape(n, n)
+    pR = post[3:12].reshape(3, 3)
+    Si = np.empty((3, 3))
+    Sw = np.empty((3, 3))
+    v = np.empty(3)
+    c2 = 2.0 / dt ** 2
+    for i in range(nf):
+        if not test[i]:
+            continue
+        o = 12 + 48 * i
+        Rp = _mv(R, K[o:o + 3])
+        pRp = _mv(pR, post[21 + 3 * i:24 + 3 * i])
+        for a in range(3):
+            v[a] = ((S[O_P + a] + Rp[a]) - (post[a] + pRp[a])) / dt
+        oj = 12 + 48 * nf + 6 * nj * i
+        J = K[oj:oj + 3 * nj].reshape(3, nj)
+        for a in range(3):
+            for b in range(3):
+                s = 0.0
+                for c in range(nj):
+                    s += J[a, c] * var_q[c] * J[b, c]
+                Si[a, b] = c2 * s
+                Sw[a, b] = P[9 + a, 9 + b]
+            Si[a, a] += floor2
+            Sw[a, a] += gyro_var / dt
+        A = _mm(_skew(Rp), R)
+        RSi = _mm(_mm(R, Si), R.T.copy())
+        ASw = _mm(_mm(A, Sw), A.T.copy())
+        Sm = np.empty((3, 3))
+        for a in range(3):
+            for b in range(3):
+                Sm[a, b] = post[12 + 3 * a + b] + RSi[a, b] + ASw[a, b]
+        ratio[i] = _quad_inv3(Sm, v) / limits[i]
+
+
+@njit
+def _quad_inv3(A, v) -> float:
+    """``v^T A^-1 v`` for a nonsingular (3,3) ``A``: the solve by the adjugate, written out."""
+    c00 = A[1, 1] * A[2, 2] - A[1, 2] * A[2, 1]
+    c01 = A[1, 2] * A[2, 0] - A[1, 0] * A[2, 2]
+    c02 = A[1, 0] * A[2, 1] - A[1, 1] * A[2, 0]
+    det = A[0, 0] * c00 + A[0, 1] * c01 + A[0, 2] * c02
+    c10 = A[0, 2] * A[2, 1] - A[0, 1] * A[2, 2]
+    c11 = A[0, 0] * A[2, 2] - A[0, 2] * A[2, 0]
+    c12 = A[0, 1] * A[2, 0] - A[0, 0] * A[2, 1]
+    c20 = A[0, 1] * A[1, 2] - A[0, 2] * A[1, 1]
+    c21 = A[0, 2] * A[1, 0] - A[0, 0] * A[1, 2]
+    c22 = A[0, 0] * A[1, 1] - A[0, 1] * A[1, 0]
+    # x = adj(A) v / det, adj(A)[i, j] = c_ji
+    x0 = (c00 * v[0] + c10 * v[1] + c20 * v[2]) / det
+    x1 = (c01 * v[0] + c11 * v[1] + c21 * v[2]) / det
+    x2 = (c02 * v[0] + c12 * v[1] + c22 * v[2]) / det
+    return v[0] * x0 + v[1] * x1 + v[2] * x2
+
+
+@njit
+def kin_update(S, L, K, scale, Wk, check_spd, post, pib, pib_dt):
+    """The kinematic update (:func:`update`) with the feet of ``K`` (:func:`leg_kinematics`' output), then
+    the IMU mount's velocity ``dp_ib/dt`` from ``pib`` (the previous ``p_ib``, ``pib_dt`` s ago; 0: none),
+    ``pib`` <- this ``p_ib``, and the posterior the next slip gate starts from into ``post``. Returns
+    :func:`update`'s status."""
+    n, nf = L[0], L[1]
+    p_ib = np.empty(3)
+    for a in range(3):
+        p_ib[a] = -(K[a] * K[9] + K[3 + a] * K[10] + K[6 + a] * K[11])
+    if pib_dt > 0.0:
+        for a in range(3):
+            S[O_PIBD + a] = (p_ib[a] - pib[a]) / pib_dt
+    for a in range(3):
+        pib[a] = p_ib[a]
+    status = update(S, L, K[12:12 + 48 * nf].reshape(nf, 48), scale, Wk, check_spd)
+    if status:
+        return status
+    P = S[L[2]:L[2] + n * n].reshape(n, n)
+    for a in range(3):
+        post[a] = S[O_P + a]
+        for b in range(3):
+            post[3 + 3 * a + b] = S[O_R + 3 * a + b]
+            post[12 + 3 * a + b] = P[6 + a, 6 + b]
+    for i in range(nf):
+        for a in range(3):
+            post[21 + 3 * i + a] = K[12 + 48 * i + a]
+    return STATUS_OK
+
+
+@njit
+def imu_step(S, L, qd, nsub, dt, w0, a0, w1, a1, alpha):
+    """One base-IMU sample: the readings interpolated ``w0 + alpha (w1 - w0)`` (and ``a``), :func:`predict`
+    over ``nsub`` substeps of ``dt`` s, then the bias-free rate ``omega_i = w1 - b_g``. Returns 1 (nothing
+    changed) when a reading is not finite, else 0."""
+    for k in range(3):
+        if not (math.isfinite(w1[k]) and math.isfinite(a1[k])):
+            return STATUS_NONFINITE
+    wm = np.empty(3)
+    am = np.empty(3)
+    for k in range(3):
+        wm[k] = w0[k] + alpha * (w1[k] - w0[k])
+        am[k] = a0[k] + alpha * (a1[k] - a0[k])
+    predict(S, L, qd, nsub, dt, wm, am)
+    for k in range(3):
+        S[O_OM + k] = w1[k] - S[O_BG + k]
+    return STATUS_OK
