@@ -32,12 +32,12 @@ Factors:
 Back ends:
 
 * ``graph-fixed-lag`` (:class:`FixedLagGraph`): ``gtsam.IncrementalFixedLagSmoother`` (iSAM2 with QR, lag 2 s
-  by default, keys leaving in 0.5 s chunks). One update per keyframe, using only the data up to it; the
+  by default, keys leaving in 1 s chunks, relinearisation checked every 10 updates). One update per keyframe, using only the data up to it; the
   trajectory row of keyframe k is the *online* estimate right after that update (not the later, smoothed
   value).
 * ``graph`` (:class:`BatchGraph`): the same factors over the whole log, optimised together by
-  Levenberg-Marquardt, initialised from the fixed-lag pass (a 60 s walk is far beyond what dead reckoning
-  can initialise). The best offline estimate.
+  Levenberg-Marquardt with the keys eliminated in time order, initialised from a fixed-lag pass updated every
+  5 keyframes (a 60 s walk is far beyond what dead reckoning can initialise). The best offline estimate.
 
 Degraded inputs (:mod:`serow_lcd.estimation.degraded`, option ``faults``): a keyframe interval with a blind
 part (base IMU silent) is preintegrated with the constant-velocity readings and loose densities, one with
@@ -292,6 +292,17 @@ class _GraphModel:
     def keys_of(self, k: int) -> list:
         return [X(k), V(k), B(k)] + [self.F(f, k) for f in self.feet]
 
+    def chronological_ordering(self, K: int) -> gtsam.Ordering:
+        """The elimination ordering of keyframes 0..K-1's keys in time order. The graph is a chain in time
+        (every factor joins one keyframe or two consecutive ones), so this ordering has no fill beyond the
+        band of two keyframes: one LM step costs about 2/3 of one with COLAMD's ordering, and LM takes half the
+        iterations from the same seed (6 against 3 on a 60 s walk)."""
+        order = gtsam.Ordering()
+        for k in range(K):
+            for key in self.keys_of(k):
+                order.push_back(key)
+        return order
+
     # ----- outputs
     def trajectory(self, poses, vels, biases, covs, info: dict) -> Trajectory:
         """Base trajectory from per-keyframe IMU states (lists of Pose3, (3,), ConstantBias, (15,15) or None)."""
@@ -337,9 +348,9 @@ class _GraphEstimator(Estimator):
     ``rate_hz`` keyframe rate (default 50), ``robust`` kernel of the contact factors (``huber``, ``cauchy``,
     ``none``; default huber), ``robust_k`` its threshold in whitened units (default 1.345 Huber, 2.385 Cauchy),
     ``factorization`` of iSAM2 (``QR`` default, ``CHOLESKY`` faster but it meets numerically indeterminate
-    systems: then the window restarts with QR for a while), ``marginalize_every_s`` (default 0.5: keys leave
+    systems: then the window restarts with QR for a while), ``marginalize_every_s`` (default 1.0: keys leave
     the window in chunks of that length, see :meth:`_stamp`), ``relinearize_threshold`` / ``relinearize_skip``
-    (iSAM2, 0.01 / 1), ``integration_sigma`` (preintegration, 1e-4),
+    (iSAM2, 0.01 / 10: relinearisation is checked every 10th update), ``integration_sigma`` (preintegration, 1e-4),
     ``noise`` a :class:`NoiseParams` (default from the robot config, as the EKF), ``use_mocap_init``,
     ``sigma_bg0_rad_s`` / ``sigma_ba0_m_s2`` the bias prior std (as the EKF), ``covariance`` (default True:
     per-keyframe marginals for ``cov_diag``; False leaves it zero, faster)."""
@@ -348,7 +359,7 @@ class _GraphEstimator(Estimator):
                  robust_k: float | None = None, noise: NoiseParams | None = None, use_mocap_init: bool = True,
                  sigma_bg0_rad_s: float = 0.005, sigma_ba0_m_s2: float = 0.05, covariance: bool = True,
                  relinearize_threshold: float = 0.01, factorization: str = "QR",
-                 integration_sigma: float = 1e-4, relinearize_skip: int = 1, marginalize_every_s: float = 0.5,
+                 integration_sigma: float = 1e-4, relinearize_skip: int = 10, marginalize_every_s: float = 1.0,
                  faults=None, **options):
         super().__init__(robot, weighting, **options)
         self.noise = noise or NoiseParams.from_robot(robot)
@@ -365,9 +376,14 @@ class _GraphEstimator(Estimator):
         self.model = _GraphModel(robot, weighting, self.noise, rate_hz, robust, robust_k, sigma_bg0_rad_s,
                                  sigma_ba0_m_s2, integration_sigma=float(integration_sigma), faults=faults)
 
-    def _fixed_lag_pass(self, inputs: EstimatorInputs, init: InitialState, lag_s: float, collect: bool):
+    def _fixed_lag_pass(self, inputs: EstimatorInputs, init: InitialState, lag_s: float, collect: bool,
+                        update_every: int = 1):
         """Run the fixed-lag smoother over every keyframe. Returns the online per-keyframe states (and, when
-        ``collect``, the whole factor graph and the online values of every key, to seed the batch)."""
+        ``collect``, the whole factor graph and the online values of every key, to seed the batch).
+
+        ``update_every`` > 1 (the batch's seed): the smoother is updated with the factors of that many keyframes
+        at once; a keyframe in between has its IMU prediction from the latest estimate as its state. A failed
+        update then raises the ``RuntimeError`` (no restart: the caller runs the pass again with 1)."""
         if not (lag_s > 0 and math.isfinite(lag_s)):
             raise ConfigError(f"graph-fixed-lag: lag must be a positive number of seconds, got {lag_s}")
         m = self.model
@@ -383,10 +399,31 @@ class _GraphEstimator(Estimator):
         self._factorization_now = self.factorization
         self._update_s = []  # wall time of every smoother update (for the benchmark)
         wall = time.perf_counter()
+        pending = None  # (factors, values, stamps) of the keyframes since the last update (update_every > 1)
         for k in range(K):
             if k > 0:
                 g, vals = m.step_factors(k, nav, bias)
             stamps = {key: self._stamp(m.t_s[k]) for key in m.keys_of(k)}
+            if update_every > 1:
+                if collect:
+                    full.push_back(g)
+                if pending is None:
+                    pending = (gtsam.NonlinearFactorGraph(), gtsam.Values(), {})
+                pending[0].push_back(g)
+                pending[1].insert(vals)
+                pending[2].update(stamps)
+                if k % update_every and k != K - 1:  # no update here: the IMU prediction stands for the state
+                    x, v = vals.atPose3(X(k)), np.asarray(vals.atVector(V(k)), dtype=float)
+                    nav = gtsam.NavState(x, v)
+                    poses.append(x)
+                    vels.append(v)
+                    biases.append(bias)
+                    covs.append(None)
+                    if collect:
+                        seed.insert(vals)
+                    continue
+                g, vals, stamps = pending
+                pending = None
             if back_to_default is not None and k >= back_to_default:
                 # the window no longer holds the keyframes that failed: return to the default (faster)
                 # factorisation, restarting from the previous keyframe's estimate and marginals
@@ -407,6 +444,8 @@ class _GraphEstimator(Estimator):
                     smoother.update(g, vals, stamps)
                     self._update_s.append(time.perf_counter() - tu)
                 except RuntimeError as e:
+                    if update_every > 1:
+                        raise
                     # Cholesky meets an (almost) indeterminate system, typically in the first keyframes while
                     # the accelerometer bias is barely observable next to the tight bias random walk: restart
                     # the window from the previous keyframe's estimate and marginals with QR, for one lag
@@ -419,7 +458,7 @@ class _GraphEstimator(Estimator):
                                              stamps)
                     if self.factorization != "QR":
                         back_to_default = k + math.ceil(1.5 * lag_s * m.rate_hz)
-            if collect:
+            if collect and update_every == 1:
                 full.push_back(g)
             x = smoother.calculateEstimatePose3(X(k))
             v = np.asarray(smoother.calculateEstimateVector(V(k)), dtype=float)
@@ -440,12 +479,16 @@ class _GraphEstimator(Estimator):
                     self._cov_failures = getattr(self, "_cov_failures", 0) + 1
             else:  # held from the latest keyframe with marginals
                 covs.append(covs[-1] if (self.covariance and covs) else None)
-            if collect:
+            if collect:  # the seed of the batch: the online base state, each sole placed by its kinematics
                 seed.insert(X(k), x)
                 seed.insert(V(k), v)
                 seed.insert(B(k), bias)
                 for f in m.feet:
-                    seed.insert(m.F(f, k), smoother.calculateEstimatePose3(m.F(f, k)))
+                    meas = m.frame(k).feet[f]
+                    seed.insert(m.F(f, k), x.compose(_pose3(meas.R_if, meas.p_if)))
+                if update_every > 1 and self._stamp(m.t_s[min(k + update_every, K - 1)]) > self._stamp(m.t_s[k]):
+                    # keys leave the window at the next update: the window's smoothed values replace the online ones
+                    seed.update(smoother.calculateEstimate())
         wall = time.perf_counter() - wall
         self._restarts = restarts
         return poses, vels, biases, covs, full, seed, wall
@@ -551,8 +594,10 @@ class FixedLagGraph(_GraphEstimator):
 @register_estimator("graph")
 class BatchGraph(_GraphEstimator):
     """The contact graph over the whole log, optimised by Levenberg-Marquardt (seeded by a fixed-lag pass
-    with ``seed_lag_s``, default 2 s). Options: ``max_iterations`` (default 30), ``seed_lag_s``, plus those
-    of the graph back ends (see module docstring).
+    with ``seed_lag_s``, default 2 s, updated with ``seed_update_every`` keyframes at once, default 5; the
+    keys eliminated in time order). Options: ``max_iterations`` (default 30), ``seed_lag_s``,
+    ``seed_update_every``, ``lm_relative_tol`` (default 1e-5), plus those of the graph back ends (see module
+    docstring).
 
     Convergence: LM has converged when its last iteration met the tolerances (``lm_relative_tol``, absolute
     1e-9) or it stopped before ``max_iterations``. If not, it goes on from where it stopped for up to
@@ -564,9 +609,12 @@ class BatchGraph(_GraphEstimator):
     name = "graph"
 
     def __init__(self, robot, weighting: str = "prob", max_iterations: int = 30, seed_lag_s: float = 2.0,
-                 lag_s: float | None = None, lm_relative_tol: float = 1e-6, retry_iterations: int = 100,
-                 unconverged: str = "fixed-lag", **options):
+                 lag_s: float | None = None, lm_relative_tol: float = 1e-5, retry_iterations: int = 100,
+                 unconverged: str = "fixed-lag", seed_update_every: int = 5, **options):
         super().__init__(robot, weighting, **options)
+        if not (isinstance(seed_update_every, int) and seed_update_every >= 1):
+            raise ConfigError(f"graph: seed_update_every must be a positive integer, got {seed_update_every!r}")
+        self.seed_update_every = seed_update_every
         self.lm_relative_tol = float(lm_relative_tol)
         self.max_iterations = int(max_iterations)
         self.retry_iterations = int(retry_iterations)
@@ -579,8 +627,10 @@ class BatchGraph(_GraphEstimator):
         self.seed_lag_s = float(seed_lag_s if lag_s is None else lag_s)
 
     def _optimize(self, full, start, max_iterations: int):
-        """Levenberg-Marquardt from ``start``: ``(result, iterations, converged)`` (class docstring)."""
+        """Levenberg-Marquardt from ``start`` with the keys eliminated in time order
+        (:meth:`_GraphModel.chronological_ordering`): ``(result, iterations, converged)`` (class docstring)."""
         prm = gtsam.LevenbergMarquardtParams()
+        prm.setOrdering(self.model.chronological_ordering(len(self.model.kf.t_ns)))
         prm.setMaxIterations(max_iterations)
         prm.setRelativeErrorTol(self.lm_relative_tol)
         prm.setAbsoluteErrorTol(1e-9)
@@ -608,13 +658,19 @@ class BatchGraph(_GraphEstimator):
             init = initial_state(inputs, self.robot, use_mocap=self.use_mocap_init)
         cov_flag = self.covariance
         self.covariance = False  # the seed pass needs no marginals
+        cpu = time.process_time()
         try:
-            _, _, _, _, full, seed, wall_seed = self._fixed_lag_pass(inputs, init, self.seed_lag_s, collect=True)
+            try:
+                _, _, _, _, full, seed, wall_seed = self._fixed_lag_pass(inputs, init, self.seed_lag_s, collect=True,
+                                                                         update_every=self.seed_update_every)
+            except RuntimeError:  # an update of several keyframes failed: one keyframe per update, with restarts
+                _, _, _, _, full, seed, wall_seed = self._fixed_lag_pass(inputs, init, self.seed_lag_s, collect=True)
         finally:
             self.covariance = cov_flag
         m = self.model
         K = len(m.kf.t_ns)
-        t = time.perf_counter()
+        t, cpu_seed = time.perf_counter(), time.process_time() - cpu
+        cpu = time.process_time()
         err0 = full.error(seed)
         result, iterations, converged = self._optimize(full, seed, self.max_iterations)
         if not converged and self.retry_iterations:
@@ -629,17 +685,19 @@ class BatchGraph(_GraphEstimator):
                          f"{full.error(result):.6g}); the trajectory is {what}")
             if fallback:
                 result = seed
+                if self.seed_update_every > 1:  # the seed had several keyframes per update: the online pass
+                    result = self._fixed_lag_pass(inputs, init, self.seed_lag_s, collect=True)[5]
         for note in notes:
             warnings.warn(note, SerowWarning, stacklevel=2)
         err1 = full.error(result)
-        wall_lm = time.perf_counter() - t
+        wall_lm, cpu_lm = time.perf_counter() - t, time.process_time() - cpu
         poses = [result.atPose3(X(k)) for k in range(K)]
         vels = [np.asarray(result.atVector(V(k)), dtype=float) for k in range(K)]
         biases = [result.atConstantBias(B(k)) for k in range(K)]
         covs = [None] * K
-        wall_cov = 0.0
+        wall_cov = cpu_cov = 0.0
         if self.covariance:
-            t = time.perf_counter()
+            t, cpu = time.perf_counter(), time.process_time()
             def marginals(marg):
                 return [_p15(poses[k].rotation().matrix(), marg.marginalCovariance(X(k)),
                              marg.marginalCovariance(V(k)), marg.marginalCovariance(B(k))) for k in range(K)]
@@ -658,9 +716,10 @@ class BatchGraph(_GraphEstimator):
                 except RuntimeError as e:
                     raise EstimationError(f"graph: the marginal covariances failed ({gtsam_error_text(e)}); "
                                           f"run with covariance=False") from None
-            wall_cov = time.perf_counter() - t
+            wall_cov, cpu_cov = time.perf_counter() - t, time.process_time() - cpu
         info = self._info(inputs, init, seed_lag_s=self.seed_lag_s, lm_iterations=iterations,
                           lm_converged=converged, lm_fallback=fallback, warnings=notes,
                           error_seed=float(err0), error_final=float(err1), seed_wall_s=wall_seed,
-                          lm_wall_s=wall_lm, marginals_wall_s=wall_cov)
+                          lm_wall_s=wall_lm, marginals_wall_s=wall_cov, seed_cpu_s=cpu_seed, lm_cpu_s=cpu_lm,
+                          marginals_cpu_s=cpu_cov)
         return m.trajectory(poses, vels, biases, covs, info)

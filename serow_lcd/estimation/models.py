@@ -50,6 +50,16 @@ def contact_scale(p: float, weighting: str = "prob", p_min: float = 1e-3) -> flo
     raise ValueError(f"unknown weighting '{weighting}' (known: {', '.join(WEIGHTINGS)})")
 
 
+def contact_scales(p: np.ndarray, weighting: str = "prob", p_min: float = 1e-3) -> np.ndarray:
+    """:func:`contact_scale` of every element of ``p`` (an array of probabilities)."""
+    p = np.asarray(p, dtype=np.float64)
+    if weighting == "prob":
+        return np.maximum(p, p_min)
+    if weighting == "binary":
+        return np.where(p >= 0.5, 1.0, p_min)
+    raise ValueError(f"unknown weighting '{weighting}' (known: {', '.join(WEIGHTINGS)})")
+
+
 @dataclass
 class NoiseParams:
     """Noise densities and standard deviations used by the estimators (SI units in the names).

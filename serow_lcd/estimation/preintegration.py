@@ -12,7 +12,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..geometry.frames import GRAVITY_M_S2
 from .base import EstimationError, EstimatorInputs
-from .models import NoiseParams, contact_scale
+from .models import NoiseParams, contact_scales
 
 
 def preintegration_params(noise: NoiseParams, integration_sigma: float = 1e-4, combined: bool = True):
@@ -80,20 +80,19 @@ def select_keyframes(inputs: EstimatorInputs, t0_ns: int, rate_hz: float, weight
     stamps, idx = np.asarray(stamps, dtype=np.int64), np.asarray(idx)
     weight = {}
     for f, p in inputs.p_stable.items():
-        w_s = np.array([contact_scale(pv, weighting, p_min) for pv in p]) if len(p) else np.ones(0)
+        w_s = contact_scales(p, weighting, p_min)
         w = np.ones(len(stamps))
-        for k in range(1, len(stamps)):
-            a, b = idx[k - 1] + 1, idx[k] + 1  # joint samples in (t_{k-1}, t_k]
-            # the contact random walk accumulated over the interval with each joint sample's weight (the
-            # EKF's process noise summed over the interval): sum(Q dt_i / w_i) = Q dt / w_harmonic
-            if b <= a:
-                w[k] = float(w_s[idx[k]])
-            elif interval_weight == "harmonic":
-                w[k] = float(1.0 / np.mean(1.0 / w_s[a:b]))
-            elif interval_weight == "mean":
-                w[k] = float(np.mean(w_s[a:b]))
-            else:
-                w[k] = float(np.min(w_s[a:b]))
+        a, b = idx[:-1] + 1, idx[1:] + 1  # joint samples in (t_{k-1}, t_k] of each interval k >= 1
+        n = b - a
+        # the contact random walk accumulated over the interval with each joint sample's weight (the EKF's
+        # process noise summed over the interval): sum(Q dt_i / w_i) = Q dt / w_harmonic
+        if interval_weight == "min":
+            w[1:] = [np.min(w_s[i:j]) if j > i else w_s[j - 1] for i, j in zip(a, b)]
+        else:
+            v = 1.0 / w_s if interval_weight == "harmonic" else w_s
+            cs = np.concatenate([[0.0], np.cumsum(v)])
+            mean = (cs[b] - cs[a]) / np.maximum(n, 1)
+            w[1:] = np.where(n > 0, 1.0 / mean if interval_weight == "harmonic" else mean, w_s[b - 1])
         weight[f] = w
     return Keyframes(t_ns=stamps, kin_idx=idx, weight=weight)
 
