@@ -342,6 +342,13 @@ def _p15(R_wi: np.ndarray, cov_x: np.ndarray, cov_v: np.ndarray, cov_b: np.ndarr
     return 0.5 * (P + P.T)
 
 
+def _positive_int(estimator: str, option: str, value) -> int:
+    """``value`` if it is a positive integer, else a one-line :class:`ConfigError` naming the option."""
+    if not (isinstance(value, int) and value >= 1):
+        raise ConfigError(f"{estimator}: {option} must be a positive integer, got {value!r}")
+    return value
+
+
 class _GraphEstimator(Estimator):
     """Options shared by both graph back ends (keyword arguments):
 
@@ -579,9 +586,7 @@ class FixedLagGraph(_GraphEstimator):
     def __init__(self, robot, weighting: str = "prob", lag_s: float = 2.0, covariance_every: int = 5, **options):
         super().__init__(robot, weighting, **options)
         self.lag_s = float(lag_s)
-        if not (isinstance(covariance_every, int) and covariance_every >= 1):
-            raise ConfigError(f"graph-fixed-lag: covariance_every must be a positive integer, got {covariance_every!r}")
-        self.covariance_every = covariance_every
+        self.covariance_every = _positive_int(self.name, "covariance_every", covariance_every)
 
     def run(self, inputs: EstimatorInputs, init: InitialState | None = None) -> Trajectory:
         if init is None:
@@ -610,11 +615,10 @@ class BatchGraph(_GraphEstimator):
 
     def __init__(self, robot, weighting: str = "prob", max_iterations: int = 30, seed_lag_s: float = 2.0,
                  lag_s: float | None = None, lm_relative_tol: float = 1e-5, retry_iterations: int = 100,
-                 unconverged: str = "fixed-lag", seed_update_every: int = 5, **options):
+                 unconverged: str = "fixed-lag", seed_update_every: int = 5, covariance_every: int = 5, **options):
         super().__init__(robot, weighting, **options)
-        if not (isinstance(seed_update_every, int) and seed_update_every >= 1):
-            raise ConfigError(f"graph: seed_update_every must be a positive integer, got {seed_update_every!r}")
-        self.seed_update_every = seed_update_every
+        self.covariance_every = _positive_int(self.name, "covariance_every", covariance_every)
+        self.seed_update_every = _positive_int(self.name, "seed_update_every", seed_update_every)
         self.lm_relative_tol = float(lm_relative_tol)
         self.max_iterations = int(max_iterations)
         self.retry_iterations = int(retry_iterations)
@@ -698,24 +702,24 @@ class BatchGraph(_GraphEstimator):
         wall_cov = cpu_cov = 0.0
         if self.covariance:
             t, cpu = time.perf_counter(), time.process_time()
-            def marginals(marg):
-                return [_p15(poses[k].rotation().matrix(), marg.marginalCovariance(X(k)),
-                             marg.marginalCovariance(V(k)), marg.marginalCovariance(B(k))) for k in range(K)]
-
+            # one QR factorisation of the whole graph at the solution (Cholesky meets a numerically
+            # indeterminate system on the walks: the accelerometer bias next to its tight random walk), then
+            # every covariance_every-th keyframe's marginals (and the last one's), held in between
+            prm_q = gtsam.ISAM2Params()
+            prm_q.setFactorization("QR")
+            prm_q.enableRelinearization = False
+            isam = gtsam.ISAM2(prm_q)
             try:
-                covs = marginals(gtsam.Marginals(full, result))  # Cholesky
-            except RuntimeError:
-                # numerically indeterminate for Cholesky: the same marginals from a QR-factored Bayes tree
-                prm_q = gtsam.ISAM2Params()
-                prm_q.setFactorization("QR")
-                prm_q.enableRelinearization = False
-                isam = gtsam.ISAM2(prm_q)
-                try:
-                    isam.update(full, result)
-                    covs = marginals(isam)
-                except RuntimeError as e:
-                    raise EstimationError(f"graph: the marginal covariances failed ({gtsam_error_text(e)}); "
-                                          f"run with covariance=False") from None
+                isam.update(full, result)
+                for k in range(K):
+                    if k % self.covariance_every and k != K - 1:
+                        covs[k] = covs[k - 1]
+                        continue
+                    covs[k] = _p15(poses[k].rotation().matrix(), isam.marginalCovariance(X(k)),
+                                   isam.marginalCovariance(V(k)), isam.marginalCovariance(B(k)))
+            except RuntimeError as e:
+                raise EstimationError(f"graph: the marginal covariances failed ({gtsam_error_text(e)}); "
+                                      f"run with covariance=False") from None
             wall_cov, cpu_cov = time.perf_counter() - t, time.process_time() - cpu
         info = self._info(inputs, init, seed_lag_s=self.seed_lag_s, lm_iterations=iterations,
                           lm_converged=converged, lm_fallback=fallback, warnings=notes,
