@@ -33,6 +33,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from bench_graph import _logs  # the same walks (simulated when missing); this script's folder is on sys.path
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -83,24 +84,6 @@ def _run(tree: Path, log: Path, contact: str, backends) -> list[dict]:
     if p.returncode:
         raise SystemExit(f"{tree}: failed on {log} ({p.returncode}):\n{p.stderr[-3000:]}")
     return [json.loads(line[4:]) for line in p.stdout.splitlines() if line.startswith("ROW ")]
-
-
-def _logs(args) -> list[Path]:
-    if args.logs:
-        return [Path(p) for p in args.logs]
-    d = Path(args.log_dir)
-    d.mkdir(parents=True, exist_ok=True)
-    out = []
-    for sc in args.scenarios:
-        for seed in args.seeds:
-            p = d / f"{sc}_{args.seconds:g}s_seed{seed}.bag"
-            if not p.exists():
-                from serow_lcd.sim.api import simulate
-
-                print(f"simulating {p} ...", flush=True)
-                simulate(sc, float(args.seconds), int(seed), out=str(p), progress=False)
-            out.append(p)
-    return out
 
 
 def _norm(r) -> float:
@@ -159,11 +142,11 @@ def main(argv=None) -> int:
                   f"{np.mean([r['duration_s'] / r['cpu_s'] for r in rs]):.1f} | "
                   f"{np.mean([_norm(r) for r in rs]) * 1e3:.1f} | {o('yaw'):.3f} | {o('roll'):.3f} | {o('pitch'):.3f} |")
     print(f"\nload average at end: {load1[0]:.2f} {load1[1]:.2f} {load1[2]:.2f} (2 cores)")
-    if args.json:
-        from serow_lcd.results import atomic_write_text
+    if args.json:  # strict JSON (NaN as null), written atomically
+        from serow_lcd.results import atomic_write_text, dumps_json
 
-        atomic_write_text(args.json, json.dumps(rows, indent=1) + "\n")
-        print(f"wrote {args.json}")
+        atomic_write_text(args.json, dumps_json(rows) + "\n")
+        print(f"rows written to {args.json}")
     return 0
 
 

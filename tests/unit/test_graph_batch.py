@@ -160,3 +160,25 @@ def test_interval_weights_and_swing_cut(robot, slip):
         n_contact.append(sum(type(g.at(i)).__name__ == "BetweenFactorPose3" for i in range(g.size())))
     # kinematic factors (one per foot) plus contact factors (one per foot unless cut)
     assert n_contact == [4, 3]
+
+
+def test_seed_with_several_keyframes_per_update_reaches_the_same_solution(robot, slip):
+    """The batch's seed pass updated every 5 keyframes (default) and every keyframe: LM ends at the same
+    optimum; the covariance is computed every ``covariance_every`` keyframes and held in between."""
+    inp = prepare_inputs(slip, robot, None)
+    fast = BatchGraph(robot, lm_relative_tol=1e-8).run(inp)
+    slow = BatchGraph(robot, lm_relative_tol=1e-8, seed_update_every=1, covariance_every=1).run(inp)
+    assert fast.info["lm_converged"] and slow.info["lm_converged"]
+    assert np.abs(fast.p_wb - slow.p_wb).max() < 1e-4
+    assert abs(fast.info["error_final"] - slow.info["error_final"]) < 1e-3 * slow.info["error_final"]
+    # marginals from one factorisation: at the computed keyframes the same, held over the next four (the
+    # bias columns as they are; the base pose and velocity through each keyframe's IMU mount)
+    K = len(fast)
+    done = np.r_[np.arange(0, K, 5), K - 1]
+    assert np.allclose(fast.cov_diag[done], slow.cov_diag[done], rtol=1e-3)
+    assert np.array_equal(fast.cov_diag[1:5, 9:], np.repeat(fast.cov_diag[:1, 9:], 4, axis=0))
+    assert not np.allclose(slow.cov_diag[1, 9:], slow.cov_diag[0, 9:], rtol=1e-4, atol=0)
+    assert {"seed_cpu_s", "lm_cpu_s", "marginals_cpu_s"} <= set(fast.info)
+    for bad in (dict(seed_update_every=0), dict(covariance_every=2.5)):
+        with pytest.raises(ConfigError, match="positive integer"):
+            BatchGraph(robot, **bad)
