@@ -140,6 +140,9 @@ class _GraphModel:
         if robust != "none" and not self.robust_k > 0:
             raise ConfigError(f"graph: robust kernel threshold must be positive, got {robust_k}")
         self.sigma_bg0, self.sigma_ba0 = sigma_bg0, sigma_ba0
+        self._m_estimator = None if robust == "none" else (  # one kernel object shared by the contact factors
+            gtsam.noiseModel.mEstimator.Huber.Create(self.robust_k) if robust == "huber"
+            else gtsam.noiseModel.mEstimator.Cauchy.Create(self.robust_k))
         # an interval whose every joint sample is at the weight floor (p ~ 0: the foot is lifted or sliding)
         # gets no contact factor: the foot's previous pose then no longer pulls on it (the EKF's re-anchoring)
         self.cut_below = 1.05 * noise.p_min
@@ -194,9 +197,7 @@ class _GraphModel:
         base = gtsam.noiseModel.Diagonal.Sigmas(np.array([s_r, s_r, s_r, s_p, s_p, s_p]))
         if self.robust == "none":
             return base
-        m = (gtsam.noiseModel.mEstimator.Huber.Create(self.robust_k) if self.robust == "huber"
-             else gtsam.noiseModel.mEstimator.Cauchy.Create(self.robust_k))
-        return gtsam.noiseModel.Robust.Create(m, base)
+        return gtsam.noiseModel.Robust.Create(self._m_estimator, base)
 
     # ----- factors
     def initial_factors(self):

@@ -140,6 +140,7 @@ class ImuSegments:
             self.sat_accel = (saturation.accel[lo] | saturation.accel[hi]) & ~self.blind
             self.sat_gyro = (saturation.gyro[lo] | saturation.gyro[hi]) & ~self.blind
         # segment range of each keyframe interval k-1 -> k
+        self._sums = None
         self.start = np.searchsorted(cuts, kf_t_ns[:-1])
         self.stop = np.searchsorted(cuts, kf_t_ns[1:])
         self.omega_at_kf = np.stack([np.interp(kf_t_ns.astype(np.float64), tif, inputs.imu.omega[:, j])
@@ -148,10 +149,13 @@ class ImuSegments:
     def degraded(self, k: int) -> tuple[float, float, float, float]:
         """The interval ending at keyframe k: ``(blind s, (saturated-accel dt)^2 s^2, (saturated-gyro dt)^2,
         length s)``, the sums over its segments (for its preintegration noise)."""
-        sl = slice(self.start[k - 1], self.stop[k - 1])
-        dt = self.dt[sl]
-        return (float(dt[self.blind[sl]].sum()), float((dt[self.sat_accel[sl]] ** 2).sum()),
-                float((dt[self.sat_gyro[sl]] ** 2).sum()), float(dt.sum()))
+        if self._sums is None:  # running sums over the segments: each interval's sums are two look-ups
+            dt = self.dt
+            self._sums = np.cumsum(np.stack([dt * self.blind, dt ** 2 * self.sat_accel, dt ** 2 * self.sat_gyro,
+                                             dt], axis=1), axis=0)
+            self._sums = np.concatenate([np.zeros((1, 4)), self._sums])
+        d = self._sums[self.stop[k - 1]] - self._sums[self.start[k - 1]]
+        return float(d[0]), float(d[1]), float(d[2]), float(d[3])
 
     def integrate(self, pim, k: int, blind_reading=None) -> None:
         """Integrate the interval ending at keyframe k (k >= 1) into ``pim``; ``blind_reading``
