@@ -1,6 +1,8 @@
 """ROS bags (ROS1 ``.bag``, ROS2 ``.mcap`` and ROS2 sqlite3 directories) to and from a :class:`Log`.
 
-Reading goes through ``rosbags.highlevel.AnyReader``, so bags written by other tools read like ours.
+Reading goes through ``rosbags.highlevel.AnyReader``, so bags written by other tools read like ours; ROS1
+bags and MCAP files are read in bulk by :mod:`.rawread` (the same messages in the same order, decoded with
+numpy where the layout is fixed), falling back to AnyReader for anything irregular.
 Stamps are the message header stamps. Topic names come from the robot config (``topics:``).
 
 Storage by path: ``*.bag`` ROS1; ``*.mcap`` a single ROS2 MCAP file (as ``ros2 bag`` writes inside its
@@ -79,6 +81,10 @@ def _stamp_ns(header) -> int:
     return int(header.stamp.sec) * 1_000_000_000 + int(header.stamp.nanosec)
 
 
+class _NeedRosbags(Exception):
+    """A message the raw reader's numpy decoders cannot read: the whole bag is read again through rosbags."""
+
+
 class _Collector:
     """Decodes the messages of one role into arrays (any type :mod:`.msgtypes` accepts for the role)."""
 
@@ -93,6 +99,8 @@ class _Collector:
         self.frame_id = ""
         self._raws: list = []
         self._rx: list = []  # receive times: the stamps of messages without a header
+        self._blocks: list = []  # (messages, receive times) from add_block, not yet decoded
+        self._nblock = 0
         self.header = msgtypes.has_header(msgtype)
 
     CHUNK = 5000  # raw messages decoded at a time (bounds the memory of the raw bytes)
@@ -105,18 +113,57 @@ class _Collector:
         if len(self._raws) >= self.CHUNK:
             self.flush(reader, cdr)
 
-    def flush(self, reader, cdr: bool) -> None:
-        from .fastdecode import decode_fixed, decode_joint_states
+    def add_block(self, msgs, rx: np.ndarray, cdr: bool) -> None:
+        """Queue a block of serialized messages (an (n, L) uint8 matrix or a list of ``bytes``, received at
+        ``rx`` ns) from :mod:`.rawread`; decoded in the same chunks of :attr:`CHUNK` messages as
+        :meth:`add_raw`'s. A message only rosbags can deserialize raises :class:`_NeedRosbags`."""
+        self._blocks.append((msgs, rx))
+        self._nblock += len(rx)
+        while self._nblock >= self.CHUNK:
+            self._decode(*self._take(self.CHUNK), None, cdr)
 
+    def _take(self, k: int):
+        """The first ``k`` queued block rows: (a matrix if every piece is one of one width, else a list)."""
+        pieces, rxs, need = [], [], k
+        while need:
+            msgs, rx = self._blocks[0]
+            if len(rx) <= need:
+                self._blocks.pop(0)
+            else:
+                self._blocks[0] = (msgs[need:], rx[need:])
+                msgs, rx = msgs[:need], rx[:need]
+            pieces.append(msgs)
+            rxs.append(rx)
+            need -= len(rx)
+        self._nblock -= k
+        if all(isinstance(m, np.ndarray) for m in pieces) and len({m.shape[1] for m in pieces}) == 1:
+            msgs = pieces[0] if len(pieces) == 1 else np.concatenate(pieces)
+        else:
+            msgs = [bytes(r) if isinstance(m, np.ndarray) else r for m in pieces for r in m]
+        return msgs, np.concatenate(rxs)
+
+    def flush(self, reader, cdr: bool) -> None:
+        """Decode what is queued (``reader``: the rosbags reader for messages numpy cannot decode, or None)."""
+        if self._nblock:
+            self._decode(*self._take(self._nblock), reader, cdr)
         raws, self._raws = self._raws, []
         rx, self._rx = self._rx, []
-        if not raws:
-            return
+        if raws:
+            self._decode(raws, np.asarray(rx, dtype=np.int64), reader, cdr)
+
+    def _decode(self, raws, rx: np.ndarray, reader, cdr: bool) -> None:
+        from .fastdecode import decode_fixed, decode_joint_states
+
+        def deserialize(raw):
+            if reader is None:
+                raise _NeedRosbags(self.topic)
+            return reader.deserialize(bytes(raw), self.msgtype)
+
         if not self.header:  # std_msgs scalars: stamped with the bag's receive time
             vals = msgtypes.decode_scalars(raws, self.msgtype, cdr)
             if vals is None:
-                vals = np.array([msgtypes.row(reader.deserialize(r, self.msgtype), self.msgtype) for r in raws])
-            self._block(np.asarray(rx, dtype=np.int64), vals)
+                vals = np.array([msgtypes.row(deserialize(r), self.msgtype) for r in raws])
+            self._block(rx, vals)
             return
         if self.msgtype == T_JOINTS:
             fast = decode_joint_states(raws, cdr)
@@ -131,11 +178,13 @@ class _Collector:
             fast = decode_fixed(raws, self.msgtype, cdr)
             if fast is not None:
                 if self.msgtype != T_LABEL:
-                    self.frame_id = _frame_id(raws[0], cdr)
+                    self.frame_id = _frame_id(bytes(raws[0]), cdr)
                 self._block(*fast)
                 return
+        if reader is None:
+            raise _NeedRosbags(self.topic)
         for raw in raws:
-            self.add(reader.deserialize(raw, self.msgtype))
+            self.add(deserialize(raw))
 
     def _block(self, t: np.ndarray, vals: np.ndarray) -> None:
         k = len(t)
@@ -273,14 +322,18 @@ def _build(path: Path, c: _Collector):
     return JointStream(t_ns=t, names=c.names or (), q=vals[:, :n], v=vals[:, n:2 * n], tau=vals[:, 2 * n:])
 
 
-def open_reader(path: Path):
-    """An opened ``AnyReader`` for a bag path, with every failure turned into a one-line LogError."""
-    from rosbags.highlevel import AnyReader
-
+def _check_path(path: Path) -> None:
     if not path.exists():
         raise LogError(f"{path}: no such file or directory")
     if path.is_file() and path.stat().st_size == 0:
         raise LogError(f"{path}: empty file")
+
+
+def open_reader(path: Path):
+    """An opened ``AnyReader`` for a bag path, with every failure turned into a one-line LogError."""
+    from rosbags.highlevel import AnyReader
+
+    _check_path(path)
     st = storage_of(path)
     try:
         reader = AnyReader([path])
@@ -292,34 +345,80 @@ def open_reader(path: Path):
     return reader
 
 
-def read_bag(path, config="talos", robot=None) -> Log:
-    """Read a bag into a :class:`Log`, validating it (see ``docs/log-format.md``).
+def _collectors(path: Path, roles: dict, types: dict, counts: dict):
+    """``({topic: _Collector}, warnings)`` for the roles, given each topic's message types and count."""
+    collectors, warnings = {}, []
+    for role, (topic, _written, required) in roles.items():
+        if not types.get(topic):
+            if required:
+                raise LogError(f"{path}: required topic {topic} ({role}) is missing")
+            continue
+        msgtype = msgtypes.check_type(path, topic, role, types[topic], required, warnings)
+        if msgtype is not None:
+            collectors[topic] = _Collector(role, topic, msgtype, counts[topic])
+    return collectors, warnings
 
-    ``config`` is a robot name, config path or :class:`RobotConfig`; ``robot`` (a :class:`Robot`), when
-    given, is used to check joint names: the log must carry the joints the leg kinematics need (joints the
-    robot does not have are kept in the Log and ignored by the estimators)."""
+
+def _string_data(raw: bytes, cdr: bool) -> str:
+    """The ``data`` of a serialized ``std_msgs/String``."""
+    off = 4 if cdr else 0
+    n = int.from_bytes(raw[off:off + 4], "little")
+    if off + 4 + n > len(raw) or (cdr and raw[1] != 1):
+        raise ValueError("not a little-endian std_msgs/String")
+    return bytes(raw[off + 4:off + 4 + n]).rstrip(b"\0").decode()
+
+
+def _read_raw(path: Path, roles: dict):
+    """``(collectors, warnings, meta)`` read with :mod:`.rawread` (no per-message objects), or None when
+    rosbags must read the bag: a storage or layout the raw reader leaves to rosbags, a message its numpy
+    decoders cannot read, or any failure (rosbags then reports it the usual way)."""
     import json
 
-    from ..robot import RobotConfig
+    from .rawread import open_raw
 
-    path = Path(path)
-    cfg = config if isinstance(config, RobotConfig) else (robot.config if robot is not None else RobotConfig.load(config))
-    roles = role_topics(cfg.topics, list(cfg.feet))
+    raw = open_raw(path, storage_of(path))
+    if raw is None:
+        return None
+    try:
+        topics = raw.open()
+        if topics is None:
+            return None
+        collectors, warnings = _collectors(path, roles, {t: [r.msgtype] for t, r in topics.items()},
+                                           {t: r.count for t, r in topics.items()})
+        meta = {}
+        wanted = list(collectors)
+        if META_TOPIC in topics:
+            if topics[META_TOPIC].msgtype != T_META:
+                return None
+            wanted.append(META_TOPIC)
+        for topic, rx, msgs in raw.blocks(wanted):
+            if topic == META_TOPIC:
+                for m in msgs:  # the last one wins, as in the rosbags path
+                    meta = json.loads(_string_data(bytes(m), raw.cdr))
+            else:
+                collectors[topic].add_block(msgs, rx, raw.cdr)
+        for c in collectors.values():
+            c.flush(None, raw.cdr)
+        return collectors, warnings, meta
+    except LogError:
+        raise
+    except Exception:  # _NeedRosbags, or anything rosbags should report in its own words
+        return None
+    finally:
+        raw.close()
+
+
+def _read_rosbags(path: Path, roles: dict):
+    """``(collectors, warnings, meta)`` read message by message through rosbags' AnyReader."""
+    import json
+
     reader = open_reader(path)
     try:
         by_topic = {}
         for conn in reader.connections:
             by_topic.setdefault(conn.topic, []).append(conn)
-        collectors, warnings = {}, []
-        for role, (topic, _written, required) in roles.items():
-            conns = by_topic.get(topic)
-            if not conns:
-                if required:
-                    raise LogError(f"{path}: required topic {topic} ({role}) is missing")
-                continue
-            msgtype = msgtypes.check_type(path, topic, role, [c.msgtype for c in conns], required, warnings)
-            if msgtype is not None:
-                collectors[topic] = _Collector(role, topic, msgtype, sum(c.msgcount for c in conns))
+        collectors, warnings = _collectors(path, roles, {t: [c.msgtype for c in cs] for t, cs in by_topic.items()},
+                                           {t: sum(c.msgcount for c in cs) for t, cs in by_topic.items()})
         meta = {}
         wanted = [c for c in reader.connections if c.topic in collectors or c.topic == META_TOPIC]
         try:
@@ -338,6 +437,25 @@ def read_bag(path, config="talos", robot=None) -> Log:
             raise LogError(f"{path}: truncated or corrupt bag while reading messages: {first}") from None
     finally:
         reader.close()
+    return collectors, warnings, meta
+
+
+def read_bag(path, config="talos", robot=None, raw: bool = True) -> Log:
+    """Read a bag into a :class:`Log`, validating it (see ``docs/log-format.md``).
+
+    ``config`` is a robot name, config path or :class:`RobotConfig`; ``robot`` (a :class:`Robot`), when
+    given, is used to check joint names: the log must carry the joints the leg kinematics need (joints the
+    robot does not have are kept in the Log and ignored by the estimators). ``raw``: read ROS1 bags and
+    MCAP files in bulk with :mod:`.rawread` where it applies (the same Log, several times faster; anything
+    else, and any failure, goes through rosbags); ``False`` reads every message through rosbags."""
+    from ..robot import RobotConfig
+
+    path = Path(path)
+    cfg = config if isinstance(config, RobotConfig) else (robot.config if robot is not None else RobotConfig.load(config))
+    roles = role_topics(cfg.topics, list(cfg.feet))
+    _check_path(path)
+    got = _read_raw(path, roles) if raw else None
+    collectors, warnings, meta = got if got is not None else _read_rosbags(path, roles)
 
     streams = {}
     for topic, c in collectors.items():

@@ -94,23 +94,36 @@ def _layout(raw: bytes, msgtype: str, cdr: bool):
     return st, runs, c.pos
 
 
-def decode_fixed(raws: list, msgtype: str, cdr: bool):
-    """``(t_ns (N,), values (N,K))`` for messages of one fixed-layout type, or None if not applicable."""
+def as_matrix(raws) -> np.ndarray | None:
+    """Serialized messages as an (N, L) uint8 matrix: ``raws`` itself if it is one, else a list of ``bytes``
+    joined when they all have one length; None if they do not (or there are none)."""
+    if isinstance(raws, np.ndarray):
+        return raws if raws.ndim == 2 and len(raws) and raws.shape[1] else None
     if not raws:
         return None
     n0 = len(raws[0])
-    if any(len(r) != n0 for r in raws):
+    if not n0 or any(len(r) != n0 for r in raws):
         return None
-    if cdr and raws[0][1] != 1:  # only little-endian CDR
+    return np.frombuffer(b"".join(raws), dtype=np.uint8).reshape(len(raws), n0)
+
+
+def decode_fixed(raws, msgtype: str, cdr: bool):
+    """``(t_ns (N,), values (N,K))`` for messages of one fixed-layout type (a list of ``bytes`` or an (N, L)
+    uint8 matrix, :func:`as_matrix`), or None if not applicable."""
+    buf = as_matrix(raws)
+    if buf is None:
+        return None
+    n0 = buf.shape[1]
+    first = bytes(buf[0])
+    if cdr and first[1] != 1:  # only little-endian CDR
         return None
     try:
-        lay = _layout(raws[0], msgtype, cdr)
+        lay = _layout(first, msgtype, cdr)
     except (ValueError, IndexError):
         return None
     if lay is None or lay[2] > n0:
         return None
     (o_sec, o_nsec), runs, _end = lay
-    buf = np.frombuffer(b"".join(raws), dtype=np.uint8).reshape(len(raws), n0)
     # frame_id must have the first message's length in every message (with two strings, as in Odometry,
     # an equal total length alone would not fix the offsets)
     o_len = o_nsec + 4
@@ -123,23 +136,23 @@ def decode_fixed(raws: list, msgtype: str, cdr: bool):
     return t, np.concatenate(cols, axis=1)
 
 
-def decode_joint_states(raws: list, cdr: bool):
+def decode_joint_states(raws, cdr: bool):
     """``(t_ns, names, q, v, tau)`` for JointState messages with the same joints and array sizes, or None."""
-    if not raws:
+    buf = as_matrix(raws)
+    if buf is None:
         return None
-    n0 = len(raws[0])
-    if any(len(r) != n0 for r in raws):
-        return None
-    if cdr and raws[0][1] != 1:
+    n0 = buf.shape[1]
+    first = bytes(buf[0])
+    if cdr and first[1] != 1:
         return None
     try:
-        c = _Cursor(raws[0], cdr)
+        c = _Cursor(first, cdr)
         o_sec, o_nsec = c.header()
         k = c.u32()
         names = []
         for _ in range(k):
             off, ln = c.string()
-            names.append(bytes(raws[0][off:off + ln]).decode())
+            names.append(first[off:off + ln].decode())
         arrays = []
         for _ in range(3):
             m = c.u32()
@@ -148,7 +161,6 @@ def decode_joint_states(raws: list, cdr: bool):
             return None
     except (ValueError, IndexError, UnicodeDecodeError):
         return None
-    buf = np.frombuffer(b"".join(raws), dtype=np.uint8).reshape(len(raws), n0)
     # same joint names in every message: the name bytes must be identical
     name_end = arrays[0][0]
     if not np.all(buf[:, :name_end][:, o_nsec + 4:] == buf[0, o_nsec + 4:name_end]):

@@ -125,15 +125,21 @@ def row(msg, msgtype: str) -> tuple:
     raise KeyError(msgtype)
 
 
-def decode_scalars(raws: list, msgtype: str, cdr: bool) -> np.ndarray | None:
-    """(N, 3) label rows of serialized ``std_msgs`` scalar messages at once, or None (big-endian CDR)."""
-    if cdr and any(r[1] != 1 for r in raws):
-        return None
+def decode_scalars(raws, msgtype: str, cdr: bool) -> np.ndarray | None:
+    """(N, 3) label rows of serialized ``std_msgs`` scalar messages at once (a list of ``bytes`` or an (N, L)
+    uint8 matrix), or None (big-endian CDR)."""
     dt = np.dtype(SCALARS[msgtype])
     off = 4 if cdr else 0  # CDR: 4-byte encapsulation header, then data (aligned to itself from there)
-    if any(len(r) < off + dt.itemsize for r in raws):
-        return None
-    data = np.frombuffer(b"".join(bytes(r[off:off + dt.itemsize]) for r in raws), dtype=dt).astype(np.float64)
+    if isinstance(raws, np.ndarray):
+        if (cdr and np.any(raws[:, 1] != 1)) or raws.shape[1] < off + dt.itemsize:
+            return None
+        data = np.ascontiguousarray(raws[:, off:off + dt.itemsize]).view(dt).reshape(-1).astype(np.float64)
+    else:
+        if cdr and any(r[1] != 1 for r in raws):
+            return None
+        if any(len(r) < off + dt.itemsize for r in raws):
+            return None
+        data = np.frombuffer(b"".join(bytes(r[off:off + dt.itemsize]) for r in raws), dtype=dt).astype(np.float64)
     if msgtype == BOOL:
         data = np.where(data != 0, 0.0, 1.0)
     out = np.full((len(raws), 3), np.nan)
