@@ -149,14 +149,17 @@ def compensate_time_offsets(log: Log, time_offsets_s: dict | None) -> tuple[Log,
     return log, offsets
 
 
-def _covariance_csv(traj: Trajectory) -> str:
-    buf = io.StringIO()
+def _covariance_csv(traj: Trajectory, block: int = 20000) -> str:
+    """The text of ``covariance.csv``, formatted ``block`` rows at a time (a 10-minute 500 Hz trajectory's
+    rows at once took a few hundred MB of intermediate strings)."""
     k = traj.cov_diag.shape[1]
-    buf.write("t_ns," + ",".join(covariance_columns(k)) + "\n")
-    np.savetxt(buf, traj.cov_diag, delimiter=",", fmt="%.6e")
-    body = buf.getvalue().splitlines()
-    out = [body[0]] + [f"{int(t)},{row}" for t, row in zip(traj.t_ns, body[1:])]
-    return "\n".join(out) + "\n"
+    parts = ["t_ns," + ",".join(covariance_columns(k)) + "\n"]
+    for i in range(0, len(traj.t_ns), block):
+        buf = io.StringIO()
+        np.savetxt(buf, traj.cov_diag[i:i + block], delimiter=",", fmt="%.6e")
+        rows = buf.getvalue().splitlines()
+        parts.append("".join(f"{int(t)},{row}\n" for t, row in zip(traj.t_ns[i:i + block], rows)))
+    return "".join(parts)
 
 
 @contextlib.contextmanager
