@@ -53,13 +53,14 @@ t, c = time.perf_counter(), time.process_time()
 from serow_lcd.io import read_log
 log = read_log(sys.argv[1])
 dt, dc = time.perf_counter() - t, time.process_time() - c
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # before the hash's copies
 h = hashlib.sha256(json.dumps(log.meta, sort_keys=True, default=str).encode())
 for role, st in sorted(log.streams().items()):
     for f in dataclasses.fields(st):
         v = getattr(st, f.name)
         h.update(f"{role}.{f.name}:{getattr(v, 'dtype', '')}{getattr(v, 'shape', '')}".encode())
         h.update(v.tobytes() if hasattr(v, "tobytes") else repr(v).encode())
-print(json.dumps({"read_s": dt, "read_cpu_s": dc, "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+print(json.dumps({"read_s": dt, "read_cpu_s": dc, "peak_rss_mb": peak,
                   "samples": len(log.base_imu), "sha256": h.hexdigest()}))
 """
 

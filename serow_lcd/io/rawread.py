@@ -71,9 +71,8 @@ def _u32(v: bytes) -> int:
     return int.from_bytes(v[:4], "little")
 
 
-# ------------------------------------------------------------------------------------------------ ROS1
-class _Ros1:
-    """A ROS1 bag's index and chunks (the fast path; see the module docstring)."""
+class _Storage:
+    """A bag file opened by ``open()`` (``{topic: RawTopic}`` or None), read by ``blocks(topics)``."""
 
     cdr = False
 
@@ -83,6 +82,21 @@ class _Ros1:
     def close(self) -> None:
         if self.f is not None:
             self.f.close()
+
+
+def _gather(buf: bytes, starts: np.ndarray, lens: np.ndarray):
+    """The messages at ``starts`` with ``lens`` bytes in ``buf``: an (n, L) uint8 matrix if they have one
+    length, else a list of bytes."""
+    mv = memoryview(buf)
+    if np.all(lens == lens[0]):
+        L = int(lens[0])
+        return np.frombuffer(b"".join([mv[s:s + L] for s in starts.tolist()]), np.uint8).reshape(len(starts), L)
+    return [bytes(mv[s:s + ln]) for s, ln in zip(starts.tolist(), lens.tolist())]
+
+
+# ------------------------------------------------------------------------------------------------ ROS1
+class _Ros1(_Storage):
+    """A ROS1 bag's index and chunks (the fast path; see the module docstring)."""
 
     def _record(self, read_data: bool = True):
         """(header fields, data bytes or data length) of the record at the file position."""
@@ -232,11 +246,7 @@ def _chunk_messages(buf: bytes, u8: np.ndarray, offs: np.ndarray, t: np.ndarray,
         starts[i], lens[i] = _message_at(buf, int(offs[i]), cid, int(t[i]))
     if np.any(starts + lens > len(buf)):
         raise ValueError("message data runs past the end of its chunk")
-    mv = memoryview(buf)
-    if np.all(lens == lens[0]):
-        L = int(lens[0])
-        return np.frombuffer(b"".join([mv[s:s + L] for s in starts.tolist()]), np.uint8).reshape(n, L)
-    return [bytes(mv[s:s + ln]) for s, ln in zip(starts.tolist(), lens.tolist())]
+    return _gather(buf, starts, lens)
 
 
 # ------------------------------------------------------------------------------------------------ MCAP
@@ -249,18 +259,11 @@ def _mcap_str(b: bytes, i: int) -> tuple[str, int]:
     return b[i + 4:i + 4 + n].decode(), i + 4 + n
 
 
-class _Mcap:
+class _Mcap(_Storage):
     """A ROS2 MCAP file with a summary (chunk indexes): chunks located and decoded through their message
     indexes, checked to account for every message record of the chunk."""
 
     cdr = True
-
-    def __init__(self, path: Path):
-        self.path, self.f = path, None
-
-    def close(self) -> None:
-        if self.f is not None:
-            self.f.close()
 
     def open(self) -> dict | None:
         path = self.path
@@ -372,14 +375,9 @@ class _Mcap:
                 if np.any(t != e["time"]):
                     raise ValueError("message index time differs from the message's")
                 lens = hdr[:, 1:9].copy().view("<u8").reshape(-1).astype(np.int64) - 22
-                starts = offs + 9 + 22
-                mv = memoryview(buf)
-                if np.all(lens == lens[0]):
-                    L = int(lens[0])
-                    msgs = np.frombuffer(b"".join([mv[s:s + L] for s in starts.tolist()]), np.uint8).reshape(-1, L)
-                else:
-                    msgs = [bytes(mv[s:s + ln]) for s, ln in zip(starts.tolist(), lens.tolist())]
-                yield want[cid], t.astype(np.int64), msgs
+                if np.any(lens < 0) or np.any(offs + 9 + 22 + lens > len(buf)):
+                    raise ValueError("message record runs past the end of its chunk")
+                yield want[cid], t.astype(np.int64), _gather(buf, offs + 9 + 22, lens)
 
 
 def comp_unknown(comps) -> bool:
