@@ -14,7 +14,8 @@ directory, under a small parent process that reports the child's peak RSS and CP
   the bundled log; windows are reused when the walks are too short for as many distinct ones),
   ``--estimators ekf --contacts lcd,threshold --jobs 1``.
 
-Both trees first run the bundled log once, so numba's compile (cached on disk) is not in the figures.
+Both trees first run the bundled log once, so numba's compile (cached on disk) is not in the figures. The
+run outputs of the two trees are compared byte for byte (``metrics.json`` without its timings).
 """
 from __future__ import annotations
 
@@ -84,7 +85,8 @@ def windows(walks: list[str], n: int, seconds: float, out: Path) -> tuple[list[P
         log = read_log(w)
         t0, t1 = log.time_span_ns()
         span = int(seconds * 1e9)
-        cuts += [(log, a, a + span) for a in range(int(t0), int(t1) - span + 1, span)] or [(log, int(t0), int(t1))]
+        slack = span // 100  # a "60 s" walk may end a sample short of three 20 s windows
+        cuts += [(log, a, a + span) for a in range(int(t0), int(t1) + slack - span + 1, span)] or [(log, int(t0), int(t1) + 1)]
     paths = []
     for i in range(n):
         log, a, b = cuts[i % len(cuts)]
@@ -92,6 +94,19 @@ def windows(walks: list[str], n: int, seconds: float, out: Path) -> tuple[list[P
         write_log(log.between(a, b), p)
         paths.append(p)
     return paths, min(n, len(cuts))
+
+
+SAME_FILES = ("trajectory.tum", "trajectory.bag", "covariance.csv")
+
+
+def _metrics(path: Path) -> dict:
+    """metrics.json without what depends on the machine's speed."""
+    def strip(x):
+        if isinstance(x, dict):
+            return {k: strip(v) for k, v in x.items() if k not in ("timings_s", "realtime_factor")}
+        return x
+
+    return strip(json.loads(path.read_text()))
 
 
 def measure(tree: Path, args: list[str], cwd: Path) -> dict:
@@ -126,6 +141,8 @@ def main() -> None:
         for label, cmd in jobs:
             r = {name: measure(tree, [*cmd, "--out", str(d / f"{label}_{name}")], d) for name, tree in trees.items()}
             rows.append((label, r))
+        same = {f: (d / "run_old" / f).read_bytes() == (d / "run_new" / f).read_bytes() for f in SAME_FILES}
+        m_old, m_new = (_metrics(d / f"run_{name}" / "metrics.json") for name in trees)
     load = os.getloadavg()
     print(f"peak RSS and CPU per command, fresh process each; load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
     print(f"run: the bundled walk tiled to {args.minutes:g} min ({len(read_log(BUNDLED).base_imu)} IMU samples "
@@ -135,6 +152,9 @@ def main() -> None:
     for label, r in rows:
         print(f"| {label} | {r['old']['peak_rss_mb']:.0f} | {r['new']['peak_rss_mb']:.0f} | "
               f"{r['old']['cpu_s']:.1f} | {r['new']['cpu_s']:.1f} |")
+    print("run outputs of old and new byte for byte: " + ", ".join(f"{f} {'same' if v else 'DIFFERENT'}"
+                                                                 for f, v in same.items())
+          + f"; metrics.json without timings {'same' if m_old == m_new else 'DIFFERENT'}")
 
 
 if __name__ == "__main__":

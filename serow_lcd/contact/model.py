@@ -179,8 +179,22 @@ class LcdModel:
             np.maximum(h, 0.0, out=h)
         return h @ self.W[-1] + self.b[-1]
 
+    BLOCK_ROWS = 1 << 15  # rows per block of batched inference (a whole 10-minute 500 Hz log: ~0.5 GB of layers)
+
     def forward_logit0_f32(self, Z: np.ndarray) -> np.ndarray:
-        """(N, d) scaled inputs -> (N,) logit of the stable unit, in float32 (the fast batched path)."""
+        """(N, d) scaled inputs -> (N,) logit of the stable unit, in float32 (the fast batched path), in blocks
+        of :attr:`BLOCK_ROWS` rows (the last one takes the remainder: every block starts at a multiple of it,
+        so each row meets the same BLAS kernels as in one product)."""
+        Z = np.asarray(Z)
+        starts = list(range(0, len(Z), self.BLOCK_ROWS))[:max(1, len(Z) // self.BLOCK_ROWS)] or [0]
+        if len(starts) == 1:
+            return self._logit0_f32(Z)
+        out = np.empty(len(Z))
+        for a, b in zip(starts, starts[1:] + [len(Z)]):
+            out[a:b] = self._logit0_f32(Z[a:b])
+        return out
+
+    def _logit0_f32(self, Z: np.ndarray) -> np.ndarray:
         h = np.asarray(Z, dtype=np.float32)
         for i in range(N_LAYERS - 1):
             h = h @ self._W32[i]

@@ -324,6 +324,7 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
     t_end = time.perf_counter()
     timings = {"contact_s": t_contact - t_start, "estimate_s": t_end - t_contact, "total_s": t_end - t_start}
     duration = inputs.duration_s
+    del inputs, probs  # the estimator's inputs are as large as the log: not held while scoring and writing
     rtf = duration / timings["total_s"] if timings["total_s"] > 0 else float("inf")
     metrics = None
     if ref is not None:
@@ -339,6 +340,7 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
             if require_metrics:
                 raise LogError(f"{log_name}: {e}") from None
             notes.append(f"{log_name}: {e}; no metrics")
+    del log  # nor the log itself (the caller's own Log, if it passed one, stays)
     res = RunResult(log=log_name, estimator=estimator, contact=contact, weighting=weighting, robot=rob.config.name,
                     model=model, duration_s=duration, n_poses=len(traj), timings_s=timings, realtime_factor=rtf,
                     metrics=metrics, info=dict(traj.info, p_scale=p_scale, stamps_repaired=repaired,

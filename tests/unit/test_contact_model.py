@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from serow_lcd.contact.features import FEATURES, REDUCED_FEATURES
-from serow_lcd.contact.model import load_model, models_dir, sha256_file
+from serow_lcd.contact.model import LcdModel, load_model, models_dir, sha256_file
 from serow_lcd.contact.train import torch_from_model
 from serow_lcd.errors import ConfigError
 
@@ -119,3 +119,11 @@ def test_shipped_robust_models_provenance():
         assert aug["gyro_noise_max"] == 0.08 and aug["mass_rel"] == 0.1 and aug["p_clean"] == 0.25
         assert m.meta["metrics"]["train"]["sc_recall"] > 0.9
         assert (models_dir() / f"{name}.npz").stat().st_size < 300_000
+
+
+@pytest.mark.parametrize("n", [5, LcdModel.BLOCK_ROWS, LcdModel.BLOCK_ROWS + 1, 3 * LcdModel.BLOCK_ROWS + 17])
+def test_batched_inference_in_blocks_is_bit_identical_to_one_product(n):
+    """Blocks of rows (bounded memory on long logs) give exactly the probabilities of one matrix product."""
+    m = load_model("lcd-robust")
+    Z = np.random.default_rng(n).random((n, m._W32[0].shape[0])) * 2.0
+    assert m.forward_logit0_f32(Z).tobytes() == m._logit0_f32(Z).tobytes()
