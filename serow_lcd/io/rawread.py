@@ -267,11 +267,14 @@ class _Mcap(_Storage):
 
     def open(self) -> dict | None:
         path = self.path
-        if path.is_dir():
-            files = sorted(path.glob("*.mcap"))
-            if len(files) != 1:
+        if path.is_dir():  # a ros2 bag folder: its metadata.yaml must name one MCAP file, and that file be here
+            import yaml
+
+            info = (yaml.safe_load((path / "metadata.yaml").read_text()) or {})["rosbag2_bagfile_information"]
+            files = info["relative_file_paths"]
+            if info.get("storage_identifier") != "mcap" or len(files) != 1 or not (path / files[0]).is_file():
                 return None
-            path = files[0]
+            path = path / files[0]
         f = self.f = path.open("rb")
         if f.read(8) != _MAGIC or f.read(1) != b"\x01":
             return None
