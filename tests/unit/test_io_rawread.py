@@ -62,6 +62,15 @@ def test_same_log_as_rosbags_bundled_as_mcap(tmp_path):
     assert_same(bag.read_bag(path, raw=True), bag.read_bag(path, raw=False))
 
 
+@pytest.mark.parametrize("ros1", [True, False], ids=["ros1", "mcap-folder"])
+def test_bags_of_other_tools_read_in_bulk(tmp_path, ros1):
+    """Bags written by rosbags alone (a ros2 MCAP bag folder, as `ros2 bag record -s mcap` leaves it)."""
+    out = write_plain_bag(tmp_path / ("p.bag" if ros1 else "p"), foreign_topics(ros1, n=60), ros1)
+    path = out if ros1 else out.parent
+    assert took_raw_path(path)
+    assert_same(bag.read_bag(path, raw=True), bag.read_bag(path, raw=False))
+
+
 @pytest.mark.parametrize("ros1", [True, False], ids=["ros1", "mcap"])
 def test_irregular_messages_go_to_rosbags(tmp_path, monkeypatch, ros1):
     monkeypatch.setattr(bag._Collector, "CHUNK", 7)
