@@ -48,12 +48,13 @@ def make_log(minutes: float, rate_hz: float = 500.0, seed: int = 0) -> Log:
 
 
 READER = """
-import dataclasses, hashlib, json, resource, sys, time
+import dataclasses, hashlib, json, sys, time
 t, c = time.perf_counter(), time.process_time()
 from serow_lcd.io import read_log
 log = read_log(sys.argv[1])
 dt, dc = time.perf_counter() - t, time.process_time() - c
-peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # before the hash's copies
+# VmHWM, not ru_maxrss: Linux carries ru_maxrss over fork and exec, so it would report this bench's own peak
+peak = int(next(l for l in open("/proc/self/status") if l.startswith("VmHWM")).split()[1]) / 1024
 h = hashlib.sha256(json.dumps(log.meta, sort_keys=True, default=str).encode())
 for role, st in sorted(log.streams().items()):
     for f in dataclasses.fields(st):

@@ -5,7 +5,7 @@ tree against new, each command in a fresh process.
 
 ``--old DIR``: a source tree of the version to compare with (``git archive REV | tar -x -C DIR``); the new
 one is the tree this script lives in. Each command runs with ``PYTHONPATH`` set to its tree, from a scratch
-directory, under a small parent process that reports the child's peak RSS and CPU (``RUSAGE_CHILDREN``).
+directory, in a fresh interpreter that reports its own peak RSS (``VmHWM``) and CPU time.
 
 * ``run``: the bundled 20 s simulated TALOS walk repeated to ``--minutes`` (each copy shifted in time, and in
   position by the walk's displacement so the path goes on; the joints jump back at each seam, so the input
@@ -36,13 +36,21 @@ from serow_lcd.log import Log
 NEW = Path(__file__).resolve().parents[1]
 BUNDLED = NEW / "data" / "talos_mixed_friction_20s.bag"
 
-# the parent of each measured command: runs it, prints its peak RSS (MB) and CPU (s) as JSON
+# each measured command: the CLI run inside a fresh interpreter (compare with --jobs 1 runs in process too),
+# then its peak RSS (VmHWM: Linux carries ru_maxrss over fork and exec, so a child would report this
+# bench's own peak) and CPU written as JSON to argv[1]
 WRAP = """
-import json, resource, subprocess, sys
-r = subprocess.run(sys.argv[1:], capture_output=True, text=True)
-u = resource.getrusage(resource.RUSAGE_CHILDREN)
-print(json.dumps({"rc": r.returncode, "err": r.stderr.strip().splitlines()[-1:] , "peak_rss_mb": u.ru_maxrss / 1024,
-                  "cpu_s": u.ru_utime + u.ru_stime}))
+import json, resource, runpy, sys
+out, sys.argv = sys.argv[1], ["serow-lcd", *sys.argv[2:]]
+rc = 0
+try:
+    runpy.run_module("serow_lcd", run_name="__main__", alter_sys=True)
+except SystemExit as e:
+    rc = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+hwm = int(next(l for l in open("/proc/self/status") if l.startswith("VmHWM")).split()[1]) / 1024
+u = resource.getrusage(resource.RUSAGE_SELF)
+with open(out, "w") as f:
+    json.dump({"rc": rc, "peak_rss_mb": hwm, "cpu_s": u.ru_utime + u.ru_stime}, f)
 """
 
 
@@ -111,11 +119,13 @@ def _metrics(path: Path) -> dict:
 
 def measure(tree: Path, args: list[str], cwd: Path) -> dict:
     env = dict(os.environ, PYTHONPATH=str(tree))
-    cmd = [sys.executable, "-c", WRAP, sys.executable, "-m", "serow_lcd", *args]
-    out = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=cwd, check=True)
-    r = json.loads(out.stdout)
+    res = cwd / "measure.json"
+    out = subprocess.run([sys.executable, "-c", WRAP, str(res), *args], capture_output=True, text=True, env=env,
+                         cwd=cwd)
+    r = json.loads(res.read_text()) if res.exists() else {"rc": out.returncode}
+    res.unlink(missing_ok=True)
     if r["rc"]:
-        sys.exit(f"{tree}: serow-lcd {' '.join(args)} failed: {r['err']}")
+        sys.exit(f"{tree}: serow-lcd {' '.join(args)} failed: {out.stderr.strip().splitlines()[-1:]}")
     return r
 
 
