@@ -149,14 +149,17 @@ def compensate_time_offsets(log: Log, time_offsets_s: dict | None) -> tuple[Log,
     return log, offsets
 
 
-def _covariance_csv(traj: Trajectory) -> str:
-    buf = io.StringIO()
+def _covariance_csv(traj: Trajectory, block: int = 20000) -> str:
+    """The text of ``covariance.csv``, formatted ``block`` rows at a time (a 10-minute 500 Hz trajectory's
+    rows at once took a few hundred MB of intermediate strings)."""
     k = traj.cov_diag.shape[1]
-    buf.write("t_ns," + ",".join(covariance_columns(k)) + "\n")
-    np.savetxt(buf, traj.cov_diag, delimiter=",", fmt="%.6e")
-    body = buf.getvalue().splitlines()
-    out = [body[0]] + [f"{int(t)},{row}" for t, row in zip(traj.t_ns, body[1:])]
-    return "\n".join(out) + "\n"
+    parts = ["t_ns," + ",".join(covariance_columns(k)) + "\n"]
+    for i in range(0, len(traj.t_ns), block):
+        buf = io.StringIO()
+        np.savetxt(buf, traj.cov_diag[i:i + block], delimiter=",", fmt="%.6e")
+        rows = buf.getvalue().splitlines()
+        parts.append("".join(f"{int(t)},{row}\n" for t, row in zip(traj.t_ns[i:i + block], rows)))
+    return "".join(parts)
 
 
 @contextlib.contextmanager
@@ -321,6 +324,7 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
     t_end = time.perf_counter()
     timings = {"contact_s": t_contact - t_start, "estimate_s": t_end - t_contact, "total_s": t_end - t_start}
     duration = inputs.duration_s
+    del inputs, probs  # the estimator's inputs are as large as the log: not held while scoring and writing
     rtf = duration / timings["total_s"] if timings["total_s"] > 0 else float("inf")
     metrics = None
     if ref is not None:
@@ -336,6 +340,7 @@ def run(log, estimator: str = "ekf", contact: str = "lcd", weighting: str = "pro
             if require_metrics:
                 raise LogError(f"{log_name}: {e}") from None
             notes.append(f"{log_name}: {e}; no metrics")
+    del log  # nor the log itself (the caller's own Log, if it passed one, stays)
     res = RunResult(log=log_name, estimator=estimator, contact=contact, weighting=weighting, robot=rob.config.name,
                     model=model, duration_s=duration, n_poses=len(traj), timings_s=timings, realtime_factor=rtf,
                     metrics=metrics, info=dict(traj.info, p_scale=p_scale, stamps_repaired=repaired,
