@@ -110,12 +110,15 @@ def _pose3(R: np.ndarray, p: np.ndarray) -> gtsam.Pose3:
 
 def kinematic_covariance_gtsam(Sigma_model: np.ndarray, R_if: np.ndarray) -> np.ndarray:
     """A foot's kinematic covariance in gtsam's Pose3 tangent ``[theta (3); R_if^T dp (3)]`` from the models'
-    ``[dp_if (3); theta_if (3)]`` (both with theta a right perturbation of R_if)."""
-    A = np.zeros((6, 6))
-    A[0:3, 3:6] = np.eye(3)
-    A[3:6, 0:3] = R_if.T
-    S = A @ Sigma_model @ A.T
-    return 0.5 * (S + S.T)
+    ``[dp_if (3); theta_if (3)]`` (both with theta a right perturbation of R_if): ``A Sigma A^T`` with
+    ``A = [[0, I], [R_if^T, 0]]``. Broadcasts over leading axes (``Sigma_model`` (..., 6, 6), ``R_if`` (..., 3, 3))."""
+    R_fi = np.swapaxes(R_if, -1, -2)
+    S = np.empty(np.broadcast_shapes(Sigma_model.shape, R_if.shape[:-2] + (6, 6)))
+    S[..., 0:3, 0:3] = Sigma_model[..., 3:6, 3:6]
+    S[..., 0:3, 3:6] = Sigma_model[..., 3:6, 0:3] @ R_if
+    S[..., 3:6, 0:3] = R_fi @ Sigma_model[..., 0:3, 3:6]
+    S[..., 3:6, 3:6] = R_fi @ Sigma_model[..., 0:3, 0:3] @ R_if
+    return 0.5 * (S + np.swapaxes(S, -1, -2))
 
 
 class _GraphModel:
@@ -172,6 +175,7 @@ class _GraphModel:
         self.seg = ImuSegments(inputs, self.kf.t_ns, gap_ns, self.saturation)
         self.t_s = (self.kf.t_ns - self.kf.t_ns[0]).astype(np.float64) * 1e-9
         self.frames = [None] * len(self.kf.t_ns)
+        self._kin_arrays()
         # keyframe intervals across a joint gap: no contact factor (the returning kinematics are a new anchor)
         self.kin_gap = np.zeros(len(self.kf.t_ns), dtype=bool)
         if fp.kin_gap_s is not None:
@@ -181,6 +185,28 @@ class _GraphModel:
         self.degraded_counts = {"imu_blind_intervals": 0, "imu_saturated_intervals": 0,
                                 "kin_gap_intervals": int(np.count_nonzero(self.kin_gap)),
                                 "imu_saturated": self.saturation.count if self.saturation is not None else 0}
+
+    def _kin_arrays(self) -> None:
+        """Every keyframe's kinematic measurements as arrays, computed before the factors are built (numpy over
+        all keyframes instead of per factor): ``kin_R_if`` (K, n_feet, 3, 3), ``kin_p_if`` (K, n_feet, 3) m,
+        and ``kin_sqrt_info`` (K, n_feet, 6, 6) the upper-triangular square-root information ``R`` of the
+        covariance in gtsam's Pose3 tangent (:func:`kinematic_covariance_gtsam`; ``R^T R = cov^-1``, the factor
+        gtsam's ``Gaussian.Covariance`` computes)."""
+        K, nf = len(self.kf.t_ns), len(self.feet)
+        P = np.stack([self.frame(k).packed_feet(self.feet) for k in range(K)]).reshape(K, nf, 48)
+        self.kin_p_if = np.ascontiguousarray(P[..., 0:3])
+        self.kin_R_if = np.ascontiguousarray(P[..., 3:12]).reshape(K, nf, 3, 3)
+        cov = kinematic_covariance_gtsam(P[..., 12:48].reshape(K, nf, 6, 6), self.kin_R_if)
+        try:
+            L = np.linalg.cholesky(np.linalg.inv(cov))
+        except np.linalg.LinAlgError:
+            raise EstimationError("graph: a kinematic covariance is not positive definite (check the robot "
+                                  "config's encoder and kinematic noise)") from None
+        self.kin_sqrt_info = np.ascontiguousarray(np.swapaxes(L, -1, -2))
+
+    def T_if(self, k: int, i: int) -> gtsam.Pose3:
+        """The kinematic measurement of foot ``i`` (index in ``feet``) at keyframe ``k``: the sole in the IMU frame."""
+        return _pose3(self.kin_R_if[k, i], self.kin_p_if[k, i])
 
     def frame(self, k: int):
         fr = self.frames[k]
@@ -221,14 +247,13 @@ class _GraphModel:
         return g, vals, gtsam.NavState(x0, v_wi), bias
 
     def _kin_factors(self, g, vals, k: int, x_k: gtsam.Pose3) -> None:
-        fr = self.frame(k)
-        for f in self.feet:
-            m = fr.feet[f]
-            T_if = _pose3(m.R_if, m.p_if)
-            cov = kinematic_covariance_gtsam(m.Sigma, m.R_if)
-            g.add(gtsam.BetweenFactorPose3(X(k), self.F(f, k), T_if, gtsam.noiseModel.Gaussian.Covariance(cov)))
+        sqrt_info, x = self.kin_sqrt_info[k], X(k)
+        for i, f in enumerate(self.feet):
+            T_if, key = self.T_if(k, i), self.F(f, k)
+            g.add(gtsam.BetweenFactorPose3(x, key, T_if, gtsam.noiseModel.Gaussian.SqrtInformation(sqrt_info[i],
+                                                                                                  False)))
             if vals is not None:
-                vals.insert(self.F(f, k), x_k.compose(T_if))
+                vals.insert(key, x_k.compose(T_if))
 
     def step_factors(self, k: int, nav_prev: gtsam.NavState, bias_prev):
         """The factors joining keyframe k-1 to k (IMU, contacts) and keyframe k's kinematics; initial values of
@@ -263,7 +288,9 @@ class _GraphModel:
         x_k = pred.pose()
         vals.insert(X(k), x_k)
         vals.insert(V(k), pred.velocity())
-        vals.insert(B(k), bias_prev)
+        # insert_or_assign: the same as insert into this fresh Values, but its Python binding finds the
+        # ConstantBias overload about 3 times sooner (insert tries some 40 overloads first)
+        vals.insert_or_assign(B(k), bias_prev)
         self._kin_factors(g, vals, k, x_k)
         return g, vals
 
@@ -491,9 +518,8 @@ class _GraphEstimator(Estimator):
                 seed.insert(X(k), x)
                 seed.insert(V(k), v)
                 seed.insert(B(k), bias)
-                for f in m.feet:
-                    meas = m.frame(k).feet[f]
-                    seed.insert(m.F(f, k), x.compose(_pose3(meas.R_if, meas.p_if)))
+                for i, f in enumerate(m.feet):
+                    seed.insert(m.F(f, k), x.compose(m.T_if(k, i)))
                 if update_every > 1 and self._stamp(m.t_s[min(k + update_every, K - 1)]) > self._stamp(m.t_s[k]):
                     # keys leave the window at the next update: the window's smoothed values replace the online ones
                     seed.update(smoother.calculateEstimate())
