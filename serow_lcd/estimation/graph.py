@@ -438,7 +438,7 @@ class _GraphEstimator(Estimator):
         for k in range(K):
             if k > 0:
                 g, vals = m.step_factors(k, nav, bias)
-            stamps = {key: self._stamp(m.t_s[k]) for key in m.keys_of(k)}
+            stamps = dict.fromkeys(m.keys_of(k), self._stamp(m.t_s[k]))
             if update_every > 1:
                 if collect:
                     full.push_back(g)
