@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from serow_lcd.errors import ConfigError
-from serow_lcd.estimation.base import get_estimator, prepare_inputs
+from serow_lcd.estimation.base import get_estimator, initial_state, prepare_inputs
 from serow_lcd.estimation.graph import (
     BatchGraph,
     FixedLagGraph,
@@ -81,6 +81,28 @@ def test_kinematic_covariance_matches_pose3_local_coordinates():
     L = rng.normal(size=(6, 6))
     Sigma = L @ L.T + np.eye(6) * 1e-3
     assert np.allclose(kinematic_covariance_gtsam(Sigma, R), A @ Sigma @ A.T, atol=1e-5 * np.abs(Sigma).max())
+
+
+def test_kinematic_factors_built_from_all_keyframes_at_once(robot, sway):
+    """The per-keyframe arrays of the kinematic factors match the per-frame model: the covariance stacked over
+    keyframes and feet equals the one of each frame, and the square-root information whitens like gtsam's own
+    ``Gaussian.Covariance`` of it."""
+    est = FixedLagGraph(robot)
+    m = est.model
+    inputs = prepare_inputs(sway, robot, None)
+    m.prepare(inputs, initial_state(inputs, robot))
+    K = len(m.kf.t_ns)
+    rng = np.random.default_rng(1)
+    for k in (0, K // 2, K - 1):
+        for i, f in enumerate(m.feet):
+            meas = m.frame(k).feet[f]
+            assert np.allclose(m.kin_R_if[k, i], meas.R_if) and np.allclose(m.kin_p_if[k, i], meas.p_if)
+            cov = kinematic_covariance_gtsam(meas.Sigma, meas.R_if)
+            ref = gtsam.noiseModel.Gaussian.Covariance(cov)
+            ours = gtsam.noiseModel.Gaussian.SqrtInformation(m.kin_sqrt_info[k, i], False)
+            e = rng.normal(size=6)
+            assert np.allclose(ours.whiten(e), ref.whiten(e), rtol=1e-9, atol=0)
+            assert np.allclose(m.kin_sqrt_info[k, i].T @ m.kin_sqrt_info[k, i], np.linalg.inv(cov), rtol=1e-9)
 
 
 def test_probability_scaling_changes_the_estimate(robot, slip):
