@@ -253,7 +253,7 @@ class _GraphModel:
             g.add(gtsam.BetweenFactorPose3(x, key, T_if, gtsam.noiseModel.Gaussian.SqrtInformation(sqrt_info[i],
                                                                                                   False)))
             if vals is not None:
-                vals.insert(key, x_k.compose(T_if))
+                vals.insert(key, pose3=x_k.compose(T_if))
 
     def step_factors(self, k: int, nav_prev: gtsam.NavState, bias_prev):
         """The factors joining keyframe k-1 to k (IMU, contacts) and keyframe k's kinematics; initial values of
@@ -286,11 +286,11 @@ class _GraphModel:
         pred = pim.predict(nav_prev, bias_prev)
         vals = gtsam.Values()
         x_k = pred.pose()
-        vals.insert(X(k), x_k)
+        # the values by keyword: gtsam's Python binding of Values.insert then skips the overloads of other
+        # types at once instead of trying to convert (2-3 times faster, the bias's overload is the 44th of 46)
+        vals.insert(X(k), pose3=x_k)
         vals.insert(V(k), pred.velocity())
-        # insert_or_assign: the same as insert into this fresh Values, but its Python binding finds the
-        # ConstantBias overload about 3 times sooner (insert tries some 40 overloads first)
-        vals.insert_or_assign(B(k), bias_prev)
+        vals.insert(B(k), constant_bias=bias_prev)
         self._kin_factors(g, vals, k, x_k)
         return g, vals
 
