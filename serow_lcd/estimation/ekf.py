@@ -307,7 +307,9 @@ class ContactEKF(Estimator):
                     self._sub_span, self._sub = span, (nsub, dt)
                 span = t - prev[0]
                 alpha = (0.5 * (self.t + t) - prev[0]) / span if span > 0 else 1.0
-                if k.imu_step(self._S, self._L, self._process_noise(dt), nsub, dt, prev[1], prev[2], w, a, alpha):
+                # the process noise: _process_noise's cache checked here (the usual case: no call)
+                qd = self._qd if dt == self._q_dt and self.w is self._q_w else self._process_noise(dt)
+                if k.imu_step(self._S, self._L, qd, nsub, dt, prev[1], prev[2], w, a, alpha):
                     self._reject_imu(t_ns, omega_i, accel_i)
                 self.t = int(t)
                 self._imu_prev = (t, w, a)
@@ -424,9 +426,9 @@ class ContactEKF(Estimator):
         if q.shape != (self.robot.nj,) or not (math.isfinite(q @ q) or np.all(np.isfinite(q))):
             raise LogError(f"joints sample at t = {t_ns} ns is not finite or has {q.size} joints "
                            f"(robot has {self.robot.nj}); rejected")
-        ps = p_stable
-        for f in self.feet:
-            pv = ps.get(f, 1.0)
+        feet = self.feet
+        pl = [p_stable.get(f, 1.0) for f in feet]
+        for f, pv in zip(feet, pl):
             if not -1e-9 <= pv <= 1.0 + 1e-9:  # NaN fails too
                 raise LogError(f"contact probability of foot '{f}' at t = {t_ns} ns is {pv}, not in [0, 1]; rejected")
         t = t_ns
@@ -447,7 +449,7 @@ class ContactEKF(Estimator):
         pib_dt = (t - self._pib_t) * 1e-9 if self._pib_t is not None and t > self._pib_t else 0.0
         self._pib_t = t
         weighting, p_min = self.weighting, self.noise.p_min
-        weights = {f: contact_scale(ps.get(f, 1.0), weighting, p_min) for f in self.feet}
+        weights = {f: contact_scale(pv, weighting, p_min) for f, pv in zip(feet, pl)}
         if self._blind and self.faults.blind_support_weight and max(weights.values()) < 0.5:
             # no IMU and no trusted foot: the robot is carried by its stance foot (walking has no flight phase)
             f = self._support = support_foot(self.R, frame, self._support, self.faults.blind_support_switch_m)
@@ -486,7 +488,7 @@ class ContactEKF(Estimator):
                 px[21 + 3 * i:24 + 3 * i] = frame.feet[f].p_if
         self.counters["kin_updates"] += 1
         self._post_t = self.t
-        self._post_trusted = [weights[f] >= 0.5 for f in self.feet]
+        self._post_trusted = [weights[f] >= 0.5 for f in feet]
 
     # ----- prediction
     def _propagate(self, t_ns: int, w_m: np.ndarray, a_m: np.ndarray, q_extra: np.ndarray | None = None) -> None:
@@ -688,31 +690,33 @@ class ContactEKF(Estimator):
         A single trusted foot may be gated for at most ``max_all_gated_s`` (0.1 s, longer than a real slip of
         the support foot); past that it stays in, because a gate that may reject every measurement loses
         lock once the velocity is off. Returns the gated feet (docs/estimation.md, "Slip gate")."""
-        test, limits = self._test, self._limits
-        trusted = n_test = 0
+        test, limits, slip = self._test, self._limits, self._slipping
+        trusted = 0
+        tested = []  # (index, foot) of the feet tested
         post_t = self._post_t
         usable = post_t is not None and post_t < self.t <= post_t + 3 * max(self._kin_period_ns, 2_000_000)
+        post_trusted = self._post_trusted
         for i, f in enumerate(self.feet):
             test[i] = False
             if weights[f] < 0.5:
-                self._slipping[f] = False
+                slip[f] = False
                 continue
             trusted += 1
-            if usable and self._post_trusted[i]:
+            if usable and post_trusted[i]:
                 test[i] = True
-                n_test += 1
-                limits[i] = self._release_d2 if self._slipping.get(f) else self._gate_d2
-        if not n_test:
+                tested.append((i, f))
+                limits[i] = self._release_d2 if slip.get(f) else self._gate_d2
+        if not tested:
             self._all_gated_since = None
             return ()
-        ratio = self._gate_ratios(frame, (self.t - post_t) * 1e-9)
-        tests = {f: float(ratio[i]) for i, f in enumerate(self.feet) if test[i]}
-        slipping = [f for f, ratio in tests.items() if ratio > 1.0]
+        ratio = self._gate_ratios(frame, (self.t - post_t) * 1e-9).tolist()
+        slipping = [f for i, f in tested if ratio[i] > 1.0]
         if not slipping:  # the usual case: every tested foot stood still
             self._all_gated_since = None
-            for f in tests:
-                self._slipping[f] = False
+            for _, f in tested:
+                slip[f] = False
             return ()
+        tests = {f: ratio[i] for i, f in tested}
         if slipping and len(slipping) == trusted:
             if trusted >= 2:  # every trusted foot at once: the base velocity, not the feet
                 slipping.remove(min(slipping, key=tests.get))
