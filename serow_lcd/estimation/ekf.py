@@ -427,8 +427,8 @@ class ContactEKF(Estimator):
             raise LogError(f"joints sample at t = {t_ns} ns is not finite or has {q.size} joints "
                            f"(robot has {self.robot.nj}); rejected")
         feet = self.feet
-        pl = [p_stable.get(f, 1.0) for f in feet]
-        for f, pv in zip(feet, pl):
+        for f in feet:
+            pv = p_stable.get(f, 1.0)
             if not -1e-9 <= pv <= 1.0 + 1e-9:  # NaN fails too
                 raise LogError(f"contact probability of foot '{f}' at t = {t_ns} ns is {pv}, not in [0, 1]; rejected")
         t = t_ns
@@ -449,7 +449,7 @@ class ContactEKF(Estimator):
         pib_dt = (t - self._pib_t) * 1e-9 if self._pib_t is not None and t > self._pib_t else 0.0
         self._pib_t = t
         weighting, p_min = self.weighting, self.noise.p_min
-        weights = {f: contact_scale(pv, weighting, p_min) for f, pv in zip(feet, pl)}
+        weights = {f: contact_scale(p_stable.get(f, 1.0), weighting, p_min) for f in feet}
         if self._blind and self.faults.blind_support_weight and max(weights.values()) < 0.5:
             # no IMU and no trusted foot: the robot is carried by its stance foot (walking has no flight phase)
             f = self._support = support_foot(self.R, frame, self._support, self.faults.blind_support_switch_m)
