@@ -313,12 +313,12 @@ def update(S, L, M, scale, Wk, check_spd):
                 acc[j] -= c * row[j]
         ET[k, :] = acc
     X = np.dot(UKE[m:3 * m].T, UKE[0:2 * m])  # [K E] [U K]^T = K U^T + E K^T, one BLAS product
-    for a in range(n):
-        for b in range(a, n):
-            P[a, b] -= X[a, b]
-    for a in range(n):  # the result is symmetric: the upper triangle, mirrored
+    for a in range(n):  # the result is symmetric: the upper triangle, mirrored (one pass)
+        P[a, a] -= X[a, a]
         for b in range(a + 1, n):
-            P[b, a] = P[a, b]
+            v = P[a, b] - X[a, b]
+            P[a, b] = v
+            P[b, a] = v
     # injection x <- x (+) dx, then the reset of the right-perturbed SO(3) blocks, P <- G P G^T with
     # G = I - [dtheta_k/2]x on each orientation block (skipped below 1e-7, as in the numpy path)
     R[:, :] = _mm(R, _exp(dx[0:3]))
@@ -336,11 +336,12 @@ def update(S, L, M, scale, Wk, check_spd):
             Rf = S[orf + 9 * i:orf + 9 * i + 9].reshape(3, 3)
             Rf[:, :] = _mm(Rf, _exp(dx[o + 3:o + 6]))
             _reset_block(P, n, dx, o + 3)
-    for a in range(n):
-        for b in range(a + 1, n):
-            s = 0.5 * (P[a, b] + P[b, a])
-            P[a, b] = s
-            P[b, a] = s
+    # P <- (P + P^T) / 2. P is exactly symmetric here but in the rows and columns a reset changed (an entry
+    # equal to its mirror stays as it is: (x + x) / 2 == x), so only those are averaged, to the same values
+    _sym_rows(P, n, dx, 0)
+    for i in range(nf):
+        if L[5 + nf + i]:
+            _sym_rows(P, n, dx, L[5 + i] + 3)
     if check_spd:
         Lw = Wk[q:q + n * n].reshape(n, n)
         if not _cholesky_ok(P, n, Lw):
@@ -349,9 +350,28 @@ def update(S, L, M, scale, Wk, check_spd):
 
 
 @njit
+def _reset_applies(dx, o) -> bool:
+    """Whether :func:`_reset_block` changes the block at ``o`` (its rotation is at least 1e-7 rad)."""
+    return not abs(dx[o]) + abs(dx[o + 1]) + abs(dx[o + 2]) < 1e-7
+
+
+@njit
+def _sym_rows(P, n, dx, o):
+    """Rows and columns ``o..o+2`` of ``P`` averaged with their mirror images, if :func:`_reset_block` at
+    ``o`` changed them."""
+    if not _reset_applies(dx, o):
+        return
+    for a in range(o, o + 3):
+        for b in range(n):
+            if b != a:
+                s = 0.5 * (P[a, b] + P[b, a])
+                P[a, b] = s
+                P[b, a] = s
+
+
+@njit
 def _reset_block(P, n, dx, o):
-    d0, d1, d2 = dx[o], dx[o + 1], dx[o + 2]
-    if abs(d0) + abs(d1) + abs(d2) < 1e-7:
+    if not _reset_applies(dx, o):
         return
     G = np.eye(3) - 0.5 * _skew(dx[o:o + 3])
     tmp = np.empty((3, n))
