@@ -1,7 +1,7 @@
 """Issue #15's speed table, every row, before against now in one run: CPU and wall time, and the load average.
 
     python bench/bench_speed_table.py [--before 4b57587] [--log /tmp/walk60.bag] [--rows stream,batch,...]
-                                      [--long-minutes 10] [--repeat 1]
+                                      [--long-minutes 10] [--repeat N]
 
 "Before" is a git revision of this repository (default ``4b57587``, the code the issue measured), exported with
 ``git archive`` into a temporary folder; "now" is this checkout. Every row runs in a fresh Python process per
@@ -235,6 +235,12 @@ def _long_log(minutes: float) -> Path:
     return path
 
 
+def _best(old: dict | None, new: dict) -> dict:
+    if old is None or "error" in old:
+        return new
+    return new if "error" not in new and new["cpu_s"] < old["cpu_s"] else old
+
+
 def _maxdiff(a: dict, b: dict):
     import numpy as np
 
@@ -266,6 +272,7 @@ def main(argv=None) -> int:
     ap.add_argument("--log", default=str(Path(tempfile.gettempdir()) / "walk60.bag"), help="a 60 s walk")
     ap.add_argument("--rows", default=",".join(ROWS), help="a subset of " + ",".join(ROWS))
     ap.add_argument("--long-minutes", type=float, default=10.0)
+    ap.add_argument("--repeat", type=int, default=1, help="rounds per row and version; the round with the least CPU counts")
     args = ap.parse_args(argv)
     rows = args.rows.split(",")
     for r in rows:
@@ -290,8 +297,10 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory(prefix="serow-speed-table-") as d:
         before = _export(args.before, Path(d))
         for name, kind, a in plan:
-            rb = _probe(before, kind, *a)
-            rn = _probe(REPO, kind, *a)
+            rb = rn = None
+            for _ in range(max(1, args.repeat)):  # alternate the versions, keep each one's fastest round
+                rb = _best(rb, _probe(before, kind, *a))
+                rn = _best(rn, _probe(REPO, kind, *a))
             out.append((name, kind, rb, rn))
             print(f"  {name}: before {_cells(kind, rb)[0]}, now {_cells(kind, rn)[0]}", flush=True)
     load1 = os.getloadavg()
