@@ -14,7 +14,7 @@ import numpy as np
 from ..geometry import so3
 from ..log import Log
 from . import limits as L
-from .signals import resample, resample_quats
+from .signals import resample, resample_quats, take_columns
 
 
 @dataclass
@@ -52,19 +52,29 @@ def grid_rate_hz(joint_rate_hz: float, duration_s: float) -> float:
     return rate
 
 
-def joints_in_robot_order(log: Log, robot, q_scale: float = 1.0) -> tuple[np.ndarray, list[int]]:
-    """Joint positions (N, nj) in the robot's order (the reference posture where the log lacks a joint),
-    multiplied by ``q_scale`` on revolute joints (a degrees-to-radians correction), and the robot indices
-    the log provides."""
+def resampled_joints(log: Log, robot, t_ns: np.ndarray, q_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """Joint positions in the robot's order (the reference posture where the log lacks a joint), the log's
+    multiplied by ``q_scale`` (a degrees-to-radians correction), resampled onto the stamps ``t_ns`` (M,)
+    (:func:`resample`, the joints sorted by stamp): ``(q (M, nj) rad, valid (M,))``. Only the log's columns
+    are interpolated (the reference columns are constants, which interpolate to themselves), and the log's
+    arrays are not copied when its joints are model joints in order, sorted, in radians."""
     lookup = {n: i for i, n in enumerate(robot.joint_names)}
     cols, src = [], []
     for k, n in enumerate(log.joints.names):
         if n in lookup:
             cols.append(lookup[n])
             src.append(k)
-    q = np.tile(robot.reference_joints(), (len(log.joints), 1))
-    q[:, cols] = log.joints.q[:, src] * q_scale
-    return q, cols
+    q_log = take_columns(log.joints.q, src)
+    if q_scale != 1.0:
+        q_log = q_log * q_scale
+    t_src = log.joints.t_ns
+    if not (np.diff(t_src) >= 0).all():
+        order = np.argsort(t_src, kind="stable")
+        t_src, q_log = t_src[order], q_log[order]
+    q_res, valid = resample(t_src, q_log, t_ns, L.GAP_FACTOR)
+    q = np.tile(robot.reference_joints(), (len(t_ns), 1))
+    q[:, cols] = q_res
+    return q, valid
 
 
 def build_grid(log: Log, robot, q_scale: float = 1.0, accel_scale: float = 1.0, gyro_scale: float = 1.0,
@@ -83,18 +93,11 @@ def build_grid(log: Log, robot, q_scale: float = 1.0, accel_scale: float = 1.0, 
     rate = grid_rate_hz(1e9 / med, span_s)
     dt_ns = round(1e9 / rate)
     t = np.arange(int(tj[0]), int(tj[-1]) + 1, dt_ns, dtype=np.int64)
-    q_all, _cols = joints_in_robot_order(log, robot, q_scale)
-    q, valid_q = resample(tj, q_all[order], t, L.GAP_FACTOR)
+    q, valid_q = resampled_joints(log, robot, t, q_scale)
     feet = list(robot.feet)
-    M = len(t)
-    R_bf = {f: np.empty((M, 3, 3)) for f in feet}
-    p_bf = {f: np.empty((M, 3)) for f in feet}
-    R_bi, p_bi = np.empty((M, 3, 3)), np.empty((M, 3))
-    for k in range(M):
-        fk, ik = robot.sensor_kinematics(q[k], jacobians=False)
-        for f in feet:
-            R_bf[f][k], p_bf[f][k] = fk[f].R_bf, fk[f].p_bf
-        R_bi[k], p_bi[k] = ik.R_bf, ik.p_bf
+    fk, (R_bi, p_bi) = robot.sensor_poses(q)
+    R_bf = {f: fk[f][0] for f in feet}
+    p_bf = {f: fk[f][1] for f in feet}
     ti = np.sort(imu.t_ns)
     oi = np.argsort(imu.t_ns, kind="stable")
     gyro, valid_imu = resample(ti, imu.omega[oi] * gyro_scale, t, L.GAP_FACTOR)

@@ -6,7 +6,7 @@ import numpy as np
 from ..log import Log
 from . import limits as L
 from .report import ERROR, INFO, WARNING, CheckReport
-from .signals import box, resample
+from .signals import box, resample, take_columns
 
 
 def _list(names, n: int = 8) -> str:
@@ -77,7 +77,7 @@ def _limits(rep, js, robot, revolute, scale, topic) -> None:
 
 
 def _velocity(rep, js, cols, scale, topic) -> None:
-    v = js.v[:, cols]
+    v = take_columns(js.v, cols)  # views when the log holds only model joints, in order: no copies
     if not np.any(v):
         rep.add("joints.velocity", INFO, "joints", f"{topic}: field 'velocity' is all zero (not recorded; the "
                 "estimators differentiate the positions)", recorded=False)
@@ -93,7 +93,8 @@ def _velocity(rep, js, cols, scale, topic) -> None:
     h = max(1, round(0.5 * L.MOCAP_VEL_SPAN_S / dt))
     if len(t) <= 2 * h + 1:
         return
-    q, ok = resample(js.t_ns, js.q[:, cols] * scale, t, L.GAP_FACTOR)
+    q_log = take_columns(js.q, cols)
+    q, ok = resample(js.t_ns, q_log * scale if scale != 1.0 else q_log, t, L.GAP_FACTOR)
     vg, _ = resample(js.t_ns, v, t, L.GAP_FACTOR)
     dq = (q[2 * h:] - q[:-2 * h]) / (2 * h * dt)
     vb = box(vg, 2 * h + 1)[h:-h]

@@ -25,6 +25,11 @@ def resample(t_src_ns: np.ndarray, values: np.ndarray, t_dst_ns: np.ndarray,
     return out, valid
 
 
+def take_columns(a: np.ndarray, cols: list[int]) -> np.ndarray:
+    """``a[:, cols]``, as a view (no copy) when ``cols`` are all of a's columns in order."""
+    return a if list(cols) == list(range(a.shape[1])) else a[:, cols]
+
+
 def resample_quats(t_src_ns: np.ndarray, quat: np.ndarray, t_dst_ns: np.ndarray,
                    gap_factor: float) -> tuple[np.ndarray, np.ndarray]:
     """:func:`resample` for unit quaternions (N,4) xyzw: hemisphere-continuous, interpolated, renormalised."""

@@ -304,6 +304,12 @@ class Robot:
         Jacobian wrt ``q_j`` with the same conventions as the feet's; nonzero only in the torso columns)."""
         return self.kinematic_model().compute(np.asarray(q_j, dtype=float), jacobians, imu=True)
 
+    def sensor_poses(self, Q_j: np.ndarray) -> tuple[dict, tuple[np.ndarray, np.ndarray]]:
+        """:meth:`sensor_kinematics` without Jacobians over many joint vectors ``Q_j`` (M, nj) at once:
+        ``({foot: (R_bf (M,3,3), p_bf (M,3) m)}, (R_bi (M,3,3), p_bi (M,3) m))``, the same numbers, sample for
+        sample, as M calls (one forward-kinematics pass per sample, only the sole and IMU frames placed)."""
+        return self.kinematic_model().poses(np.asarray(Q_j, dtype=float))
+
     def imu_pose(self, q_j: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Base-to-IMU transform ``(R_bi, p_bi)``: the IMU sensor frame (including the config's mounting
         rotation) in the base frame, for joint positions ``q_j``."""
@@ -384,6 +390,34 @@ class _KinModel:
         fids = self._frame_ids
         return (tuple([pin.updateFramePlacement(m, d, f).homogeneous for f in fids]),
                 tuple([pin.getFrameJacobian(m, d, f, pin.LOCAL_WORLD_ALIGNED) for f in fids]))
+
+    def poses(self, Q_j: np.ndarray) -> tuple[dict, tuple[np.ndarray, np.ndarray]]:
+        """Sole and IMU poses in the base frame for every row of ``Q_j`` (M, nj): see Robot.sensor_poses.
+        The per-sample arithmetic is that of :meth:`_frame` without Jacobians."""
+        if Q_j.ndim != 2 or Q_j.shape[1] != self.nj:
+            raise ValueError(f"Q_j has shape {Q_j.shape}, expected (M, {self.nj})")
+        m, d = self.model, self.data
+        fids = self._frame_ids  # the IMU frame, then the soles
+        M = len(Q_j)
+        H = np.empty((M, len(fids), 4, 4))
+        Qr = np.ascontiguousarray(Q_j[:, self.cols])
+        if self.base_fixed:
+            for k in range(M):
+                pin.forwardKinematics(m, d, Qr[k])
+                for i, f in enumerate(fids):
+                    H[k, i] = pin.updateFramePlacement(m, d, f).homogeneous
+        else:  # into the base frame, as _frame does
+            for k in range(M):
+                pin.forwardKinematics(m, d, Qr[k])
+                Mb = pin.updateFramePlacement(m, d, self.base_id)
+                Rb, tb = Mb.rotation, Mb.translation
+                for i, f in enumerate(fids):
+                    Mf = pin.updateFramePlacement(m, d, f)
+                    H[k, i, :3, :3] = Rb.T @ Mf.rotation
+                    H[k, i, :3, 3] = Rb.T @ (Mf.translation - tb)
+        R_bi = H[:, 0, :3, :3] @ self.R_frame_imu
+        feet = {k: (H[:, i + 1, :3, :3].copy(), H[:, i + 1, :3, 3].copy()) for i, k in enumerate(self.sole_ids)}
+        return feet, (R_bi, H[:, 0, :3, 3].copy())
 
     def compute(self, q_j: np.ndarray, jacobians: bool, imu: bool, feet: bool = True):
         if q_j.shape != (self.nj,):

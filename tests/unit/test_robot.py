@@ -79,6 +79,26 @@ def test_jacobian_with_base_frame_off_the_root_joint():
     assert np.allclose(kin["left"].J_bf, _finite_diff_jacobian(robot, q_j, "left"), atol=1e-5)
 
 
+@pytest.mark.parametrize("base_frame", [None, "torso_2_link"])
+def test_sensor_poses_equal_sensor_kinematics_bit_for_bit(base_frame):
+    """The batched poses (the checks' grid) are the per-sample ones exactly, on the root base frame and on one
+    that moves with the joints."""
+    cfg = RobotConfig.load("talos")
+    if base_frame:
+        cfg.base_frame = base_frame
+    robot = Robot(cfg)
+    Q = robot.reference_joints() + np.random.default_rng(2).normal(scale=0.3, size=(40, robot.nj))
+    feet, (R_bi, p_bi) = robot.sensor_poses(Q)
+    assert robot.kinematic_model().base_fixed == (base_frame is None)
+    for k, q_j in enumerate(Q):
+        fk, imu = robot.sensor_kinematics(q_j, jacobians=False)
+        assert np.array_equal(imu.R_bf, R_bi[k]) and np.array_equal(imu.p_bf, p_bi[k])
+        for foot in robot.feet:
+            assert np.array_equal(fk[foot].R_bf, feet[foot][0][k]) and np.array_equal(fk[foot].p_bf, feet[foot][1][k])
+    with pytest.raises(ValueError, match="Q_j has shape"):
+        robot.sensor_poses(Q[:, :-1])
+
+
 def test_imu_mount_moves_with_the_torso(talos):
     q = talos.reference_joints()
     R0, p0 = talos.imu_pose(q)
