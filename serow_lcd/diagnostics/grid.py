@@ -35,10 +35,17 @@ class Grid:
     R_wb: np.ndarray | None = None   # (M,3,3) mocap base orientation
     p_wb: np.ndarray | None = None   # (M,3) mocap base position (log units)
     valid_mocap: np.ndarray | None = None
-    extra: dict = field(default_factory=dict)
+    extra: dict = field(default_factory=dict)  # quantities the checks share, computed once (memo)
 
     def __len__(self) -> int:
         return len(self.t_ns)
+
+    def memo(self, key, fn):
+        """``fn()``, computed once per grid and ``key`` (a filtered gyro or a rate several checks use); the
+        result is shared, never to be modified in place."""
+        if key not in self.extra:
+            self.extra[key] = fn()
+        return self.extra[key]
 
     def n(self, seconds: float) -> int:
         """A window of ``seconds`` in grid samples (at least 1)."""

@@ -54,10 +54,13 @@ def kinematic_rates(g: Grid, st: Stance, span: int) -> tuple[np.ndarray, np.ndar
     """The IMU's body rates (M,3) rad/s (config IMU frame) the kinematics predict while a foot stands fixed:
     with the sole f fixed in the world, ``R_wi = R_wf R_fi`` and ``R_fi = R_bf^T R_bi``, so the IMU rotates
     as ``R_fi`` does. Central differences over ``span`` grid samples; returns (rates, mask)."""
-    per = {f: body_rates(np.einsum("nji,njk->nik", g.R_bf[f], g.R_bi), g.dt_s, span) for f in st.feet}
-    w, m = pick(per, st)
+    def rates(f):  # the same for every stance hypothesis (the F/T as logged or exchanged): computed once
+        R_fi = g.memo(("R_fi", f), lambda: np.einsum("nji,njk->nik", g.R_bf[f], g.R_bi))
+        return g.memo(("w_fi", f, span), lambda: body_rates(R_fi, g.dt_s, span))
+
+    w, m = pick({f: rates(f) for f in st.feet}, st)
     h = max(1, span // 2)
-    okq = box(g.valid_q.astype(float), 2 * h + 1) > 0.999
+    okq = g.memo(("valid_q", 2 * h + 1), lambda: box(g.valid_q.astype(float), 2 * h + 1) > 0.999)
     return w, m & steady(st, 2 * max(h, g.n(L.STANCE_SETTLE_S)) + 1) & okq & np.isfinite(w).all(axis=1)
 
 
@@ -82,7 +85,7 @@ def gyro_in_base(g: Grid, span: int, R_bi: np.ndarray, R_err: np.ndarray) -> tup
 def filtered_gyro(g: Grid, span: int) -> tuple[np.ndarray, np.ndarray]:
     """The gyro box-filtered like :func:`body_rates` over ``span`` samples (same delay: none)."""
     n = 2 * (max(2, span) // 2) + 1
-    return box(g.gyro, n), box(g.valid_imu.astype(float), n) > 0.999
+    return g.memo(("gyro", n), lambda: (box(g.gyro, n), box(g.valid_imu.astype(float), n) > 0.999))
 
 
 @dataclass
