@@ -108,11 +108,17 @@ def quarters(mask: np.ndarray, parts: int = 4) -> list[np.ndarray]:
     return out
 
 
-def _xc(a: np.ndarray, b: np.ndarray, size: int) -> np.ndarray:
-    """Circular ``sum_t a[t] b[t + k]`` for all k (index k mod size), summed over columns."""
+def _spectra(a: np.ndarray, size: int) -> list:
+    """The real FFTs (``size`` points) of a's columns."""
+    return [np.fft.rfft(a[:, j], size) for j in range(a.shape[1])]
+
+
+def _xc(fa: list, fb: list, size: int) -> np.ndarray:
+    """Circular ``sum_t a[t] b[t + k]`` for all k (index k mod size), summed over columns, from the columns'
+    :func:`_spectra` ``fa``, ``fb`` (each computed once, several correlations share them)."""
     out = np.zeros(size)
-    for j in range(a.shape[1]):
-        out += np.fft.irfft(np.conj(np.fft.rfft(a[:, j], size)) * np.fft.rfft(b[:, j], size), size)
+    for sa, sb in zip(fa, fb):
+        out += np.fft.irfft(np.conj(sa) * sb, size)
     return out
 
 
@@ -133,10 +139,12 @@ def xcorr_peak(x: np.ndarray, mx: np.ndarray, y: np.ndarray, my: np.ndarray, max
     size = 1 << int(np.ceil(np.log2(2 * n)))
     fx, fy = mx.astype(float)[:, None], my.astype(float)[:, None]
     lags = np.arange(-L, L + 1) % size
-    num = _xc(x, y, size)[lags]
+    num = _xc(_spectra(x, size), _spectra(y, size), size)[lags]
     xx, yy = np.sum(x * x, axis=1, keepdims=True), np.sum(y * y, axis=1, keepdims=True)
-    den = np.sqrt(np.maximum(_xc(xx, fy, size)[lags] * _xc(fx, yy, size)[lags], 1e-300))
-    overlap = _xc(fx, fy, size)[lags]
+    sfx, sfy = _spectra(fx, size), _spectra(fy, size)
+    den = np.sqrt(np.maximum(_xc(_spectra(xx, size), sfy, size)[lags] * _xc(sfx, _spectra(yy, size), size)[lags],
+                             1e-300))
+    overlap = _xc(sfx, sfy, size)[lags]
     cc = np.where(overlap >= min_overlap * max(overlap[L], 1.0), num / den, -1.0)
     i = int(np.argmax(cc))
     frac = 0.0
