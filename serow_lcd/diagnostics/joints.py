@@ -43,7 +43,10 @@ def check_joints(rep: CheckReport, log: Log, robot, topic: str) -> float:
     lookup = {n: i for i, n in enumerate(robot.joint_names)}
     known = [(k, lookup[n]) for k, n in enumerate(js.names) if n in lookup]
     revolute = [(k, i) for k, i in known if robot.model.joints[i + 2].shortname().startswith("JointModelR")]
-    peak = {js.names[k]: float(np.max(np.abs(js.q[:, k]))) for k, _ in revolute}
+    rev = [k for k, _ in revolute]
+    q_rev = take_columns(js.q, rev)  # every column at once (a view when all are revolute, in order)
+    hi_q, lo_q = (q_rev.max(axis=0), q_rev.min(axis=0)) if len(js) and rev else (np.zeros(0), np.zeros(0))
+    peak = {js.names[k]: float(max(hi_q[c], -lo_q[c])) for c, k in enumerate(rev)}  # max |q|, exactly
     deg = [n for n, v in peak.items() if v > L.JOINT_DEG_RAD]
     scale = 1.0
     if deg:
@@ -53,19 +56,20 @@ def check_joints(rep: CheckReport, log: Log, robot, topic: str) -> float:
                 f"{peak[worst]:.1f}): angles in degrees, not radians ({_list(deg, 5)})", joints=deg,
                 max_abs=peak[worst])
         scale = np.pi / 180.0
-    _limits(rep, js, robot, revolute, scale, topic)
+    _limits(rep, js, robot, revolute, scale, topic, lo_q, hi_q)
     _velocity(rep, js, [k for k, _ in known], scale, topic)
     return scale
 
 
-def _limits(rep, js, robot, revolute, scale, topic) -> None:
+def _limits(rep, js, robot, revolute, scale, topic, q_min, q_max) -> None:
+    """``q_min``, ``q_max``: each revolute joint's extremes in the log's units (scaling by ``scale`` > 0 keeps
+    them the extremes)."""
     lo, hi = robot.model.lowerPositionLimit[7:], robot.model.upperPositionLimit[7:]
     beyond = {}
-    for k, i in revolute:
+    for c, (k, i) in enumerate(revolute):
         if not (np.isfinite(lo[i]) and np.isfinite(hi[i]) and hi[i] > lo[i]):
             continue
-        q = js.q[:, k] * scale
-        out = float(max(lo[i] - q.min(), q.max() - hi[i]))
+        out = float(max(lo[i] - q_min[c] * scale, q_max[c] * scale - hi[i]))
         if out > L.JOINT_LIMIT_MARGIN_RAD:
             beyond[js.names[k]] = out
     if beyond:

@@ -81,17 +81,19 @@ def check_streams(rep: CheckReport, log: Log, cfg) -> dict:
                     f"{name}: header stamps go backwards or repeat {int((d <= 0).sum())} time(s), first at "
                     f"sample {i} ({(int(s.t_ns[i - 1]) - t0) * 1e-9:.6f} s -> {(int(s.t_ns[i]) - t0) * 1e-9:.6f} s)",
                     count=int((d <= 0).sum()), first_sample=i)
-        st = period_stats(np.sort(s.t_ns))
+        t_sorted = s.t_ns if not (d < 0).any() else np.sort(s.t_ns)
+        st = period_stats(t_sorted)
         st.update(start_s=(int(s.t_ns[0]) - t0) * 1e-9, end_s=(int(s.t_ns[-1]) - t0) * 1e-9, samples=len(s))
-        st["gaps"] = find_gaps(np.sort(s.t_ns), t0)
+        st["gaps"] = find_gaps(t_sorted, t0)
         stats[role] = st
-    for group in _same_stamps({r: streams[r] for r in stats}):
+    groups = _same_stamps({r: streams[r] for r in stats})
+    for group in groups:
         _timing(rep, group, stats[group[0]], topics)
     _coverage(rep, {r: stats[r] for r in req if r in stats}, {r: v for r, v in stats.items() if r not in req},
               topics)
     _relative_rates(rep, stats, topics)
     _frames(rep, log, cfg, topics)
-    for group in _same_stamps({r: streams[r] for r in stats}):
+    for group in groups:
         st = stats[group[0]]
         rep.add("streams.summary", INFO, group[0],
                 f"{_names(group, topics)}: {st['samples']} samples, {st['rate_hz']:.1f} Hz, jitter "
