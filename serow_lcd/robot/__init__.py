@@ -391,33 +391,38 @@ class _KinModel:
         return (tuple([pin.updateFramePlacement(m, d, f).homogeneous for f in fids]),
                 tuple([pin.getFrameJacobian(m, d, f, pin.LOCAL_WORLD_ALIGNED) for f in fids]))
 
-    def poses(self, Q_j: np.ndarray) -> tuple[dict, tuple[np.ndarray, np.ndarray]]:
+    def poses(self, Q_j: np.ndarray, block: int = 4096) -> tuple[dict, tuple[np.ndarray, np.ndarray]]:
         """Sole and IMU poses in the base frame for every row of ``Q_j`` (M, nj): see Robot.sensor_poses.
         The per-sample arithmetic is that of :meth:`_frame` without Jacobians."""
         if Q_j.ndim != 2 or Q_j.shape[1] != self.nj:
             raise ValueError(f"Q_j has shape {Q_j.shape}, expected (M, {self.nj})")
         m, d = self.model, self.data
-        fids = self._frame_ids  # the IMU frame, then the soles
         M = len(Q_j)
-        H = np.empty((M, len(fids), 4, 4))
+        names = [None, *self.sole_ids]  # None: the IMU
+        fids = [self.imu_id, *self.sole_ids.values()]
+        R_out = {k: np.empty((M, 3, 3)) for k in names}
+        p_out = {k: np.empty((M, 3)) for k in names}
         Qr = np.ascontiguousarray(Q_j[:, self.cols])
-        if self.base_fixed:
-            for k in range(M):
-                pin.forwardKinematics(m, d, Qr[k])
-                for i, f in enumerate(fids):
-                    H[k, i] = pin.updateFramePlacement(m, d, f).homogeneous
-        else:  # into the base frame, as _frame does
-            for k in range(M):
-                pin.forwardKinematics(m, d, Qr[k])
-                Mb = pin.updateFramePlacement(m, d, self.base_id)
+        H = np.empty((min(M, block), len(fids), 4, 4))  # one block of poses at a time: bounded memory
+        for a in range(0, M, block):
+            n = min(block, M - a)
+            for k in range(n):
+                pin.forwardKinematics(m, d, Qr[a + k])
+                if self.base_fixed:
+                    for i, f in enumerate(fids):
+                        H[k, i] = pin.updateFramePlacement(m, d, f).homogeneous
+                    continue
+                Mb = pin.updateFramePlacement(m, d, self.base_id)  # into the base frame, as _frame does
                 Rb, tb = Mb.rotation, Mb.translation
                 for i, f in enumerate(fids):
                     Mf = pin.updateFramePlacement(m, d, f)
                     H[k, i, :3, :3] = Rb.T @ Mf.rotation
                     H[k, i, :3, 3] = Rb.T @ (Mf.translation - tb)
-        R_bi = H[:, 0, :3, :3] @ self.R_frame_imu
-        feet = {k: (H[:, i + 1, :3, :3].copy(), H[:, i + 1, :3, 3].copy()) for i, k in enumerate(self.sole_ids)}
-        return feet, (R_bi, H[:, 0, :3, 3].copy())
+            for i, name in enumerate(names):
+                R_out[name][a:a + n] = H[:n, i, :3, :3] @ self.R_frame_imu if name is None else H[:n, i, :3, :3]
+                p_out[name][a:a + n] = H[:n, i, :3, 3]
+        feet = {k: (R_out[k], p_out[k]) for k in self.sole_ids}
+        return feet, (R_out[None], p_out[None])
 
     def compute(self, q_j: np.ndarray, jacobians: bool, imu: bool, feet: bool = True):
         if q_j.shape != (self.nj,):

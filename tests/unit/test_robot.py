@@ -95,6 +95,9 @@ def test_sensor_poses_equal_sensor_kinematics_bit_for_bit(base_frame):
         assert np.array_equal(imu.R_bf, R_bi[k]) and np.array_equal(imu.p_bf, p_bi[k])
         for foot in robot.feet:
             assert np.array_equal(fk[foot].R_bf, feet[foot][0][k]) and np.array_equal(fk[foot].p_bf, feet[foot][1][k])
+    feet7, (R7, p7) = robot.kinematic_model().poses(Q, block=7)  # in blocks, a short last one
+    assert np.array_equal(R7, R_bi) and np.array_equal(p7, p_bi)
+    assert all(np.array_equal(feet7[f][0], feet[f][0]) and np.array_equal(feet7[f][1], feet[f][1]) for f in feet)
     with pytest.raises(ValueError, match="Q_j has shape"):
         robot.sensor_poses(Q[:, :-1])
 
