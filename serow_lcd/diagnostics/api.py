@@ -134,6 +134,7 @@ def _joints_clock(rep: CheckReport, g, st, grav: dict, cfg, topics: dict):
     tried = [best_span(lambda n, h=h: kinematic_rates(g, h, n), lambda n: filtered_gyro(g, n), spans, g.dt_s,
                        max_lag) for h in (st, st.swap())]
     off, w_k, m_k, gy, m_gy = max(tried, key=lambda r: r[0].corr)
+    g.forget("R_fi", "w_fi", "valid_q")  # the per-foot rates of every span, shared by the two hypotheses
 
     def mount_for(d_s: float):
         gy_al, m_al = shift(t_s, gy, m_gy, d_s)

@@ -47,6 +47,11 @@ class Grid:
             self.extra[key] = fn()
         return self.extra[key]
 
+    def forget(self, *kinds) -> None:
+        """Drop the :meth:`memo` entries whose key starts with one of ``kinds`` (memory on long logs)."""
+        for key in [k for k in self.extra if isinstance(k, tuple) and k[0] in kinds]:
+            del self.extra[key]
+
     def n(self, seconds: float) -> int:
         """A window of ``seconds`` in grid samples (at least 1)."""
         return max(1, round(seconds / self.dt_s))
