@@ -295,12 +295,14 @@ def evaluate(estimate, reference, realtime_factor: float = float("nan"), max_dt_
     t_ns, p_e, R_e, p_r, R_r = _pairs(estimate, reference, max_dt_s, reference_name)
     t_s = (t_ns - t_ns[0]) * 1e-9
     al = {k: fit_alignment(k, t_s, p_e, R_e, p_r, R_r, align_window_s) for k in ALIGNMENTS}
-    ate, ape_rot, aligned = {}, {}, {}
+    ate, ape_rot = {}, {}
     for kind, a in al.items():
-        p_a, R_a = aligned[kind] = a.apply(p_e, R_e)
+        p_a, R_a = a.apply(p_e, R_e)
         ate[kind] = _rmse(np.linalg.norm(p_a - p_r, axis=1))
         ape_rot[kind] = _rmse(np.degrees(rotation_angles(np.swapaxes(R_r, 1, 2) @ R_a)))
-    p_a, R_a = aligned["initial"]
+        if kind == "initial":  # kept for the per-axis errors below (only this one: memory on long logs)
+            initial = p_a, R_a
+    p_a, R_a = initial
     e_init = p_a - p_r
     d_deg = _wrap_deg(rpy(R_a) - rpy(R_r))
     # distances along the whole reference (not only the paired samples: the same for every estimate rate)
