@@ -300,7 +300,9 @@ def evaluate(estimate, reference, realtime_factor: float = float("nan"), max_dt_
         p_a, R_a = a.apply(p_e, R_e)
         ate[kind] = _rmse(np.linalg.norm(p_a - p_r, axis=1))
         ape_rot[kind] = _rmse(np.degrees(rotation_angles(np.swapaxes(R_r, 1, 2) @ R_a)))
-    p_a, R_a = al["initial"].apply(p_e, R_e)
+        if kind == "initial":  # kept for the per-axis errors below (only this one: memory on long logs)
+            initial = p_a, R_a
+    p_a, R_a = initial
     e_init = p_a - p_r
     d_deg = _wrap_deg(rpy(R_a) - rpy(R_r))
     # distances along the whole reference (not only the paired samples: the same for every estimate rate)
