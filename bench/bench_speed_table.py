@@ -305,7 +305,7 @@ def main(argv=None) -> int:
             print(f"  {name}: before {_cells(kind, rb)[0]}, now {_cells(kind, rn)[0]}", flush=True)
     load1 = os.getloadavg()
     print()
-    print("| path | before CPU | now CPU | before wall | now wall | CPU ratio | target | max |dp| before-now (m) |")
+    print("| path | before CPU | now CPU | before wall | now wall | CPU ratio | target | max \\|dp\\| before-now (m) |")
     print("|---|---:|---:|---:|---:|---:|---|---:|")
     for name, kind, rb, rn in out:
         cb, wb = _cells(kind, rb)
