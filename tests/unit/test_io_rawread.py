@@ -15,7 +15,7 @@ from serow_lcd.robot import RobotConfig
 ROOT = Path(__file__).resolve().parents[2]
 BUNDLED = ROOT / "data" / "talos_mixed_friction_20s.bag"
 ICUB_EXCERPT = ROOT / "data" / "icub_com_sinusoid_6s.bag"
-ICUB_REAL = Path("/work/shared/datasets/icub-real/com_sinusoid.bag")
+ICUB_REAL = ROOT.parent / "shared" / "datasets" / "icub-real" / "com_sinusoid.bag"  # shared/ beside the checkout
 
 
 def assert_same(a, b):
