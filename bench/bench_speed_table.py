@@ -312,7 +312,7 @@ def main(argv=None) -> int:
         cn, wn = _cells(kind, rn)
         ratio = ""
         if "error" not in rb and "error" not in rn:
-            ratio = f"{rb['cpu_s'] / rn['cpu_s']:.2f}x" if kind not in ("read",) else f"{rb['cpu_s'] / rn['cpu_s']:.2f}x"
+            ratio = f"{rb['cpu_s'] / rn['cpu_s']:.2f}x"
         dp = _maxdiff(rb, rn)
         dps = "" if dp is None else (dp if isinstance(dp, str) else f"{dp:.1e}")
         print(f"| {name} | {cb} | {cn} | {wb} | {wn} | {ratio} | {TARGETS[name]} | {dps} |")

@@ -174,6 +174,18 @@ def predict(S, L, qd, nsub, dt, w_m, a_m):
 
 
 @njit
+def _minus_rows(acc, base, coef, rows, i0, i1, n):
+    """``acc = base - sum_{i0 <= i < i1} coef[i] rows[i]`` over the first ``n`` columns, row by row in that
+    order (the triangular solves and the gain's error term of :func:`update`)."""
+    acc[:] = base
+    for i in range(i0, i1):
+        c = coef[i]
+        row = rows[i]
+        for j in range(n):
+            acc[j] -= c * row[j]
+
+
+@njit
 def update(S, L, M, scale, Wk, check_spd):
     """Kinematic update of every foot. ``M`` (n_feet, 48): per foot ``p_if`` (3), ``R_if`` (9) and the
     covariance ``Sigma`` (36) of ``[p_if; theta_if]``; ``scale`` (n_feet,) multiplies each foot's Sigma
@@ -274,22 +286,12 @@ def update(S, L, M, scale, Wk, check_spd):
         return STATUS_S_NOT_SPD
     # K^T = S^-1 U^T (S = Lc Lc^T): forward then backward substitution, on rows of length n
     for k in range(m):
-        acc[:] = UT[k]
-        for i in range(k):
-            c = Lc[k, i]
-            row = KT[i]
-            for j in range(n):
-                acc[j] -= c * row[j]
+        _minus_rows(acc, UT[k], Lc[k], KT, 0, k, n)
         d = 1.0 / Lc[k, k]
         for j in range(n):
             KT[k, j] = acc[j] * d
     for k in range(m - 1, -1, -1):
-        acc[:] = KT[k]
-        for i in range(k + 1, m):
-            c = Lc[i, k]
-            row = KT[i]
-            for j in range(n):
-                acc[j] -= c * row[j]
+        _minus_rows(acc, KT[k], Lc[:, k], KT, k + 1, m, n)
         d = 1.0 / Lc[k, k]
         for j in range(n):
             KT[k, j] = acc[j] * d
@@ -305,12 +307,7 @@ def update(S, L, M, scale, Wk, check_spd):
     # Joseph form (I - K H) P (I - K H)^T + K Rn K^T = P - K U^T - U K^T + K S K^T
     #   = P - K U^T - E K^T with E = U - K S (~ 0: the gain's own error), for any gain K
     for k in range(m):
-        acc[:] = UT[k]
-        for i in range(m):
-            c = Sm[k, i]
-            row = KT[i]
-            for j in range(n):
-                acc[j] -= c * row[j]
+        _minus_rows(acc, UT[k], Sm[k], KT, 0, m, n)
         ET[k, :] = acc
     X = np.dot(UKE[m:3 * m].T, UKE[0:2 * m])  # [K E] [U K]^T = K U^T + E K^T, one BLAS product
     for a in range(n):  # the result is symmetric: the upper triangle, mirrored (one pass)
