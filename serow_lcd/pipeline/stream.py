@@ -141,8 +141,7 @@ def stream_log(log, robot="talos", contact: str = "lcd", model: str | None = Non
     t0 = int(init.t_ns)
     ni, nk = len(t_imu), len(t_kin)
     rows = ekf.row_buffer(inputs, t0)  # the rows est.estimate() gives, written in place
-    # bound once: the loop's calls, what est.imu / est.foot / est.joints call (one Python frame fewer each)
-    imu, joints, step, add_row, p_stable = ekf.imu, ekf.joints, est.source.step, rows.add, est.p_stable
+    imu, foot, joints, add_row = est.imu, est.foot, est.joints, rows.add  # the online calls, bound once
     pending = None
     i = k = 0
     t0w, t0c = time.perf_counter(), time.process_time()
@@ -163,10 +162,10 @@ def stream_log(log, robot="talos", contact: str = "lcd", model: str | None = Non
             for n, f in enumerate(feet):  # every F/T sample of this foot up to the joint stamp
                 (F, T, A, W), ts, j = fch[n], fts[n], jf[n]
                 while j < len(ts) and ts[j] <= t:
-                    p_stable[f] = step(f, ts[j], F[j], T[j], None if A is None else A[j], None if W is None else W[j])
+                    foot(f, ts[j], F[j], T[j], None if A is None else A[j], None if W is None else W[j])
                     j += 1
                 jf[n] = j
-            joints(t, q[k], p_stable)
+            joints(t, q[k])
             k += 1
             if ekf._blind and ekf.t == t:
                 add_row(ekf)  # the IMU is silent: a row per kinematic update (as run())
