@@ -12,7 +12,8 @@ structure of the matrices written out instead of generic products:
   positive-definiteness check;
 * :func:`estimate`: the base pose, velocity and covariance diagonal (``base_outputs`` for one row);
 * :func:`leg_kinematics`: the feet relative to the IMU frame and their covariances from Pinocchio's frame
-  poses and Jacobians (``LegKinematics.measure``).
+  poses and Jacobians (``LegKinematics.measure``); :func:`measure` the same from the compiled forward
+  kinematics (:mod:`serow_lcd.robot.chain`), in one call.
 
 The SO(3) maps are geometry.so3's own functions, compiled as they are (one home per formula).
 
@@ -27,6 +28,7 @@ import numpy as np
 from ..geometry import so3
 from ..geometry.frames import GRAVITY_W
 from ..jit import njit, njit_functions
+from ..robot.chain import fk as _fk
 from .layout import O_BA, O_BG, O_OM, O_P, O_PIBD, O_R, O_V
 
 _so3 = njit_functions(so3, ["skew", "cross", "exp", "log", "right_jacobian"])
@@ -607,3 +609,31 @@ def imu_step(S, L, qd, nsub, dt, w0, a0, w1, a1, alpha):
     for k in range(3):
         S[O_OM + k] = w1[k] - S[O_BG + k]
     return STATUS_OK
+
+
+def measure_work_size(n_joints: int, n_frames: int, nr: int) -> int:
+    """Scratch size of :func:`measure`: the chain's (:attr:`serow_lcd.robot.chain.Chain.work_size`), the
+    reduced joint positions, the frame poses and Jacobians."""
+    return 12 * n_joints + nr + n_frames * (16 + 6 * nr)
+
+
+@njit
+def measure(q_j, chain_i, chain_f, cols, leg_f, var_q, Wk, out):
+    """:func:`leg_kinematics` with the frames from the compiled forward kinematics
+    (:func:`serow_lcd.robot.chain.fk`) instead of Pinocchio, in one call: ``q_j`` (nj,) rad, ``chain_i`` /
+    ``chain_f`` the packed chain (IMU frame first, then the soles), ``cols`` the reduced joints' indices into
+    ``q_j``, ``leg_f`` ``[R_frame_imu (9), floor (36), var_r (nr)]``, ``var_q`` as in :func:`leg_kinematics`,
+    ``Wk`` scratch (:func:`measure_work_size`), ``out`` (:func:`kin_out_size`)."""
+    n, nf = chain_i[0], chain_i[1]
+    nr = len(cols)
+    o = 12 * n
+    qr = Wk[o:o + nr]
+    for c in range(nr):
+        qr[c] = q_j[cols[c]]
+    o += nr
+    H = Wk[o:o + 16 * nf].reshape(nf, 4, 4)
+    o += 16 * nf
+    J = Wk[o:o + 6 * nr * nf].reshape(nf, 6, nr)
+    _fk(qr, chain_i, chain_f, Wk[0:12 * n], H, J)
+    leg_kinematics(H, J, cols, len(q_j), leg_f[0:9].reshape(3, 3), var_q, leg_f[45:45 + nr],
+                   leg_f[9:45].reshape(6, 6), out)

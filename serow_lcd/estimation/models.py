@@ -172,7 +172,7 @@ class LegKinematics:
         n = self.noise
         self._floor = np.diag([n.kin_floor_position_m ** 2] * 3 + [n.kin_floor_orientation_rad ** 2] * 3)
         self.backend = resolve_backend(backend)
-        self._k = None
+        self._k = self._chain = None
         km = robot.kinematic_model() if self.backend == "numba" else None
         if km is not None and km.base_fixed and list(km.sole_ids) == self.feet:
             from . import kernels
@@ -183,6 +183,11 @@ class LegKinematics:
             self._nj = robot.nj
             self._out_size = kernels.kin_out_size(len(self.feet), robot.nj)
             self._frames, self._leg = km.sensor_frames, kernels.leg_kinematics  # bound once (hot path)
+            ch = km.chain()  # compiled forward kinematics instead of Pinocchio, when the joints allow it
+            if ch is not None and ch.nv == len(self._cols):
+                self._chain = ch
+                self._meas = kernels.measure
+                self._meas_work = np.empty(kernels.measure_work_size(ch.nv + 1, ch.n_frames, ch.nv))
         self.set_encoder_steps(None)
 
     def set_encoder_steps(self, steps_rad) -> None:
@@ -195,6 +200,8 @@ class LegKinematics:
         if self._k is not None:  # the compiled kinematics: one variance, or per reduced joint (var_q < 0)
             self._var_u = -1.0 if np.ndim(self._var_q) else float(self._var_q)
             self._var_r = np.ascontiguousarray(self.var_q[self._cols], dtype=np.float64)
+            if self._chain is not None:  # the leg's constants for kernels.measure, in one array
+                self._leg_f = np.concatenate([self._R_frame_imu.ravel(), self._floor.ravel(), self._var_r])
 
     def measure(self, q_j: np.ndarray) -> KinematicsFrame:
         """The IMU mount and every foot's pose relative to the IMU frame, for joint positions ``q_j`` (nj,)
@@ -218,16 +225,22 @@ class LegKinematics:
         return KinematicsFrame(R_bi=R_bi, p_bi=p_bi, feet=out)
 
     def _measure_compiled(self, q_j: np.ndarray) -> "CompiledFrame":
-        """:meth:`measure` with Pinocchio's poses and Jacobians turned into the measurements by one compiled
-        kernel (:func:`serow_lcd.estimation.kernels.leg_kinematics`) into one buffer; the feet's
+        """:meth:`measure` in compiled code into one buffer: the frame poses and Jacobians from the compiled
+        forward kinematics (:mod:`serow_lcd.robot.chain`) and the measurements from them in one kernel
+        (:func:`serow_lcd.estimation.kernels.measure`), or, for a model the chain cannot hold, Pinocchio's
+        frames turned into the measurements by :func:`serow_lcd.estimation.kernels.leg_kinematics`; the feet's
         :class:`FootMeasurement` views are built only when asked for (:class:`CompiledFrame`)."""
         if q_j.__class__ is not np.ndarray or q_j.dtype != np.float64:
             q_j = np.asarray(q_j, dtype=np.float64)
         if q_j.shape != (self._nj,):
             raise ValueError(f"q_j has shape {q_j.shape}, expected ({self._nj},)")
-        HM, JJ = self._frames(q_j)
         out = np.empty(self._out_size)
-        self._leg(HM, JJ, self._cols, self._nj, self._R_frame_imu, self._var_u, self._var_r, self._floor, out)
+        ch = self._chain
+        if ch is not None:  # the frames from the compiled forward kinematics (robot.chain), one call
+            self._meas(q_j, ch.ints, ch.floats, self._cols, self._leg_f, self._var_u, self._meas_work, out)
+        else:
+            HM, JJ = self._frames(q_j)
+            self._leg(HM, JJ, self._cols, self._nj, self._R_frame_imu, self._var_u, self._var_r, self._floor, out)
         return CompiledFrame(out, self)
 
     @staticmethod

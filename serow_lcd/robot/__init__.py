@@ -381,6 +381,17 @@ class _KinModel:
             R = R @ R_post
         return FootKinematics(R_bf=R, p_bf=p, J_bf=J)
 
+    def chain(self):
+        """The compiled forward kinematics of this model for the IMU frame and the soles (the frames of
+        :meth:`sensor_frames`, same order and conventions): a :class:`serow_lcd.robot.chain.Chain`, or None
+        when a joint is not a 1-DoF revolute or prismatic joint (then Pinocchio stays the only path). Built
+        once; importing it loads numba."""
+        if not hasattr(self, "_chain"):
+            from .chain import Chain
+
+            self._chain = Chain.from_model(self.model, self._frame_ids)
+        return self._chain
+
     def sensor_frames(self, q_j: np.ndarray) -> tuple[tuple, tuple]:
         """Pinocchio's poses (4,4) and LOCAL_WORLD_ALIGNED Jacobians (6, nr) (reduced joints, :attr:`cols`)
         of the IMU frame (without the mounting rotation), then every sole, in the root frame (the base frame

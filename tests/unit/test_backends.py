@@ -53,7 +53,7 @@ def test_so3_maps_compile_unchanged():
 def test_leg_kinematics_match(name):
     robot = Robot(name)
     a, b = LegKinematics(robot, backend="numpy"), LegKinematics(robot, backend="numba")
-    assert b._k is not None  # the compiled path is the one under test
+    assert b._k is not None and b._chain is not None  # the compiled path (compiled FK, no Pinocchio) under test
     rng = np.random.default_rng(1)
     for _ in range(5):
         q = robot.reference_joints() + rng.normal(0, 0.2, robot.nj)
@@ -65,6 +65,20 @@ def test_leg_kinematics_match(name):
                 assert np.allclose(getattr(ma, k), getattr(mb, k), atol=1e-13, rtol=0), (f, k)
             assert np.allclose(ma.Sigma, mb.Sigma, rtol=1e-12, atol=1e-20)
         assert np.array_equal(fb.packed_feet(robot.feet)[0, :3], fb.feet[robot.feet[0]].p_if)
+
+
+def test_leg_kinematics_pinocchio_fallback(monkeypatch):
+    """A model the compiled FK cannot hold (robot.chain refuses it: a continuous or spherical joint) keeps
+    Pinocchio's frames under the compiled measurement; same numbers as the compiled FK to round-off."""
+    robot = Robot("talos")
+    fast = LegKinematics(robot, backend="numba")
+    monkeypatch.setattr(robot.kinematic_model(), "chain", lambda: None)
+    slow = LegKinematics(robot, backend="numba")
+    assert slow._k is not None and slow._chain is None and fast._chain is not None
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        q = robot.reference_joints() + rng.normal(0, 0.2, robot.nj)
+        assert np.allclose(slow.measure(q).buf, fast.measure(q).buf, rtol=1e-12, atol=1e-14)
 
 
 def _window_model(window=3, seed=2):
