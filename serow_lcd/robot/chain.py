@@ -15,7 +15,9 @@ parent ``p``, Pinocchio's own recursion and association order
 ``R_wf = R_wi R_if``, ``p_wf = p_wi + R_wi p_if``, and each Jacobian column of a joint ``j`` on the frame's
 support: a revolute joint ``[p_wj x w_j - p_wf x w_j; w_j]`` with ``w_j = R_wj a_j`` the axis in the root frame,
 a prismatic joint ``[R_wj a_j; 0]`` (zero for the joints off the support). The results equal Pinocchio's to
-round-off (tests/unit/test_robot_chain.py checks 1e-12 on TALOS and iCub).
+round-off (tests/unit/test_robot_chain.py checks 1e-12 on TALOS, iCub and a tree with every joint type): on
+TALOS bit for bit (its joint placements are axis-aligned), on iCub within an ulp (Eigen's 3x3 products round
+differently from these sums where a placement rotates).
 
 Only models whose joints all have one configuration variable and one velocity (revolute ``JointModelR{X,Y,Z}``
 and ``JointModelRevoluteUnaligned``, prismatic ``JointModelP{X,Y,Z}`` and ``JointModelPrismaticUnaligned``) are
@@ -30,7 +32,7 @@ import numpy as np
 
 from ..jit import njit
 
-REVOLUTE, PRISMATIC = 0, 1
+REVOLUTE, PRISMATIC, REVOLUTE_X = 0, 1, 2  # REVOLUTE_X + k: revolute about the joint frame's axis k (RX/RY/RZ)
 _AXES = {"X": (1.0, 0.0, 0.0), "Y": (0.0, 1.0, 0.0), "Z": (0.0, 0.0, 1.0)}
 
 
@@ -68,7 +70,7 @@ class Chain:
             elif len(name) == len("JointModelRX") and name[:-2] == "JointModel" and name[-2] in "RP" \
                     and name[-1] in _AXES:
                 axis = np.asarray(_AXES[name[-1]])
-                kind = REVOLUTE if name[-2] == "R" else PRISMATIC
+                kind = REVOLUTE_X + "XYZ".index(name[-1]) if name[-2] == "R" else PRISMATIC
             else:
                 return None
             if not abs(float(np.linalg.norm(axis)) - 1.0) < 1e-12:
@@ -92,9 +94,10 @@ class Chain:
 
 @njit
 def _joint_motion(kind, a, q, R):
-    """The joint's own motion into ``R`` (3,3): a rotation of ``q`` rad about the unit axis ``a``
-    (c I + s [a]x + (1 - c) a a^T); a prismatic joint's rotation is the identity."""
-    if kind == REVOLUTE:
+    """The joint's own rotation into ``R`` (9,) row-major: ``q`` rad about the unit axis ``a``,
+    ``(1 - c) a a^T + c I + s [a]x`` (as Pinocchio evaluates it, term for term), with the exact unit entry of a
+    joint about a coordinate axis (RX/RY/RZ); a prismatic joint's rotation is the identity."""
+    if kind != PRISMATIC:
         s, c = math.sin(q), math.cos(q)
         t = 1.0 - c
         R[0] = c + t * a[0] * a[0]
@@ -106,6 +109,8 @@ def _joint_motion(kind, a, q, R):
         R[6] = t * a[0] * a[2] - s * a[1]
         R[5] = t * a[1] * a[2] - s * a[0]
         R[7] = t * a[1] * a[2] + s * a[0]
+        if kind >= REVOLUTE_X:
+            R[4 * (kind - REVOLUTE_X)] = 1.0
     else:
         for k in range(9):
             R[k] = 1.0 if k % 4 == 0 else 0.0
@@ -133,8 +138,9 @@ def fk(q, ints, floats, W, H_out, J_out):
             for k in range(3):
                 L[3 * r + k] = P[3 * r] * Rq[k] + P[3 * r + 1] * Rq[3 + k] + P[3 * r + 2] * Rq[6 + k]
             lp[r] = floats[o_p + 3 * i + r]
-            if kinds[i] == PRISMATIC:
-                lp[r] += (P[3 * r] * a[0] + P[3 * r + 1] * a[1] + P[3 * r + 2] * a[2]) * q[i - 1]
+            if kinds[i] == PRISMATIC:  # the translation q a, then into the parent
+                qi = q[i - 1]
+                lp[r] += P[3 * r] * (a[0] * qi) + P[3 * r + 1] * (a[1] * qi) + P[3 * r + 2] * (a[2] * qi)
         b, c = 12 * pa, 12 * i
         for r in range(3):
             for k in range(3):
@@ -159,7 +165,7 @@ def fk(q, ints, floats, W, H_out, J_out):
             u0 = W[b] * a0 + W[b + 1] * a1 + W[b + 2] * a2  # the axis in the root frame
             u1 = W[b + 3] * a0 + W[b + 4] * a1 + W[b + 5] * a2
             u2 = W[b + 6] * a0 + W[b + 7] * a1 + W[b + 8] * a2
-            if kinds[j] == REVOLUTE:
+            if kinds[j] != PRISMATIC:
                 px, py, pz = W[b + 9], W[b + 10], W[b + 11]
                 J[0, c] = (py * u2 - pz * u1) - (y * u2 - z * u1)
                 J[1, c] = (pz * u0 - px * u2) - (z * u0 - x * u2)
