@@ -634,6 +634,6 @@ def measure(q_j, chain_i, chain_f, cols, leg_f, var_q, Wk, out):
     H = Wk[o:o + 16 * nf].reshape(nf, 4, 4)
     o += 16 * nf
     J = Wk[o:o + 6 * nr * nf].reshape(nf, 6, nr)
-    _fk(qr, chain_i, chain_f, Wk[0:12 * n], H, J)
+    _fk(qr, chain_i, chain_f, Wk[0:12 * n], H, J, True)
     leg_kinematics(H, J, cols, len(q_j), leg_f[0:9].reshape(3, 3), var_q, leg_f[45:45 + nr],
                    leg_f[9:45].reshape(6, 6), out)

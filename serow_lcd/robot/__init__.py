@@ -19,6 +19,7 @@ import yaml
 from ..errors import ConfigError
 from ..geometry.frames import GRAVITY_M_S2
 from ..geometry.so3 import skew
+from ..jit import resolve_backend
 from .frames import add_frames, config_frame
 
 CONFIG_DIR = Path(__file__).parents[1] / "configs" / "robots"
@@ -413,11 +414,14 @@ class _KinModel:
         fids = [self.imu_id, *self.sole_ids.values()]
         R_out = {k: np.empty((M, 3, 3)) for k in names}
         p_out = {k: np.empty((M, 3)) for k in names}
-        Qr = np.ascontiguousarray(Q_j[:, self.cols])
+        chain = self.chain() if self.base_fixed and resolve_backend() == "numba" else None
+        Qr = None if chain is not None else np.ascontiguousarray(Q_j[:, self.cols])
         H = np.empty((min(M, block), len(fids), 4, 4))  # one block of poses at a time: bounded memory
         for a in range(0, M, block):
             n = min(block, M - a)
-            for k in range(n):
+            if chain is not None:  # compiled (robot.chain: Pinocchio's arithmetic), the frames in _frame_ids order
+                chain.poses(Q_j[a:a + n], self.cols, H[:n])
+            for k in range(n if chain is None else 0):
                 pin.forwardKinematics(m, d, Qr[a + k])
                 if self.base_fixed:
                     for i, f in enumerate(fids):

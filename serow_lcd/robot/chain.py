@@ -88,8 +88,14 @@ class Chain:
         ``q`` (nv,) rad or m (into ``H_out`` / ``J_out`` when given): ``(H, J)``."""
         H = np.empty((self.n_frames, 4, 4)) if H_out is None else H_out
         J = np.empty((self.n_frames, 6, self.nv)) if J_out is None else J_out
-        fk(np.ascontiguousarray(q, dtype=np.float64), self.ints, self.floats, self._work, H, J)
+        fk(np.ascontiguousarray(q, dtype=np.float64), self.ints, self.floats, self._work, H, J, True)
         return H, J
+
+    def poses(self, Q: np.ndarray, cols: np.ndarray, H_out: np.ndarray) -> None:
+        """Frame poses only, for every row of ``Q`` (M, nq_full): the chain's joints are the columns ``cols``
+        of ``Q``; into ``H_out`` (M, n_frames, 4, 4)."""
+        fk_poses(np.ascontiguousarray(Q, dtype=np.float64), np.ascontiguousarray(cols, dtype=np.int64), self.ints,
+                 self.floats, self._work, H_out)
 
 
 @njit
@@ -117,9 +123,21 @@ def _joint_motion(kind, a, q, R):
 
 
 @njit
-def fk(q, ints, floats, W, H_out, J_out):
+def fk_poses(Q, cols, ints, floats, W, H_out):
+    """The kernel of :meth:`Chain.poses`."""
+    q = np.empty(len(cols))
+    J = np.empty((ints[1], 6, 0))
+    for r in range(Q.shape[0]):
+        for c in range(len(cols)):
+            q[c] = Q[r, cols[c]]
+        fk(q, ints, floats, W, H_out[r], J, False)
+
+
+@njit
+def fk(q, ints, floats, W, H_out, J_out, jacobians):
     """The kernel of :meth:`Chain.compute` (see the module docstring): ``ints`` / ``floats`` the packed
-    chain, ``W`` (12 n_joints,) scratch, ``H_out`` (n_frames, 4, 4), ``J_out`` (n_frames, 6, nv)."""
+    chain, ``W`` (12 n_joints,) scratch, ``H_out`` (n_frames, 4, 4), ``J_out`` (n_frames, 6, nv) (not
+    written unless ``jacobians``)."""
     n, nf = ints[0], ints[1]
     parents, kinds, frame_joint = ints[2:2 + n], ints[2 + n:2 + 2 * n], ints[2 + 2 * n:2 + 2 * n + nf]
     o_R, o_p = 3 * n, 12 * n
@@ -156,6 +174,8 @@ def fk(q, ints, floats, W, H_out, J_out):
             H[r, 3] = W[b + 9 + r] + (W[b + 3 * r] * pf[0] + W[b + 3 * r + 1] * pf[1] + W[b + 3 * r + 2] * pf[2])
             H[3, r] = 0.0
         H[3, 3] = 1.0
+        if not jacobians:
+            continue
         J = J_out[f]
         J[:, :] = 0.0
         x, y, z = H[0, 3], H[1, 3], H[2, 3]
