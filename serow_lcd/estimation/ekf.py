@@ -59,7 +59,6 @@ from .base import (
     KinematicsSample,
     Trajectory,
     initial_state,
-    iter_samples,
     register_estimator,
 )
 from .degraded import (
@@ -883,27 +882,113 @@ class ContactEKF(Estimator):
         return init
 
     def run(self, inputs: EstimatorInputs, init: InitialState | None = None) -> Trajectory:
-        """Batch run over a log's inputs: the streaming :meth:`step` in a loop, one trajectory row per IMU
-        stamp (the estimate after every sample with that stamp; :meth:`estimate` gives the same row) and,
-        inside IMU gaps, per kinematic update."""
+        """Batch run over a log's inputs: the streaming :meth:`imu` and :meth:`joints` in time order (an IMU
+        sample before a joint sample of the same stamp, as :func:`iter_samples` orders them), one trajectory
+        row per IMU stamp (the estimate after every sample with that stamp; :meth:`estimate` gives the same
+        row) and, inside IMU gaps, per kinematic update. With the compiled back end, a stretch of plain IMU
+        samples between kinematic updates (the joint samples in it decimated) runs in one kernel call
+        (:meth:`_imu_stretch`): the same arithmetic, the same rows."""
         init = self.start(inputs, init)
         sat = self.saturation
         t0 = int(init.t_ns)
         buf = self.row_buffer(inputs, t0)
+        ti_a, om, ac = inputs.imu.t_ns, inputs.imu.omega, inputs.imu.accel
+        q = inputs.q_j
+        feet = list(inputs.p_stable)
+        P = np.stack([inputs.p_stable[f] for f in feet], axis=1) if feet else np.zeros((len(inputs.t_kin_ns), 0))
+        ni, nk = len(ti_a), len(inputs.t_kin_ns)
+        sat_a = np.zeros(ni, dtype=bool) if sat is None else np.asarray(sat.accel, dtype=bool)
+        sat_g = np.zeros(ni, dtype=bool) if sat is None else np.asarray(sat.gyro, dtype=bool)
+        fast = self._plain_imu_rows(ti_a, om, ac, sat_a | sat_g)
+        # Python ints, bools and floats once (vectorised), not a conversion per sample
+        ti, tk, sat_a, sat_g, P = ti_a.tolist(), inputs.t_kin_ns.tolist(), sat_a.tolist(), sat_g.tolist(), P.tolist()
+        imu, joints, add_row = self.imu, self.joints, buf.add
         pending = None
-        for s in iter_samples(inputs, saturation=sat):  # samples before t0 only give the first IMU reading
-            if pending is not None and s.t_ns > pending:
-                buf.add(self)
+        i = k = 0
+        while i < ni or k < nk:
+            imu_next = k >= nk or (i < ni and ti[i] <= tk[k])
+            t = ti[i] if imu_next else tk[k]
+            if pending is not None and t > pending:
+                add_row(self)
                 pending = None
-            self.step(s)
-            if s.__class__ is ImuSample:
-                if s.t_ns >= t0:
-                    pending = s.t_ns
-            elif self._blind and self.t == s.t_ns:
-                buf.add(self)  # the IMU is silent: a row per kinematic update
+            if imu_next:
+                imu(t, om[i], ac[i], sat_a[i], sat_g[i])
+                i += 1
+                if t >= t0:  # samples before t0 only give the first IMU reading
+                    pending = t
+                    if (fast is not None and i < ni and fast[i] and self.t == t
+                            and (self._kin_period_ns or k >= nk or tk[k] >= ti[i])):
+                        i, k, pending = self._imu_stretch(i, k, ti_a, ti, tk, om, ac, q, feet, P, fast, buf, pending)
+            else:
+                joints(t, q[k], dict(zip(feet, P[k])))
+                k += 1
+                if self._blind and self.t == t:
+                    add_row(self)  # the IMU is silent: a row per kinematic update
         if pending is not None:
-            buf.add(self)
+            add_row(self)
         return self.rows_trajectory(buf, init, inputs.contact_source)
+
+    def _plain_imu_rows(self, t_ns, omega, accel, clipped) -> np.ndarray | None:
+        """Which IMU samples (N,) bool take :meth:`imu`'s compiled path whatever the joints do: a later stamp
+        than the previous sample, finite readings, neither it nor the previous one clipped, no IMU gap
+        before it. None when the back end or the readings' type rule the stretches out."""
+        if self._k is None or t_ns.dtype != np.int64 or not all(
+                x.__class__ is np.ndarray and x.dtype is _F64 and x.ndim == 2 and x.shape[1:] == (3,)
+                for x in (omega, accel)):
+            return None
+        ok = np.isfinite(omega).all(axis=1) & np.isfinite(accel).all(axis=1) & ~clipped
+        dt = np.diff(t_ns)
+        ok[1:] &= (dt > 0) & ~clipped[:-1]
+        if self._imu_gap_ns:
+            ok[1:] &= dt <= self._imu_gap_ns
+        ok[0] = False
+        return ok
+
+    def _imu_stretch(self, i, k, ti_a, ti, tk, om, ac, q, feet, P, fast, buf, pending):
+        """The IMU samples from ``i`` on (the filter at sample ``i - 1``'s stamp, its row ``pending``) up to the
+        next kinematic update, in one :func:`kernels.imu_rows` call: the samples of one interval length that
+        take :meth:`imu`'s compiled path anyway (``fast``), the joint samples between them fed to
+        :meth:`joints` first as they come, while the scheduler decimates them (they change nothing but the
+        counters and the schedule). Returns the next ``(i, k, pending)`` of :meth:`run`'s loop."""
+        ni, nk, sched, gap = len(ti), len(tk), self._kin_schedule, self._kin_gap_ns
+        span = ti[i] - ti[i - 1]
+        r = i
+        while r < ni and fast[r] and ti[r] - ti[r - 1] == span:
+            t = ti[r]
+            while k < nk and tk[k] < t:  # the joint samples before IMU sample r, in order
+                tj, last = tk[k], self._last_joint_ns
+                if sched.would_trigger(tj) or (gap and last is not None and tj - last > gap) or tj < self.t:
+                    break  # an update (or a sample before the filter time): the stretch ends before r
+                self.joints(tj, q[k], dict(zip(feet, P[k])))  # decimated: validated and counted
+                k += 1
+            else:
+                r += 1
+                continue
+            break
+        if r == i:
+            return i, k, pending
+        if span == self._sub_span:  # the substeps of imu()'s fast path (cached)
+            nsub, dt = self._sub
+        else:
+            dt_total = span * 1e-9
+            nsub = max(1, math.ceil(dt_total / self.max_substep_s - 1e-9))
+            dt = dt_total / nsub
+            self._sub_span, self._sub = span, (nsub, dt)
+        qd = self._qd if dt == self._q_dt and self.w is self._q_w else self._process_noise(dt)
+        row = buf.row
+        bad = self._k.imu_rows(self._S, self._L, qd, nsub, dt, ti_a, om, ac, i, r, self._frame.R_bi,
+                               self._frame.p_bi, buf.out, row)
+        n = bad - i
+        buf.t[row:row + n] = ti_a[i - 1:bad - 1]
+        buf.row = row + n
+        self.counters["imu_samples"] += n
+        if bad < r:  # not reached: fast rows are finite
+            self._reject_imu(ti[bad], om[bad], ac[bad])
+        last = r - 1
+        self.t = ti[last]
+        self._imu_prev = (ti[last], om[last], ac[last])
+        self._blind = False
+        return r, k, ti[last]
 
     def row_buffer(self, inputs: EstimatorInputs, t0_ns: int):
         """A buffer for the trajectory rows of a run over ``inputs`` from ``t0_ns``: ``buf.add(self)`` stores

@@ -39,7 +39,7 @@ STATUS_OK, STATUS_NONFINITE, STATUS_NOT_SPD, STATUS_S_NOT_SPD = 0, 1, 2, 3
 
 def work_size(n: int, nf: int) -> int:
     m = 6 * nf
-    return m * n + m + 3 * m * m + 3 * m * n + n + 2 * n * n
+    return m * n + m + 3 * m * m + 3 * m * n + n + n * n + n
 
 
 @njit
@@ -72,9 +72,10 @@ def _mv(A, x):
 
 
 @njit(fastmath={"reassoc", "contract"})
-def _cholesky_ok(A, n, Lw) -> bool:
-    """Cholesky of the symmetric (n,n) ``A`` into ``Lw`` (lower, row-major inner products); False if A is
-    not positive definite (a check only: the factor is not used, so reassociated sums are fine)."""
+def _cholesky_ok(A, n, Lw, dinv) -> bool:
+    """Cholesky of the symmetric (n,n) ``A`` into ``Lw`` (lower, row-major inner products) and the inverses of
+    its diagonal into ``dinv`` (n,); False if A is not positive definite (a NaN fails too). The off-diagonal
+    entries are multiplied by the diagonal's inverse, not divided by the diagonal (one division per row)."""
     for i in range(n):
         for j in range(i + 1):
             s = A[i, j]
@@ -83,9 +84,11 @@ def _cholesky_ok(A, n, Lw) -> bool:
             if i == j:
                 if not s > 0.0:
                     return False
-                Lw[i, i] = math.sqrt(s)
+                d = math.sqrt(s)
+                Lw[i, i] = d
+                dinv[i] = 1.0 / d
             else:
-                Lw[i, j] = s / Lw[j, j]
+                Lw[i, j] = s * dinv[j]
     return True
 
 
@@ -282,17 +285,18 @@ def update(S, L, M, scale, Wk, check_spd):
                 s += H[k1, c] * UT[k2, c]
             Sm[k1, k2] = s
             Sm[k2, k1] = s
-    if not _cholesky_ok(Sm, m, Lc):
+    dinv = Wk[q + n * n:q + n * n + n]  # past P's factor (used only at the end)
+    if not _cholesky_ok(Sm, m, Lc, dinv):
         return STATUS_S_NOT_SPD
     # K^T = S^-1 U^T (S = Lc Lc^T): forward then backward substitution, on rows of length n
     for k in range(m):
         _minus_rows(acc, UT[k], Lc[k], KT, 0, k, n)
-        d = 1.0 / Lc[k, k]
+        d = dinv[k]
         for j in range(n):
             KT[k, j] = acc[j] * d
     for k in range(m - 1, -1, -1):
         _minus_rows(acc, KT[k], Lc[:, k], KT, k + 1, m, n)
-        d = 1.0 / Lc[k, k]
+        d = dinv[k]
         for j in range(n):
             KT[k, j] = acc[j] * d
     for j in range(n):
@@ -341,7 +345,7 @@ def update(S, L, M, scale, Wk, check_spd):
             _sym_rows(P, n, dx, L[5 + i] + 3)
     if check_spd:
         Lw = Wk[q:q + n * n].reshape(n, n)
-        if not _cholesky_ok(P, n, Lw):
+        if not _cholesky_ok(P, n, Lw, dinv):
             return STATUS_NOT_SPD
     return STATUS_OK
 
@@ -368,20 +372,24 @@ def _sym_rows(P, n, dx, o):
 
 @njit
 def _reset_block(P, n, dx, o):
+    """``P <- G P G^T`` on the rows and columns ``o..o+2``, ``G = I - [dx[o:o+3]/2]x`` (written out, in place)."""
     if not _reset_applies(dx, o):
         return
-    G = np.eye(3) - 0.5 * _skew(dx[o:o + 3])
-    tmp = np.empty((3, n))
-    for a in range(3):
-        for j in range(n):
-            tmp[a, j] = G[a, 0] * P[o, j] + G[a, 1] * P[o + 1, j] + G[a, 2] * P[o + 2, j]
-    for a in range(3):
-        for j in range(n):
-            P[o + a, j] = tmp[a, j]
+    hx, hy, hz = 0.5 * dx[o], 0.5 * dx[o + 1], 0.5 * dx[o + 2]
+    # G = I - [h]x: rows (1, hz, -hy), (-hz, 1, hx), (hy, -hx, 1)
+    g00, g01, g02 = 1.0, 0.0 - -hz, 0.0 - hy
+    g10, g11, g12 = 0.0 - hz, 1.0, 0.0 - -hx
+    g20, g21, g22 = 0.0 - -hy, 0.0 - hx, 1.0
+    for j in range(n):
+        x0, x1, x2 = P[o, j], P[o + 1, j], P[o + 2, j]
+        P[o, j] = g00 * x0 + g01 * x1 + g02 * x2
+        P[o + 1, j] = g10 * x0 + g11 * x1 + g12 * x2
+        P[o + 2, j] = g20 * x0 + g21 * x1 + g22 * x2
     for i in range(n):
         x0, x1, x2 = P[i, o], P[i, o + 1], P[i, o + 2]
-        for a in range(3):
-            P[i, o + a] = x0 * G[a, 0] + x1 * G[a, 1] + x2 * G[a, 2]
+        P[i, o] = x0 * g00 + x1 * g01 + x2 * g02
+        P[i, o + 1] = x0 * g10 + x1 * g11 + x2 * g12
+        P[i, o + 2] = x0 * g20 + x1 * g21 + x2 * g22
 
 
 @njit
@@ -607,3 +615,22 @@ def imu_step(S, L, qd, nsub, dt, w0, a0, w1, a1, alpha):
     for k in range(3):
         S[O_OM + k] = w1[k] - S[O_BG + k]
     return STATUS_OK
+
+
+@njit
+def imu_rows(S, L, qd, nsub, dt, ti, om, ac, r0, r1, R_bi, p_bi, out, row):
+    """The base-IMU samples ``r0..r1-1`` of a log (stamps ``ti`` (N,) int64 ns, readings ``om`` rad/s and ``ac``
+    m/s^2 (N,3)) with the filter at ``ti[r0-1]``: per sample the current estimate into ``out[row]``
+    (:func:`estimate`; the rows of samples ``r0-1..r1-2``), ``row += 1``, then :func:`imu_step` from the
+    previous reading, every interval ``nsub`` substeps of ``dt`` s with the process noise ``qd``. The same
+    arithmetic as :func:`imu_step` called per sample. Returns the first sample whose reading is not finite
+    (nothing changed from it on), else ``r1``."""
+    for r in range(r0, r1):
+        estimate(S, L, R_bi, p_bi, out, row)
+        row += 1
+        t_prev = ti[r - 1]
+        t = ti[r]
+        alpha = (0.5 * (t_prev + t) - t_prev) / (t - t_prev)
+        if imu_step(S, L, qd, nsub, dt, om[r - 1], ac[r - 1], om[r], ac[r], alpha):
+            return r
+    return r1

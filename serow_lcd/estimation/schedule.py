@@ -37,6 +37,14 @@ class RateScheduler:
         self.due_ns = None
         self.updates = self.skipped = 0
 
+    def would_trigger(self, t_ns: int) -> bool:
+        """What :meth:`ready` would answer for ``t_ns``, without counting the sample or moving the due time."""
+        t = int(t_ns)
+        if not self.period_ns:
+            return True
+        due = t if self.due_ns is None or self.due_ns < t - self.half_ns else self.due_ns
+        return t >= due - self.half_ns
+
     def ready(self, t_ns: int) -> bool:
         """Whether the sample at ``t_ns`` (non-decreasing from call to call) triggers an update; counts it."""
         t = int(t_ns)

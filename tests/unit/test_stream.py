@@ -79,15 +79,58 @@ def walk(robot):
     return read_log(BAG, config=robot.config).between(4_000_000_000, 7_000_000_000)
 
 
-@pytest.mark.parametrize("fault", ["clean", "imu-gap", "joint-gap", "clipped"])
-def test_stream_equals_batch_on_the_bundled_walk(robot, walk, fault):
-    """The streaming driver (compiled event paths for clean samples) against the batch run, at every joint
-    sample, clean and with each fault the EKF handles: the same rows to round-off."""
-    log = {"clean": lambda w: w, "imu-gap": lambda w: F.drop(w, "base_imu", 1.0, 0.3),
-           "joint-gap": lambda w: F.drop(w, "joint_states", 1.0, 0.3),
-           "clipped": lambda w: F.clip_imu(w, 1.5 * 9.81)}[fault](walk)
-    b = run(log, contact="schmitt", robot=robot, checks=False, estimator_options={"kin_update_hz": None}).trajectory
-    s = stream_log(log, robot=robot, contact="schmitt", kin_update_hz=None).trajectory
+FAULTS = {"clean": lambda w: w, "imu-gap": lambda w: F.drop(w, "base_imu", 1.0, 0.3),
+          "joint-gap": lambda w: F.drop(w, "joint_states", 1.0, 0.3),
+          "clipped": lambda w: F.clip_imu(w, 1.5 * 9.81)}
+
+
+@pytest.mark.parametrize("hz", [None, 100.0], ids=["every-sample", "100Hz"])
+@pytest.mark.parametrize("fault", list(FAULTS))
+def test_stream_equals_batch_on_the_bundled_walk(robot, walk, fault, hz):
+    """The streaming driver (compiled event paths for clean samples) against the batch run (compiled stretches
+    of IMU samples at 100 Hz), at every joint sample and at 100 Hz, clean and with each fault the EKF handles:
+    the same rows to round-off."""
+    log = FAULTS[fault](walk)
+    b = run(log, contact="schmitt", robot=robot, checks=False, estimator_options={"kin_update_hz": hz}).trajectory
+    s = stream_log(log, robot=robot, contact="schmitt", kin_update_hz=hz).trajectory
     assert np.array_equal(s.t_ns, b.t_ns) and s.info == b.info
     assert np.allclose(s.p_wb, b.p_wb, atol=1e-12, rtol=0) and np.allclose(s.v_wb, b.v_wb, atol=1e-12, rtol=0)
     assert np.allclose(s.cov_diag, b.cov_diag, rtol=1e-9, atol=1e-18)
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+@pytest.mark.parametrize("hz", [None, 100.0, 250.0], ids=["every-sample", "100Hz", "250Hz"])
+@pytest.mark.parametrize("fault", list(FAULTS))
+def test_batch_run_equals_the_per_sample_loop(robot, walk, fault, hz, backend):
+    """ContactEKF.run (straight from the arrays; with numba, stretches of IMU samples between kinematic
+    updates in one kernel call) against the per-sample loop over iter_samples and step(): bit for bit, the
+    same counters, the same gated feet."""
+    from serow_lcd.contact import get_source
+    from serow_lcd.estimation.base import ImuSample, iter_samples
+    from serow_lcd.estimation.ekf import ContactEKF
+
+    if backend == "numba":
+        pytest.importorskip("numba")
+    log = FAULTS[fault](walk)
+    inputs = prepare_inputs(log, robot, get_source("schmitt", robot).batch(log))
+    a = ContactEKF(robot, kin_update_hz=hz, backend=backend).run(inputs)
+    ekf = ContactEKF(robot, kin_update_hz=hz, backend=backend)
+    init = ekf.start(inputs)
+    t0 = int(init.t_ns)
+    buf, pending = ekf.row_buffer(inputs, t0), None
+    for smp in iter_samples(inputs, saturation=ekf.saturation):
+        if pending is not None and smp.t_ns > pending:
+            buf.add(ekf)
+            pending = None
+        ekf.step(smp)
+        if smp.__class__ is ImuSample:
+            if smp.t_ns >= t0:
+                pending = smp.t_ns
+        elif ekf._blind and ekf.t == smp.t_ns:
+            buf.add(ekf)
+    if pending is not None:
+        buf.add(ekf)
+    b = ekf.rows_trajectory(buf, init, inputs.contact_source)
+    assert a.info == b.info and b.info["kin_updates"] > 10
+    for name in ("t_ns", "p_wb", "quat_wb", "v_wb", "cov_diag", "b_g", "b_a"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
