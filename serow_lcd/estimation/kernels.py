@@ -93,23 +93,23 @@ def _cholesky_ok(A, n, Lw, dinv) -> bool:
 
 
 @njit
-def _f_rows(F, P, n, T):
-    """Rows 0..8 of ``P`` <- rows 0..8 of F P, F the base transition (identity outside rows 0..8; its
-    nonzeros in those rows: theta/bias-g columns for the theta rows, theta/p/v/bias-a columns for the p and
-    v rows), as axpys over contiguous rows; ``T`` (9, n) scratch."""
-    acc = np.empty(n)  # a row of this function's own: provably not aliasing P, so the axpys vectorise
-    for i in range(9):
-        acc[:] = 0.0
-        for k in range(15):
-            f = F[i, k]
-            if f != 0.0:
-                row = P[k]
-                for j in range(n):
-                    acc[j] += f * row[j]
-        T[i, :] = acc
-    for i in range(9):
-        for j in range(n):
-            P[i, j] = T[i, j]
+def _f_rows(F, P, n):
+    """Rows 0..8 of ``P`` <- rows 0..8 of F P, F the base transition (identity outside rows 0..8), column by
+    column in place, each entry the sum over F's nonzeros in that row in column order (theta rows: the
+    theta and bias-g columns; p rows: theta, p, v, bias-a; v rows: theta, v, bias-a; see :func:`predict`)."""
+    for j in range(n):
+        x0, x1, x2 = P[0, j], P[1, j], P[2, j]
+        for c in range(3):
+            P[c, j] = F[c, 0] * x0 + F[c, 1] * x1 + F[c, 2] * x2 + F[c, 9] * P[9, j] + F[c, 10] * P[10, j] + (
+                F[c, 11] * P[11, j])
+        for c in range(3):
+            i = 3 + c
+            P[i, j] = F[i, 0] * x0 + F[i, 1] * x1 + F[i, 2] * x2 + P[i, j] + F[i, 6 + c] * P[6 + c, j] + (
+                F[i, 12] * P[12, j]) + F[i, 13] * P[13, j] + F[i, 14] * P[14, j]
+        for c in range(3):
+            i = 6 + c
+            P[i, j] = F[i, 0] * x0 + F[i, 1] * x1 + F[i, 2] * x2 + P[i, j] + F[i, 12] * P[12, j] + (
+                F[i, 13] * P[13, j]) + F[i, 14] * P[14, j]
 
 
 @njit
@@ -120,7 +120,6 @@ def predict(S, L, qd, nsub, dt, w_m, a_m):
     R = S[O_R:O_R + 9].reshape(3, 3)
     P = S[L[2]:L[2] + n * n].reshape(n, n)
     F = np.zeros((15, 15))
-    T = np.empty((9, n))
     y = np.empty(15)
     w = np.empty(3)
     a = np.empty(3)
@@ -154,7 +153,7 @@ def predict(S, L, qd, nsub, dt, w_m, a_m):
             S[O_V + k] += acc[k] * dt
         R[:, :] = _mm(R, E)
         # P <- sym(F P F^T + Q): rows 0..8 of F P as axpys, then each row's first 15 entries times F^T
-        _f_rows(F, P, n, T)
+        _f_rows(F, P, n)
         for i in range(n):
             for k in range(15):
                 y[k] = P[i, k]
@@ -277,12 +276,14 @@ def update(S, L, M, scale, Wk, check_spd):
     # S = H U + Rn, symmetric: the lower triangle, mirrored
     for k1 in range(m):
         o = cstart[k1]
+        h = H[k1]
         for k2 in range(k1 + 1):
             s = Rn[k1, k2]
-            for c in range(o + clen[k1]):
-                if c >= 6 and c < o:
-                    continue
-                s += H[k1, c] * UT[k2, c]
+            u = UT[k2]
+            for c in range(6):
+                s += h[c] * u[c]
+            for c in range(o, o + clen[k1]):
+                s += h[c] * u[c]
             Sm[k1, k2] = s
             Sm[k2, k1] = s
     dinv = Wk[q + n * n:q + n * n + n]  # past P's factor (used only at the end)
