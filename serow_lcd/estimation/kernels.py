@@ -175,10 +175,11 @@ def predict(S, L, qd, nsub, dt, w_m, a_m):
                 P[j, i] = v
 
 
-@njit
+@njit(inline="always")
 def _minus_rows(acc, base, coef, rows, i0, i1, n):
     """``acc = base - sum_{i0 <= i < i1} coef[i] rows[i]`` over the first ``n`` columns, row by row in that
-    order (the triangular solves and the gain's error term of :func:`update`)."""
+    order (the triangular solves and the gain's error term of :func:`update`; inlined, so the compiler sees
+    that ``acc`` is the caller's own array and vectorises the axpys)."""
     acc[:] = base
     for i in range(i0, i1):
         c = coef[i]
@@ -311,9 +312,10 @@ def update(S, L, M, scale, Wk, check_spd):
             return STATUS_NONFINITE
     # Joseph form (I - K H) P (I - K H)^T + K Rn K^T = P - K U^T - U K^T + K S K^T
     #   = P - K U^T - E K^T with E = U - K S (~ 0: the gain's own error), for any gain K
+    np.dot(Sm, KT, ET)  # S K^T (one BLAS product), then E^T = U^T - S K^T
     for k in range(m):
-        _minus_rows(acc, UT[k], Sm[k], KT, 0, m, n)
-        ET[k, :] = acc
+        for j in range(n):
+            ET[k, j] = UT[k, j] - ET[k, j]
     X = np.dot(UKE[m:3 * m].T, UKE[0:2 * m])  # [K E] [U K]^T = K U^T + E K^T, one BLAS product
     for a in range(n):  # the result is symmetric: the upper triangle, mirrored (one pass)
         P[a, a] -= X[a, a]
