@@ -193,6 +193,10 @@ class ContactEKF(Estimator):
             self._gate_d2, self._release_d2 = float(chi2.ppf(gate, 3)), float(chi2.ppf(gate_release, 3))
         self._I3 = np.eye(3)
         self._diag = np.arange(n)
+        self._q_shape = (robot.nj,)
+        # per foot (its position rows, its orientation rows or None) in the process-noise diagonal
+        self._q_blocks = [(slice(self.off[f], self.off[f] + 3),
+                           slice(self.off[f] + 3, self.off[f] + 6) if self.flat[f] else None) for f in self.feet]
         # the process-noise diagonal (n,), written in place (_process_noise; callers never keep it)
         self._q_key, self._qd, self._q_dt, self._q_w = None, np.zeros(n), None, None
         self._H = None
@@ -422,12 +426,13 @@ class ContactEKF(Estimator):
         if q.__class__ is not np.ndarray or q.dtype is not _F64:
             q = np.asarray(q, dtype=float)
         # q @ q is finite when every joint is (the exact test only when it is not)
-        if q.shape != (self.robot.nj,) or not (math.isfinite(q @ q) or np.all(np.isfinite(q))):
+        if q.shape != self._q_shape or not (math.isfinite(q @ q) or np.all(np.isfinite(q))):
             raise LogError(f"joints sample at t = {t_ns} ns is not finite or has {q.size} joints "
                            f"(robot has {self.robot.nj}); rejected")
         feet = self.feet
-        for f in feet:
-            pv = p_stable.get(f, 1.0)
+        get = p_stable.get
+        ps = [get(f, 1.0) for f in feet]
+        for f, pv in zip(feet, ps):
             if not -1e-9 <= pv <= 1.0 + 1e-9:  # NaN fails too
                 raise LogError(f"contact probability of foot '{f}' at t = {t_ns} ns is {pv}, not in [0, 1]; rejected")
         t = t_ns
@@ -448,7 +453,7 @@ class ContactEKF(Estimator):
         pib_dt = (t - self._pib_t) * 1e-9 if self._pib_t is not None and t > self._pib_t else 0.0
         self._pib_t = t
         weighting, p_min = self.weighting, self.noise.p_min
-        weights = {f: contact_scale(p_stable.get(f, 1.0), weighting, p_min) for f in feet}
+        weights = {f: contact_scale(pv, weighting, p_min) for f, pv in zip(feet, ps)}
         if self._blind and self.faults.blind_support_weight and max(weights.values()) < 0.5:
             # no IMU and no trusted foot: the robot is carried by its stance foot (walking has no flight phase)
             f = self._support = support_foot(self.R, frame, self._support, self.faults.blind_support_switch_m)
@@ -458,17 +463,19 @@ class ContactEKF(Estimator):
         if kin_gap:
             self._after_kin_gap(frame, weights)
         w_prev = self.w
-        for f in self.feet:
+        for f in feet:
             if weights[f] >= 0.5 > w_prev[f]:
                 self._anchor(f, frame.feet[f], weights[f])
                 self.counters["reanchors"] += 1
-        self.w = weights
+        # a new weights object only when a weight changed (the process noise is cached on its identity)
+        if weights != w_prev:
+            self.w = weights
         k = self._k
         if k is not None and frame.__class__ is CompiledFrame:
             # compiled: the gate's tests, the update, the mount velocity and the posterior in two kernels
             gated = self._gate(frame, weights) if self.gate is not None and not self._blind else ()
             sc = self._scale
-            for i, f in enumerate(self.feet):
+            for i, f in enumerate(feet):
                 # a gated foot was just re-anchored at this very measurement: it carries no information now
                 sc[i] = 1e6 if f in gated else 1.0 / weights[f]
             status = k.kin_update(self._S, self._L, frame.buf, sc, self._work, self.check_spd, self._post_x,
@@ -551,12 +558,11 @@ class ContactEKF(Estimator):
         self._q_dt, self._q_w = dt, self.w
         key = tuple(self.w.values())
         if key != self._q_key:  # the feet's entries: dt and the weights
-            for f, wf in zip(self.feet, key):
-                o = self.off[f]
+            for (sp, sr), wf in zip(self._q_blocks, key):
                 var_p, var_r = contact_random_walk_var(nz, dt, wf)
-                qd[o:o + 3] = var_p
-                if self.flat[f]:
-                    qd[o + 3:o + 6] = var_r
+                qd[sp] = var_p
+                if sr is not None:
+                    qd[sr] = var_r
             self._q_key = key
         return qd
 
