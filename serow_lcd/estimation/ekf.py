@@ -438,10 +438,9 @@ class ContactEKF(Estimator):
         t = t_ns
         if t < self.t:
             return  # before the initial time
-        last_joint, self._last_joint_ns = self._last_joint_ns, t
+        last_joint = self._last_joint_ns
         kin_gap = bool(self._kin_gap_ns and last_joint is not None and t - last_joint > self._kin_gap_ns)
-        if not self._kin_schedule.ready(t) and not kin_gap:
-            self.counters["kin_skipped"] += 1
+        if not self._scheduled(t, kin_gap):
             return  # decimated: the kinematic update runs at kin_update_hz (schedule.RateScheduler)
         if t > self.t and self._imu_prev is not None:
             self._advance_without_imu(t)
@@ -495,6 +494,16 @@ class ContactEKF(Estimator):
         self.counters["kin_updates"] += 1
         self._post_t = self.t
         self._post_trusted = [weights[f] >= 0.5 for f in feet]
+
+    def _scheduled(self, t_ns: int, kin_gap: bool = False) -> bool:
+        """A valid joint sample at ``t_ns`` (not before the filter time) meets the rate scheduler: its stamp
+        becomes the latest joint sample's; True when it triggers an update (always after a joint gap), else it
+        is counted as skipped (decimated: it changes nothing else)."""
+        self._last_joint_ns = t_ns
+        if self._kin_schedule.ready(t_ns) or kin_gap:
+            return True
+        self.counters["kin_skipped"] += 1
+        return False
 
     # ----- prediction
     def _propagate(self, t_ns: int, w_m: np.ndarray, a_m: np.ndarray, q_extra: np.ndarray | None = None) -> None:
@@ -906,6 +915,12 @@ class ContactEKF(Estimator):
         sat_a = np.zeros(ni, dtype=bool) if sat is None else np.asarray(sat.accel, dtype=bool)
         sat_g = np.zeros(ni, dtype=bool) if sat is None else np.asarray(sat.gyro, dtype=bool)
         fast = self._plain_imu_rows(ti_a, om, ac, sat_a | sat_g)
+        if fast is not None:  # the joint samples joints() would accept (a decimated one is then only counted)
+            valid = np.isfinite(q).all(axis=1) if q.dtype == _F64 and q.shape[1:] == self._q_shape else np.zeros(nk, bool)
+            for n, f in enumerate(feet):
+                if f in self.off:
+                    valid &= (P[:, n] >= -1e-9) & (P[:, n] <= 1.0 + 1e-9)
+            fast = (fast, valid.tolist())
         # Python ints, bools and floats once (vectorised), not a conversion per sample
         ti, tk, sat_a, sat_g, P = ti_a.tolist(), inputs.t_kin_ns.tolist(), sat_a.tolist(), sat_g.tolist(), P.tolist()
         imu, joints, add_row = self.imu, self.joints, buf.add
@@ -922,9 +937,10 @@ class ContactEKF(Estimator):
                 i += 1
                 if t >= t0:  # samples before t0 only give the first IMU reading
                     pending = t
-                    if (fast is not None and i < ni and fast[i] and self.t == t
+                    if (fast is not None and i < ni and fast[0][i] and self.t == t
                             and (self._kin_period_ns or k >= nk or tk[k] >= ti[i])):
-                        i, k, pending = self._imu_stretch(i, k, ti_a, ti, tk, om, ac, q, feet, P, fast, buf, pending)
+                        i, k, pending = self._imu_stretch(i, k, ti_a, ti, tk, om, ac, q, feet, P, fast, buf,
+                                                          pending)
             else:
                 joints(t, q[k], dict(zip(feet, P[k])))
                 k += 1
@@ -953,19 +969,24 @@ class ContactEKF(Estimator):
     def _imu_stretch(self, i, k, ti_a, ti, tk, om, ac, q, feet, P, fast, buf, pending):
         """The IMU samples from ``i`` on (the filter at sample ``i - 1``'s stamp, its row ``pending``) up to the
         next kinematic update, in one :func:`kernels.imu_rows` call: the samples of one interval length that
-        take :meth:`imu`'s compiled path anyway (``fast``), the joint samples between them fed to
-        :meth:`joints` first as they come, while the scheduler decimates them (they change nothing but the
-        counters and the schedule). Returns the next ``(i, k, pending)`` of :meth:`run`'s loop."""
+        take :meth:`imu`'s compiled path anyway (``fast[0]``), the joint samples between them taken first as
+        they come, while the scheduler decimates them: they change nothing but the counters and the schedule
+        (:meth:`_scheduled`; :meth:`joints` itself for one it would reject, ``fast[1]``). Returns the next
+        ``(i, k, pending)`` of :meth:`run`'s loop."""
         ni, nk, sched, gap = len(ti), len(tk), self._kin_schedule, self._kin_gap_ns
+        plain, valid = fast
         span = ti[i] - ti[i - 1]
         r = i
-        while r < ni and fast[r] and ti[r] - ti[r - 1] == span:
+        while r < ni and plain[r] and ti[r] - ti[r - 1] == span:
             t = ti[r]
             while k < nk and tk[k] < t:  # the joint samples before IMU sample r, in order
                 tj, last = tk[k], self._last_joint_ns
                 if sched.would_trigger(tj) or (gap and last is not None and tj - last > gap) or tj < self.t:
                     break  # an update (or a sample before the filter time): the stretch ends before r
-                self.joints(tj, q[k], dict(zip(feet, P[k])))  # decimated: validated and counted
+                if valid[k]:
+                    self._scheduled(tj)
+                else:
+                    self.joints(tj, q[k], dict(zip(feet, P[k])))  # raises
                 k += 1
             else:
                 r += 1

@@ -134,3 +134,42 @@ def test_batch_run_equals_the_per_sample_loop(robot, walk, fault, hz, backend):
     assert a.info == b.info and b.info["kin_updates"] > 10
     for name in ("t_ns", "p_wb", "quat_wb", "v_wb", "cov_diag", "b_g", "b_a"):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
+
+
+@pytest.mark.parametrize("what", ["joint", "probability", "imu"])
+def test_batch_run_rejects_a_bad_sample_inside_a_stretch(robot, walk, what):
+    """A bad sample among the decimated joint samples and plain IMU samples of a compiled stretch: the batch
+    run raises the per-sample loop's one-line error, naming the same sample."""
+    import dataclasses
+
+    from serow_lcd.contact import get_source
+    from serow_lcd.errors import LogError
+    from serow_lcd.estimation.base import iter_samples
+    from serow_lcd.estimation.ekf import ContactEKF
+
+    pytest.importorskip("numba")
+    inputs = prepare_inputs(walk, robot, get_source("schmitt", robot).batch(walk))
+    k = len(inputs.t_kin_ns) // 2 + 2  # a decimated joint sample at 100 Hz (not on the fifth-sample grid)
+    if what == "joint":
+        q = inputs.q_j.copy()
+        q[k, 3] = np.nan
+        inputs = dataclasses.replace(inputs, q_j=q)
+    elif what == "probability":
+        f = robot.feet[0]
+        p = inputs.p_stable[f].copy()
+        p[k] = 1.5
+        inputs = dataclasses.replace(inputs, p_stable=dict(inputs.p_stable, **{f: p}))
+    else:
+        om = inputs.imu.omega.copy()
+        om[len(om) // 2 + 2, 1] = np.inf
+        inputs = dataclasses.replace(inputs, imu=dataclasses.replace(inputs.imu, omega=om))
+    with pytest.raises(LogError) as batch:
+        ContactEKF(robot, kin_update_hz=100.0).run(inputs)
+    ekf = ContactEKF(robot, kin_update_hz=100.0)
+    ekf.start(inputs)
+    with pytest.raises(LogError) as loop:
+        for smp in iter_samples(inputs, saturation=ekf.saturation):
+            ekf.step(smp)
+    assert str(batch.value) == str(loop.value)
+    assert ("contact probability" if what == "probability" else "joints" if what == "joint" else "base_imu") in str(
+        batch.value)
