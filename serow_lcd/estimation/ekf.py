@@ -194,11 +194,16 @@ class ContactEKF(Estimator):
         self._I3 = np.eye(3)
         self._diag = np.arange(n)
         self._q_shape = (robot.nj,)
-        # per foot (its position rows, its orientation rows or None) in the process-noise diagonal
-        self._q_blocks = [(slice(self.off[f], self.off[f] + 3),
-                           slice(self.off[f] + 3, self.off[f] + 6) if self.flat[f] else None) for f in self.feet]
+        # the feet's rows of the process-noise diagonal (qd[NB:]): per foot (its position rows, its orientation
+        # rows or None), the foot of each row, the variances at weight 1
+        self._q_blocks = [(slice(self.off[f] - NB, self.off[f] - NB + 3),
+                           slice(self.off[f] - NB + 3, self.off[f] - NB + 6) if self.flat[f] else None)
+                          for f in self.feet]
+        self._q_foot = np.repeat(np.arange(len(self.feet)), [6 if self.flat[f] else 3 for f in self.feet])
+        self._q_unit = np.zeros(n - NB)
         # the process-noise diagonal (n,), written in place (_process_noise; callers never keep it)
         self._q_key, self._qd, self._q_dt, self._q_w = None, np.zeros(n), None, None
+        self._q_feet = self._qd[NB:]
         self._H = None
         self._zero_x = np.zeros(n)
         self._sub_span, self._sub = None, None  # (interval ns) -> (substeps, their dt s): imu()'s cache
@@ -558,20 +563,24 @@ class ContactEKF(Estimator):
         if dt == self._q_dt and self.w is self._q_w:  # same step and the same weights object: cached
             return self._qd
         nz, qd = self.noise, self._qd
-        if dt != self._q_dt:  # the base entries depend on dt only
+        if dt != self._q_dt:  # the base entries and the feet's at weight 1 depend on dt only
             qd[TH] = nz.gyro_noise_rad_s_sqrt_hz ** 2 * dt
             qd[V] = nz.accel_noise_m_s2_sqrt_hz ** 2 * dt
             qd[BG] = nz.gyro_bias_rw_rad_s2_sqrt_hz ** 2 * dt
             qd[BA] = nz.accel_bias_rw_m_s3_sqrt_hz ** 2 * dt
+            # the stable contacts' random walk over dt (models: Q_contact(p) = Q_contact_stable / w(p); x / 1.0
+            # is x, so dividing it by w below gives contact_random_walk_var(nz, dt, w) bit for bit)
+            var_p, var_r = contact_random_walk_var(nz, dt, 1.0)
+            qu = self._q_unit
+            for sp, sr in self._q_blocks:
+                qu[sp] = var_p
+                if sr is not None:
+                    qu[sr] = var_r
             self._q_key = None
         self._q_dt, self._q_w = dt, self.w
         key = tuple(self.w.values())
-        if key != self._q_key:  # the feet's entries: dt and the weights
-            for (sp, sr), wf in zip(self._q_blocks, key):
-                var_p, var_r = contact_random_walk_var(nz, dt, wf)
-                qd[sp] = var_p
-                if sr is not None:
-                    qd[sr] = var_r
+        if key != self._q_key:  # the feet's entries: dt and the weights, each row over its foot's weight
+            np.divide(self._q_unit, np.array(key)[self._q_foot], out=self._q_feet)
             self._q_key = key
         return qd
 

@@ -231,3 +231,25 @@ def test_contact_sources_reject_unknown_options(robot):
                        ("fcm", {"fuzzyness": 1.5}), ("truth", {"x": 1})):
         with pytest.raises(ConfigError, match=f"'{name}': unknown option"):
             get_source(name, robot, **opts)
+
+
+def test_process_noise_is_the_contact_random_walk_bit_for_bit(robot):
+    """The process-noise diagonal (cached on dt and the weights, the feet's rows as the stable walk over w):
+    every foot's rows are exactly contact_random_walk_var at its weight, the base rows the IMU densities."""
+    from serow_lcd.estimation.models import contact_random_walk_var
+
+    ekf = ContactEKF(robot)
+    nz, rng = ekf.noise, np.random.default_rng(3)
+    for dt in rng.uniform(1e-4, 1e-2, 50):
+        for _ in range(3):  # new weights, then the same weights again (cached)
+            ekf.w = {f: float(w) for f, w in zip(ekf.feet, rng.uniform(1e-3, 1.0, len(ekf.feet)))}
+            for _ in range(2):
+                qd = ekf._process_noise(dt)
+                assert np.array_equal(qd[0:3], np.full(3, nz.gyro_noise_rad_s_sqrt_hz ** 2 * dt))
+                assert np.array_equal(qd[12:15], np.full(3, nz.accel_bias_rw_m_s3_sqrt_hz ** 2 * dt))
+                for f in ekf.feet:
+                    o = ekf.off[f]
+                    var_p, var_r = contact_random_walk_var(nz, dt, ekf.w[f])
+                    assert np.array_equal(qd[o:o + 3], np.full(3, var_p))
+                    if ekf.flat[f]:
+                        assert np.array_equal(qd[o + 3:o + 6], np.full(3, var_r))
