@@ -430,8 +430,8 @@ class ContactEKF(Estimator):
         q = q_j
         if q.__class__ is not np.ndarray or q.dtype is not _F64:
             q = np.asarray(q, dtype=float)
-        # q @ q is finite when every joint is (the exact test only when it is not)
-        if q.shape != self._q_shape or not (math.isfinite(q @ q) or np.all(np.isfinite(q))):
+        # q.q is finite when every joint is (the exact test only when it is not)
+        if q.shape != self._q_shape or not (math.isfinite(q.dot(q)) or np.all(np.isfinite(q))):
             raise LogError(f"joints sample at t = {t_ns} ns is not finite or has {q.size} joints "
                            f"(robot has {self.robot.nj}); rejected")
         feet = self.feet

@@ -396,6 +396,22 @@ def _reset_block(P, n, dx, o):
 
 
 @njit
+def _quad_row(P, cols, c, m) -> float:
+    """``t P t^T`` for the row ``t`` with the values ``c[:m]`` at the (ascending) columns ``cols[:m]`` and zeros
+    elsewhere: sum over j of ``c_j (sum over k of P[j, k] c_k)`` in column order, a zero ``c_j`` skipped."""
+    s = 0.0
+    for jj in range(m):
+        cj = c[jj]
+        if cj != 0.0:
+            j = cols[jj]
+            t = 0.0
+            for kk in range(m):
+                t += P[j, cols[kk]] * c[kk]
+            s += cj * t
+    return s
+
+
+@njit
 def estimate(S, L, R_bi, p_bi, out, row):
     """The base estimate into ``out[row]`` (36,): ``R_wb`` (9), ``p_wb``, ``v_wb`` (3 each), the covariance
     diagonal (15, columns base.COV_COLUMNS), ``b_g``, ``b_a`` (3 each)."""
@@ -414,28 +430,31 @@ def estimate(S, L, R_bi, p_bi, out, row):
             o[3 * a + b] = R[a, 0] * R_bi[b, 0] + R[a, 1] * R_bi[b, 1] + R[a, 2] * R_bi[b, 2]
         o[9 + a] = S[O_P + a] + Rp[a]
         o[12 + a] = S[O_V + a] + Rl[a]
-    # T: the base-state error from the IMU-state error (models.base_error_jacobian); diag(T P15 T^T)
-    T = np.zeros((15, 15))
+    # T: the base-state error from the IMU-state error (models.base_error_jacobian); diag(T P15 T^T) row by
+    # row over each row's nonzero columns in column order: theta rows R_bi (columns 0..2); p rows -[R p_ib]x,
+    # then 1; v rows -[R lever]x, 1, then [R p_ib]x on the gyro-bias columns; bias rows 1
     Sp = _mm(R, _skew(p_ib))
     Sl = _mm(R, _skew(lever))
-    for a in range(15):
-        T[a, a] = 1.0
+    cols = np.empty(7, dtype=np.int64)
+    c = np.empty(7)
     for a in range(3):
         for b in range(3):
-            T[a, b] = R_bi[a, b]
-            T[3 + a, b] = -Sp[a, b]
-            T[6 + a, b] = -Sl[a, b]
-            T[6 + a, 9 + b] = Sp[a, b]
-    for i in range(15):
-        s = 0.0
-        for j in range(15):
-            tij = T[i, j]
-            if tij != 0.0:
-                t = 0.0
-                for k in range(15):
-                    t += P[j, k] * T[i, k]
-                s += tij * t
-        o[15 + i] = s
+            cols[b] = b
+            c[b] = R_bi[a, b]
+        o[15 + a] = _quad_row(P, cols, c, 3)
+        for b in range(3):
+            c[b] = -Sp[a, b]
+        cols[3], c[3] = 3 + a, 1.0
+        o[18 + a] = _quad_row(P, cols, c, 4)
+        for b in range(3):
+            c[b] = -Sl[a, b]
+            cols[4 + b], c[4 + b] = 9 + b, Sp[a, b]
+        cols[3] = 6 + a
+        o[21 + a] = _quad_row(P, cols, c, 7)
+    cols[0], c[0] = 0, 1.0
+    for i in range(9, 15):
+        cols[0] = i
+        o[15 + i] = _quad_row(P, cols, c, 1)
     for a in range(3):
         o[30 + a] = S[O_BG + a]
         o[33 + a] = S[O_BA + a]
