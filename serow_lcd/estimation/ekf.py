@@ -935,8 +935,15 @@ class ContactEKF(Estimator):
         imu, joints, add_row = self.imu, self.joints, buf.add
         pending = None
         i = k = 0
+        plain = None if fast is None else fast[0]
         while i < ni or k < nk:
             imu_next = k >= nk or (i < ni and ti[i] <= tk[k])
+            if imu_next and plain is not None and plain[i] and pending is not None and pending == ti[i - 1] == self.t:
+                # the filter at the previous IMU sample, its row pending: a compiled stretch from sample i on
+                i2, k2, p2 = self._imu_stretch(i, k, ti_a, ti, tk, om, ac, q, feet, P, fast, buf, pending)
+                if i2 > i or k2 > k:
+                    i, k, pending = i2, k2, p2
+                    continue
             t = ti[i] if imu_next else tk[k]
             if pending is not None and t > pending:
                 add_row(self)
@@ -946,10 +953,6 @@ class ContactEKF(Estimator):
                 i += 1
                 if t >= t0:  # samples before t0 only give the first IMU reading
                     pending = t
-                    if (fast is not None and i < ni and fast[0][i] and self.t == t
-                            and (self._kin_period_ns or k >= nk or tk[k] >= ti[i])):
-                        i, k, pending = self._imu_stretch(i, k, ti_a, ti, tk, om, ac, q, feet, P, fast, buf,
-                                                          pending)
             else:
                 joints(t, q[k], dict(zip(feet, P[k])))
                 k += 1
@@ -977,7 +980,7 @@ class ContactEKF(Estimator):
 
     def _imu_stretch(self, i, k, ti_a, ti, tk, om, ac, q, feet, P, fast, buf, pending):
         """The IMU samples from ``i`` on (the filter at sample ``i - 1``'s stamp, its row ``pending``) up to the
-        next kinematic update, in one :func:`kernels.imu_rows` call: the samples of one interval length that
+        next kinematic update, in one :func:`kernels.imu_rows` call (the pending row written first): the samples of one interval length that
         take :meth:`imu`'s compiled path anyway (``fast[0]``), the joint samples between them taken first as
         they come, while the scheduler decimates them: they change nothing but the counters and the schedule
         (:meth:`_scheduled`; :meth:`joints` itself for one it would reject, ``fast[1]``). Returns the next
@@ -1013,9 +1016,8 @@ class ContactEKF(Estimator):
         qd = self._qd if dt == self._q_dt and self.w is self._q_w else self._process_noise(dt)
         row = buf.row
         bad = self._k.imu_rows(self._S, self._L, qd, nsub, dt, ti_a, om, ac, i, r, self._frame.R_bi,
-                               self._frame.p_bi, buf.out, row)
+                               self._frame.p_bi, buf.t, buf.out, row)
         n = bad - i
-        buf.t[row:row + n] = ti_a[i - 1:bad - 1]
         buf.row = row + n
         self.counters["imu_samples"] += n
         if bad < r:  # not reached: fast rows are finite

@@ -640,15 +640,16 @@ def imu_step(S, L, qd, nsub, dt, w0, a0, w1, a1, alpha):
 
 
 @njit
-def imu_rows(S, L, qd, nsub, dt, ti, om, ac, r0, r1, R_bi, p_bi, out, row):
+def imu_rows(S, L, qd, nsub, dt, ti, om, ac, r0, r1, R_bi, p_bi, t_out, out, row):
     """The base-IMU samples ``r0..r1-1`` of a log (stamps ``ti`` (N,) int64 ns, readings ``om`` rad/s and ``ac``
     m/s^2 (N,3)) with the filter at ``ti[r0-1]``: per sample the current estimate into ``out[row]``
-    (:func:`estimate`; the rows of samples ``r0-1..r1-2``), ``row += 1``, then :func:`imu_step` from the
+    (:func:`estimate`; the rows of samples ``r0-1..r1-2``) and its stamp into ``t_out[row]``, ``row += 1``, then :func:`imu_step` from the
     previous reading, every interval ``nsub`` substeps of ``dt`` s with the process noise ``qd``. The same
     arithmetic as :func:`imu_step` called per sample. Returns the first sample whose reading is not finite
     (nothing changed from it on), else ``r1``."""
     for r in range(r0, r1):
         estimate(S, L, R_bi, p_bi, out, row)
+        t_out[row] = ti[r - 1]
         row += 1
         t_prev = ti[r - 1]
         t = ti[r]
