@@ -10,12 +10,16 @@ times alternating, so both see the same machine load. Printed: CPU (process) tim
 * ``kin_update``: :func:`serow_lcd.estimation.kernels.kin_update` on the state after 4 s of ``--log`` (numba
   back end, LCD probabilities, updates at every joint sample), a fresh copy of the packed state per call (the
   copy's cost timed alone and subtracted);
+* ``imu_step`` / ``estimate``: those kernels on the same state (one 2 ms interval; one row);
 * ``joints`` / ``imu``: :meth:`ContactEKF.joints` and :meth:`ContactEKF.imu` over the log (streaming calls,
   every joint sample), per call;
+* ``run/100Hz`` / ``run/every``: :meth:`ContactEKF.run` alone (the batch EKF loop and its rows, LCD
+  probabilities given), per IMU sample;
 
 and, for every log of ``--logs`` at both kinematic rates (100 Hz and every joint sample), the largest position
 difference between the two versions' trajectories of ``stream_log`` and of ``serow_lcd.run`` (LCD source), and
-between ``run`` and ``stream_log`` of the new version (bit-identical: 0).
+between ``run`` and ``stream_log`` of the new version (not 0: the LCD batch and the LCD step round
+differently; the EKF's batch loop equals its per-sample loop bit for bit, tests/unit/test_stream.py).
 """
 from __future__ import annotations
 
@@ -72,6 +76,28 @@ def _probe_calls(log_path: str, calls: int) -> dict:
             S[:] = S0
             k.kin_update(S, ekf._L, frame.buf, sc, ekf._work, True, post, pib, 0.002)
         best_kin = min(best_kin, (time.process_time() - c0) / calls)
+    om, ac = inputs.imu.omega, inputs.imu.accel
+    qd = ekf._process_noise(0.002)
+    out = np.empty((1, 36))
+    timed = {}
+    for name, call in (("imu_step", lambda: k.imu_step(S, ekf._L, qd, 1, 0.002, om[100], ac[100], om[101], ac[101], 0.5)),
+                       ("estimate", lambda: k.estimate(S, ekf._L, frame.R_bi, frame.p_bi, out, 0))):
+        best = float("inf")
+        for _ in range(5):
+            c0 = time.process_time()
+            for _ in range(calls):
+                S[:] = S0
+                call()
+            best = min(best, (time.process_time() - c0) / calls)
+        timed[name] = (best - best_copy) * 1e6
+    for name, hz in (("run/100Hz", 100.0), ("run/every", None)):
+        best = float("inf")
+        for _ in range(2):
+            e = ContactEKF(robot, backend="numba", kin_update_hz=hz)
+            c0 = time.process_time()
+            e.run(inputs)
+            best = min(best, (time.process_time() - c0) / len(inputs.imu.t_ns))
+        timed[name] = best * 1e6
     # the streaming calls over the whole log, timed per kind
     ekf2 = ContactEKF(robot, backend="numba", kin_update_hz=None)
     ekf2.start(inputs)
@@ -89,8 +115,8 @@ def _probe_calls(log_path: str, calls: int) -> dict:
             ekf2.joints(s.t_ns, s.q_j, s.p_stable)
             t_joint += clock() - c0
             n_joint += 1
-    return {"kin_update": (best_kin - best_copy) * 1e6, "joints": t_joint / n_joint * 1e6,
-            "imu": t_imu / n_imu * 1e6}
+    return dict(timed, kin_update=(best_kin - best_copy) * 1e6, joints=t_joint / n_joint * 1e6,
+                imu=t_imu / n_imu * 1e6)
 
 
 def _probe_traj(log_path: str, out: str) -> dict:
@@ -150,7 +176,7 @@ def main(argv=None) -> int:
             res[v].append(_run(tree, "calls", args.log, str(args.calls)))
     print(f"\nCPU us per call (best of {args.repeat} processes; {Path(args.log).name})")
     print("| call | old | new | ratio |\n|---|---:|---:|---:|")
-    for key in ("kin_update", "joints", "imu"):
+    for key in ("kin_update", "imu_step", "estimate", "joints", "imu", "run/100Hz", "run/every"):
         o, n = min(r[key] for r in res["old"]), min(r[key] for r in res["new"])
         print(f"| {key} | {o:.2f} | {n:.2f} | {o / n:.2f}x |")
     if not args.no_traj:

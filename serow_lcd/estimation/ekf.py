@@ -26,7 +26,9 @@ and additive errors elsewhere.
 Compute back ends (``backend=``, :mod:`serow_lcd.jit`): ``numpy``, the reference written below, and ``numba``,
 the same maths in compiled kernels (:mod:`serow_lcd.estimation.kernels`: a clean IMU sample in one call,
 the slip gate's tests, the update with injection and checks, the mount velocity and the gate's posterior,
-the estimate; samples with a fault take the Python path), the two equal to 1e-9 (tests/unit/test_backends.py). Both
+the estimate; in the batch :meth:`ContactEKF.run`, a stretch of plain IMU samples between kinematic updates
+with its rows in one call; samples with a fault take the Python path), the two equal to 1e-9
+(tests/unit/test_backends.py). Both
 keep the nominal state and the covariance in one packed vector; ``R``, ``p``, ``v``, ``bg``, ``ba``,
 ``Pc`` and the feet's ``pf[f]``, ``Rf[f]`` are views into it (assigning one writes into its view).
 
@@ -305,18 +307,9 @@ class ContactEKF(Estimator):
                     and w.dtype is a.dtype is _F64 and w.shape == a.shape == (3,)
                     and not (accel_saturated or gyro_saturated or self._prev_sat[0] or self._prev_sat[1])
                     and not (self._imu_gap_ns and t - prev[0] > self._imu_gap_ns)):
-                span = t - self.t
-                if span == self._sub_span:  # the substeps of the previous interval's length (cached)
-                    nsub, dt = self._sub
-                else:
-                    dt_total = span * 1e-9
-                    nsub = max(1, math.ceil(dt_total / self.max_substep_s - 1e-9))
-                    dt = dt_total / nsub
-                    self._sub_span, self._sub = span, (nsub, dt)
+                nsub, dt, qd = self._substeps(t - self.t)
                 span = t - prev[0]
                 alpha = (0.5 * (self.t + t) - prev[0]) / span if span > 0 else 1.0
-                # the process noise: _process_noise's cache checked here (the usual case: no call)
-                qd = self._qd if dt == self._q_dt and self.w is self._q_w else self._process_noise(dt)
                 if k.imu_step(self._S, self._L, qd, nsub, dt, prev[1], prev[2], w, a, alpha):
                     self._reject_imu(t_ns, omega_i, accel_i)
                 self.t = int(t)
@@ -358,6 +351,20 @@ class ContactEKF(Estimator):
         self._blind = False
         self._omega = w - self.bg
         self.counters["imu_samples"] += 1
+
+    def _substeps(self, span_ns: int):
+        """``(nsub, dt, qd)`` of the compiled IMU paths for an interval of ``span_ns``: substeps of at most
+        ``max_substep_s`` (cached on the previous interval's length) and their process noise (the cache of
+        :meth:`_process_noise` checked here: the usual case, no call)."""
+        if span_ns == self._sub_span:
+            nsub, dt = self._sub
+        else:
+            dt_total = span_ns * 1e-9
+            nsub = max(1, math.ceil(dt_total / self.max_substep_s - 1e-9))
+            dt = dt_total / nsub
+            self._sub_span, self._sub = span_ns, (nsub, dt)
+        qd = self._qd if dt == self._q_dt and self.w is self._q_w else self._process_noise(dt)
+        return nsub, dt, qd
 
     @staticmethod
     def _reject_imu(t_ns, w, a) -> None:
@@ -1006,14 +1013,7 @@ class ContactEKF(Estimator):
             break
         if r == i:
             return i, k, pending
-        if span == self._sub_span:  # the substeps of imu()'s fast path (cached)
-            nsub, dt = self._sub
-        else:
-            dt_total = span * 1e-9
-            nsub = max(1, math.ceil(dt_total / self.max_substep_s - 1e-9))
-            dt = dt_total / nsub
-            self._sub_span, self._sub = span, (nsub, dt)
-        qd = self._qd if dt == self._q_dt and self.w is self._q_w else self._process_noise(dt)
+        nsub, dt, qd = self._substeps(span)
         row = buf.row
         bad = self._k.imu_rows(self._S, self._L, qd, nsub, dt, ti_a, om, ac, i, r, self._frame.R_bi,
                                self._frame.p_bi, buf.t, buf.out, row)

@@ -8,9 +8,11 @@ structure of the matrices written out instead of generic products:
 * :func:`predict`: the strapdown step of the nominal state and ``P <- F P F^T + Q`` over ``nsub`` substeps,
   F applied through its nonzero blocks (identity outside the base rows, see ``ContactEKF.transition``);
 * :func:`update`: the kinematic update of every foot (residuals, sparse H, gain by Cholesky), the Joseph
-  form evaluated in measurement space, the injection on SO(3) with the reset Jacobian, and the Cholesky
-  positive-definiteness check;
+  form evaluated in measurement space (``S K^T`` and ``K U^T + E K^T`` as BLAS products), the injection on
+  SO(3) with the reset Jacobian, and the Cholesky positive-definiteness check;
 * :func:`estimate`: the base pose, velocity and covariance diagonal (``base_outputs`` for one row);
+* :func:`imu_rows`: a stretch of a log's plain IMU samples, each row's estimate and :func:`imu_step` in one
+  call (the batch ``ContactEKF.run`` between kinematic updates);
 * :func:`leg_kinematics`: the feet relative to the IMU frame and their covariances from Pinocchio's frame
   poses and Jacobians (``LegKinematics.measure``).
 
