@@ -106,15 +106,36 @@ def test_batch_run_equals_the_per_sample_loop(robot, walk, fault, hz, backend):
     updates in one kernel call) against the per-sample loop over iter_samples and step(): bit for bit, the
     same counters, the same gated feet."""
     from serow_lcd.contact import get_source
-    from serow_lcd.estimation.base import ImuSample, iter_samples
-    from serow_lcd.estimation.ekf import ContactEKF
 
     if backend == "numba":
         pytest.importorskip("numba")
     log = FAULTS[fault](walk)
     inputs = prepare_inputs(log, robot, get_source("schmitt", robot).batch(log))
-    a = ContactEKF(robot, kin_update_hz=hz, backend=backend).run(inputs)
-    ekf = ContactEKF(robot, kin_update_hz=hz, backend=backend)
+    _assert_run_is_the_per_sample_loop(robot, inputs, kin_update_hz=hz, backend=backend)
+
+
+@pytest.mark.parametrize("hz", [None, 100.0, 50.0], ids=["every-sample", "100Hz", "50Hz"])
+def test_batch_run_equals_the_per_sample_loop_on_a_real_log(hz):
+    """The real iCub excerpt (IMU stamps jittering over ~500 interval lengths, more joint than IMU samples):
+    ContactEKF.run bit for bit the per-sample loop."""
+    from serow_lcd.contact import get_source
+    from serow_lcd.io import read_log
+    from serow_lcd.pipeline.common import load_robot
+
+    pytest.importorskip("numba")
+    robot = load_robot("icub_genova04")
+    log = read_log(Path(__file__).resolve().parents[2] / "data" / "icub_com_sinusoid_6s.bag", config=robot.config)
+    inputs = prepare_inputs(log, robot, get_source("threshold", robot).batch(log))
+    _assert_run_is_the_per_sample_loop(robot, inputs, kin_update_hz=hz)
+
+
+def _assert_run_is_the_per_sample_loop(robot, inputs, **opts):
+    """ContactEKF(**opts).run(inputs) against step() over iter_samples, rows recorded as run() records them."""
+    from serow_lcd.estimation.base import ImuSample, iter_samples
+    from serow_lcd.estimation.ekf import ContactEKF
+
+    a = ContactEKF(robot, **opts).run(inputs)
+    ekf = ContactEKF(robot, **opts)
     init = ekf.start(inputs)
     t0 = int(init.t_ns)
     buf, pending = ekf.row_buffer(inputs, t0), None
