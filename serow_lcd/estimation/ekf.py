@@ -987,11 +987,12 @@ class ContactEKF(Estimator):
 
     def _imu_stretch(self, i, k, ti_a, ti, tk, om, ac, q, feet, P, fast, buf, pending):
         """The IMU samples from ``i`` on (the filter at sample ``i - 1``'s stamp, its row ``pending``) up to the
-        next kinematic update, in one :func:`kernels.imu_rows` call (the pending row written first): the samples of one interval length that
-        take :meth:`imu`'s compiled path anyway (``fast[0]``), the joint samples between them taken first as
-        they come, while the scheduler decimates them: they change nothing but the counters and the schedule
-        (:meth:`_scheduled`; :meth:`joints` itself for one it would reject, ``fast[1]``). Returns the next
-        ``(i, k, pending)`` of :meth:`run`'s loop."""
+        next kinematic update, in one :func:`kernels.imu_rows` call (the pending row written first): the
+        samples of one interval length that take :meth:`imu`'s compiled path anyway (``fast[0]``), the joint
+        samples between them taken first as they come, while the scheduler decimates them: they change
+        nothing but the counters and the schedule (:meth:`_scheduled`; :meth:`joints` itself for one the
+        whole-log check did not pass, ``fast[1]``: it rejects it, or converts a non-float64 ``q_j``). Returns
+        the next ``(i, k, pending)`` of :meth:`run`'s loop."""
         ni, nk, sched, gap = len(ti), len(tk), self._kin_schedule, self._kin_gap_ns
         plain, valid = fast
         span = ti[i] - ti[i - 1]
@@ -1005,7 +1006,7 @@ class ContactEKF(Estimator):
                 if valid[k]:
                     self._scheduled(tj)
                 else:
-                    self.joints(tj, q[k], dict(zip(feet, P[k])))  # raises
+                    self.joints(tj, q[k], dict(zip(feet, P[k])))  # a bad sample raises here
                 k += 1
             else:
                 r += 1
