@@ -26,7 +26,9 @@ and additive errors elsewhere.
 Compute back ends (``backend=``, :mod:`serow_lcd.jit`): ``numpy``, the reference written below, and ``numba``,
 the same maths in compiled kernels (:mod:`serow_lcd.estimation.kernels`: a clean IMU sample in one call,
 the slip gate's tests, the update with injection and checks, the mount velocity and the gate's posterior,
-the estimate; samples with a fault take the Python path), the two equal to 1e-9 (tests/unit/test_backends.py). Both
+the estimate; in the batch :meth:`ContactEKF.run`, a stretch of plain IMU samples between kinematic updates
+with its rows in one call; samples with a fault take the Python path), the two equal to 1e-9
+(tests/unit/test_backends.py). Both
 keep the nominal state and the covariance in one packed vector; ``R``, ``p``, ``v``, ``bg``, ``ba``,
 ``Pc`` and the feet's ``pf[f]``, ``Rf[f]`` are views into it (assigning one writes into its view).
 
@@ -59,7 +61,6 @@ from .base import (
     KinematicsSample,
     Trajectory,
     initial_state,
-    iter_samples,
     register_estimator,
 )
 from .degraded import (
@@ -194,8 +195,17 @@ class ContactEKF(Estimator):
             self._gate_d2, self._release_d2 = float(chi2.ppf(gate, 3)), float(chi2.ppf(gate_release, 3))
         self._I3 = np.eye(3)
         self._diag = np.arange(n)
+        self._q_shape = (robot.nj,)
+        # the feet's rows of the process-noise diagonal (qd[NB:]): per foot (its position rows, its orientation
+        # rows or None), the foot of each row, the variances at weight 1
+        self._q_blocks = [(slice(self.off[f] - NB, self.off[f] - NB + 3),
+                           slice(self.off[f] - NB + 3, self.off[f] - NB + 6) if self.flat[f] else None)
+                          for f in self.feet]
+        self._q_foot = np.repeat(np.arange(len(self.feet)), [6 if self.flat[f] else 3 for f in self.feet])
+        self._q_unit = np.zeros(n - NB)
         # the process-noise diagonal (n,), written in place (_process_noise; callers never keep it)
         self._q_key, self._qd, self._q_dt, self._q_w = None, np.zeros(n), None, None
+        self._q_feet = self._qd[NB:]
         self._H = None
         self._zero_x = np.zeros(n)
         self._sub_span, self._sub = None, None  # (interval ns) -> (substeps, their dt s): imu()'s cache
@@ -297,18 +307,9 @@ class ContactEKF(Estimator):
                     and w.dtype is a.dtype is _F64 and w.shape == a.shape == (3,)
                     and not (accel_saturated or gyro_saturated or self._prev_sat[0] or self._prev_sat[1])
                     and not (self._imu_gap_ns and t - prev[0] > self._imu_gap_ns)):
-                span = t - self.t
-                if span == self._sub_span:  # the substeps of the previous interval's length (cached)
-                    nsub, dt = self._sub
-                else:
-                    dt_total = span * 1e-9
-                    nsub = max(1, math.ceil(dt_total / self.max_substep_s - 1e-9))
-                    dt = dt_total / nsub
-                    self._sub_span, self._sub = span, (nsub, dt)
+                nsub, dt, qd = self._substeps(t - self.t)
                 span = t - prev[0]
                 alpha = (0.5 * (self.t + t) - prev[0]) / span if span > 0 else 1.0
-                # the process noise: _process_noise's cache checked here (the usual case: no call)
-                qd = self._qd if dt == self._q_dt and self.w is self._q_w else self._process_noise(dt)
                 if k.imu_step(self._S, self._L, qd, nsub, dt, prev[1], prev[2], w, a, alpha):
                     self._reject_imu(t_ns, omega_i, accel_i)
                 self.t = int(t)
@@ -350,6 +351,20 @@ class ContactEKF(Estimator):
         self._blind = False
         self._omega = w - self.bg
         self.counters["imu_samples"] += 1
+
+    def _substeps(self, span_ns: int):
+        """``(nsub, dt, qd)`` of the compiled IMU paths for an interval of ``span_ns``: substeps of at most
+        ``max_substep_s`` (cached on the previous interval's length) and their process noise (the cache of
+        :meth:`_process_noise` checked here: the usual case, no call)."""
+        if span_ns == self._sub_span:
+            nsub, dt = self._sub
+        else:
+            dt_total = span_ns * 1e-9
+            nsub = max(1, math.ceil(dt_total / self.max_substep_s - 1e-9))
+            dt = dt_total / nsub
+            self._sub_span, self._sub = span_ns, (nsub, dt)
+        qd = self._qd if dt == self._q_dt and self.w is self._q_w else self._process_noise(dt)
+        return nsub, dt, qd
 
     @staticmethod
     def _reject_imu(t_ns, w, a) -> None:
@@ -422,22 +437,22 @@ class ContactEKF(Estimator):
         q = q_j
         if q.__class__ is not np.ndarray or q.dtype is not _F64:
             q = np.asarray(q, dtype=float)
-        # q @ q is finite when every joint is (the exact test only when it is not)
-        if q.shape != (self.robot.nj,) or not (math.isfinite(q @ q) or np.all(np.isfinite(q))):
+        # q.q is finite when every joint is (the exact test only when it is not)
+        if q.shape != self._q_shape or not (math.isfinite(q.dot(q)) or np.all(np.isfinite(q))):
             raise LogError(f"joints sample at t = {t_ns} ns is not finite or has {q.size} joints "
                            f"(robot has {self.robot.nj}); rejected")
         feet = self.feet
-        for f in feet:
-            pv = p_stable.get(f, 1.0)
+        get = p_stable.get
+        ps = [get(f, 1.0) for f in feet]
+        for f, pv in zip(feet, ps):
             if not -1e-9 <= pv <= 1.0 + 1e-9:  # NaN fails too
                 raise LogError(f"contact probability of foot '{f}' at t = {t_ns} ns is {pv}, not in [0, 1]; rejected")
         t = t_ns
         if t < self.t:
             return  # before the initial time
-        last_joint, self._last_joint_ns = self._last_joint_ns, t
+        last_joint = self._last_joint_ns
         kin_gap = bool(self._kin_gap_ns and last_joint is not None and t - last_joint > self._kin_gap_ns)
-        if not self._kin_schedule.ready(t) and not kin_gap:
-            self.counters["kin_skipped"] += 1
+        if not self._scheduled(t, kin_gap):
             return  # decimated: the kinematic update runs at kin_update_hz (schedule.RateScheduler)
         if t > self.t and self._imu_prev is not None:
             self._advance_without_imu(t)
@@ -449,7 +464,7 @@ class ContactEKF(Estimator):
         pib_dt = (t - self._pib_t) * 1e-9 if self._pib_t is not None and t > self._pib_t else 0.0
         self._pib_t = t
         weighting, p_min = self.weighting, self.noise.p_min
-        weights = {f: contact_scale(p_stable.get(f, 1.0), weighting, p_min) for f in feet}
+        weights = {f: contact_scale(pv, weighting, p_min) for f, pv in zip(feet, ps)}
         if self._blind and self.faults.blind_support_weight and max(weights.values()) < 0.5:
             # no IMU and no trusted foot: the robot is carried by its stance foot (walking has no flight phase)
             f = self._support = support_foot(self.R, frame, self._support, self.faults.blind_support_switch_m)
@@ -459,17 +474,19 @@ class ContactEKF(Estimator):
         if kin_gap:
             self._after_kin_gap(frame, weights)
         w_prev = self.w
-        for f in self.feet:
+        for f in feet:
             if weights[f] >= 0.5 > w_prev[f]:
                 self._anchor(f, frame.feet[f], weights[f])
                 self.counters["reanchors"] += 1
-        self.w = weights
+        # a new weights object only when a weight changed (the process noise is cached on its identity)
+        if weights != w_prev:
+            self.w = weights
         k = self._k
         if k is not None and frame.__class__ is CompiledFrame:
             # compiled: the gate's tests, the update, the mount velocity and the posterior in two kernels
             gated = self._gate(frame, weights) if self.gate is not None and not self._blind else ()
             sc = self._scale
-            for i, f in enumerate(self.feet):
+            for i, f in enumerate(feet):
                 # a gated foot was just re-anchored at this very measurement: it carries no information now
                 sc[i] = 1e6 if f in gated else 1.0 / weights[f]
             status = k.kin_update(self._S, self._L, frame.buf, sc, self._work, self.check_spd, self._post_x,
@@ -489,6 +506,16 @@ class ContactEKF(Estimator):
         self.counters["kin_updates"] += 1
         self._post_t = self.t
         self._post_trusted = [weights[f] >= 0.5 for f in feet]
+
+    def _scheduled(self, t_ns: int, kin_gap: bool = False) -> bool:
+        """A valid joint sample at ``t_ns`` (not before the filter time) meets the rate scheduler: its stamp
+        becomes the latest joint sample's; True when it triggers an update (always after a joint gap), else it
+        is counted as skipped (decimated: it changes nothing else)."""
+        self._last_joint_ns = t_ns
+        if self._kin_schedule.ready(t_ns) or kin_gap:
+            return True
+        self.counters["kin_skipped"] += 1
+        return False
 
     # ----- prediction
     def _propagate(self, t_ns: int, w_m: np.ndarray, a_m: np.ndarray, q_extra: np.ndarray | None = None) -> None:
@@ -543,21 +570,24 @@ class ContactEKF(Estimator):
         if dt == self._q_dt and self.w is self._q_w:  # same step and the same weights object: cached
             return self._qd
         nz, qd = self.noise, self._qd
-        if dt != self._q_dt:  # the base entries depend on dt only
+        if dt != self._q_dt:  # the base entries and the feet's at weight 1 depend on dt only
             qd[TH] = nz.gyro_noise_rad_s_sqrt_hz ** 2 * dt
             qd[V] = nz.accel_noise_m_s2_sqrt_hz ** 2 * dt
             qd[BG] = nz.gyro_bias_rw_rad_s2_sqrt_hz ** 2 * dt
             qd[BA] = nz.accel_bias_rw_m_s3_sqrt_hz ** 2 * dt
+            # the stable contacts' random walk over dt (models: Q_contact(p) = Q_contact_stable / w(p); x / 1.0
+            # is x, so dividing it by w below gives contact_random_walk_var(nz, dt, w) bit for bit)
+            var_p, var_r = contact_random_walk_var(nz, dt, 1.0)
+            qu = self._q_unit
+            for sp, sr in self._q_blocks:
+                qu[sp] = var_p
+                if sr is not None:
+                    qu[sr] = var_r
             self._q_key = None
         self._q_dt, self._q_w = dt, self.w
         key = tuple(self.w.values())
-        if key != self._q_key:  # the feet's entries: dt and the weights
-            for f, wf in zip(self.feet, key):
-                o = self.off[f]
-                var_p, var_r = contact_random_walk_var(nz, dt, wf)
-                qd[o:o + 3] = var_p
-                if self.flat[f]:
-                    qd[o + 3:o + 6] = var_r
+        if key != self._q_key:  # the feet's entries: dt and the weights, each row over its foot's weight
+            np.divide(self._q_unit, np.array(key)[self._q_foot], out=self._q_feet)
             self._q_key = key
         return qd
 
@@ -883,27 +913,121 @@ class ContactEKF(Estimator):
         return init
 
     def run(self, inputs: EstimatorInputs, init: InitialState | None = None) -> Trajectory:
-        """Batch run over a log's inputs: the streaming :meth:`step` in a loop, one trajectory row per IMU
-        stamp (the estimate after every sample with that stamp; :meth:`estimate` gives the same row) and,
-        inside IMU gaps, per kinematic update."""
+        """Batch run over a log's inputs: the streaming :meth:`imu` and :meth:`joints` in time order (an IMU
+        sample before a joint sample of the same stamp, as :func:`iter_samples` orders them), one trajectory
+        row per IMU stamp (the estimate after every sample with that stamp; :meth:`estimate` gives the same
+        row) and, inside IMU gaps, per kinematic update. With the compiled back end, a stretch of plain IMU
+        samples between kinematic updates (the joint samples in it decimated) runs in one kernel call
+        (:meth:`_imu_stretch`): the same arithmetic, the same rows."""
         init = self.start(inputs, init)
         sat = self.saturation
         t0 = int(init.t_ns)
         buf = self.row_buffer(inputs, t0)
+        ti_a, om, ac = inputs.imu.t_ns, inputs.imu.omega, inputs.imu.accel
+        q = inputs.q_j
+        feet = list(inputs.p_stable)
+        P = np.stack([inputs.p_stable[f] for f in feet], axis=1) if feet else np.zeros((len(inputs.t_kin_ns), 0))
+        ni, nk = len(ti_a), len(inputs.t_kin_ns)
+        sat_a = np.zeros(ni, dtype=bool) if sat is None else np.asarray(sat.accel, dtype=bool)
+        sat_g = np.zeros(ni, dtype=bool) if sat is None else np.asarray(sat.gyro, dtype=bool)
+        fast = self._plain_imu_rows(ti_a, om, ac, sat_a | sat_g)
+        if fast is not None:  # the joint samples joints() would accept (a decimated one is then only counted)
+            valid = np.isfinite(q).all(axis=1) if q.dtype == _F64 and q.shape[1:] == self._q_shape else np.zeros(nk, bool)
+            for n, f in enumerate(feet):
+                if f in self.off:
+                    valid &= (P[:, n] >= -1e-9) & (P[:, n] <= 1.0 + 1e-9)
+            fast = (fast, valid.tolist())
+        # Python ints, bools and floats once (vectorised), not a conversion per sample
+        ti, tk, sat_a, sat_g, P = ti_a.tolist(), inputs.t_kin_ns.tolist(), sat_a.tolist(), sat_g.tolist(), P.tolist()
+        imu, joints, add_row = self.imu, self.joints, buf.add
         pending = None
-        for s in iter_samples(inputs, saturation=sat):  # samples before t0 only give the first IMU reading
-            if pending is not None and s.t_ns > pending:
-                buf.add(self)
+        i = k = 0
+        plain = None if fast is None else fast[0]
+        while i < ni or k < nk:
+            imu_next = k >= nk or (i < ni and ti[i] <= tk[k])
+            if imu_next and plain is not None and plain[i] and pending is not None and pending == ti[i - 1] == self.t:
+                # the filter at the previous IMU sample, its row pending: a compiled stretch from sample i on
+                i2, k2, p2 = self._imu_stretch(i, k, ti_a, ti, tk, om, ac, q, feet, P, fast, buf, pending)
+                if i2 > i or k2 > k:
+                    i, k, pending = i2, k2, p2
+                    continue
+            t = ti[i] if imu_next else tk[k]
+            if pending is not None and t > pending:
+                add_row(self)
                 pending = None
-            self.step(s)
-            if s.__class__ is ImuSample:
-                if s.t_ns >= t0:
-                    pending = s.t_ns
-            elif self._blind and self.t == s.t_ns:
-                buf.add(self)  # the IMU is silent: a row per kinematic update
+            if imu_next:
+                imu(t, om[i], ac[i], sat_a[i], sat_g[i])
+                i += 1
+                if t >= t0:  # samples before t0 only give the first IMU reading
+                    pending = t
+            else:
+                joints(t, q[k], dict(zip(feet, P[k])))
+                k += 1
+                if self._blind and self.t == t:
+                    add_row(self)  # the IMU is silent: a row per kinematic update
         if pending is not None:
-            buf.add(self)
+            add_row(self)
         return self.rows_trajectory(buf, init, inputs.contact_source)
+
+    def _plain_imu_rows(self, t_ns, omega, accel, clipped) -> np.ndarray | None:
+        """Which IMU samples (N,) bool take :meth:`imu`'s compiled path whatever the joints do: a later stamp
+        than the previous sample, finite readings, neither it nor the previous one clipped, no IMU gap
+        before it. None when the back end or the readings' type rule the stretches out."""
+        if self._k is None or t_ns.dtype != np.int64 or not all(
+                x.__class__ is np.ndarray and x.dtype is _F64 and x.ndim == 2 and x.shape[1:] == (3,)
+                for x in (omega, accel)):
+            return None
+        ok = np.isfinite(omega).all(axis=1) & np.isfinite(accel).all(axis=1) & ~clipped
+        dt = np.diff(t_ns)
+        ok[1:] &= (dt > 0) & ~clipped[:-1]
+        if self._imu_gap_ns:
+            ok[1:] &= dt <= self._imu_gap_ns
+        ok[0] = False
+        return ok
+
+    def _imu_stretch(self, i, k, ti_a, ti, tk, om, ac, q, feet, P, fast, buf, pending):
+        """The IMU samples from ``i`` on (the filter at sample ``i - 1``'s stamp, its row ``pending``) up to the
+        next kinematic update, in one :func:`kernels.imu_rows` call (the pending row written first): the
+        samples of one interval length that take :meth:`imu`'s compiled path anyway (``fast[0]``), the joint
+        samples between them taken first as they come, while the scheduler decimates them: they change
+        nothing but the counters and the schedule (:meth:`_scheduled`; :meth:`joints` itself for one the
+        whole-log check did not pass, ``fast[1]``: it rejects it, or converts a non-float64 ``q_j``). Returns
+        the next ``(i, k, pending)`` of :meth:`run`'s loop."""
+        ni, nk, sched, gap = len(ti), len(tk), self._kin_schedule, self._kin_gap_ns
+        plain, valid = fast
+        span = ti[i] - ti[i - 1]
+        r = i
+        while r < ni and plain[r] and ti[r] - ti[r - 1] == span:
+            t = ti[r]
+            while k < nk and tk[k] < t:  # the joint samples before IMU sample r, in order
+                tj, last = tk[k], self._last_joint_ns
+                if sched.would_trigger(tj) or (gap and last is not None and tj - last > gap) or tj < self.t:
+                    break  # an update (or a sample before the filter time): the stretch ends before r
+                if valid[k]:
+                    self._scheduled(tj)
+                else:
+                    self.joints(tj, q[k], dict(zip(feet, P[k])))  # a bad sample raises here
+                k += 1
+            else:
+                r += 1
+                continue
+            break
+        if r == i:
+            return i, k, pending
+        nsub, dt, qd = self._substeps(span)
+        row = buf.row
+        bad = self._k.imu_rows(self._S, self._L, qd, nsub, dt, ti_a, om, ac, i, r, self._frame.R_bi,
+                               self._frame.p_bi, buf.t, buf.out, row)
+        n = bad - i
+        buf.row = row + n
+        self.counters["imu_samples"] += n
+        if bad < r:  # not reached: fast rows are finite
+            self._reject_imu(ti[bad], om[bad], ac[bad])
+        last = r - 1
+        self.t = ti[last]
+        self._imu_prev = (ti[last], om[last], ac[last])
+        self._blind = False
+        return r, k, ti[last]
 
     def row_buffer(self, inputs: EstimatorInputs, t0_ns: int):
         """A buffer for the trajectory rows of a run over ``inputs`` from ``t0_ns``: ``buf.add(self)`` stores

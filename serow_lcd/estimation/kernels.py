@@ -8,9 +8,11 @@ structure of the matrices written out instead of generic products:
 * :func:`predict`: the strapdown step of the nominal state and ``P <- F P F^T + Q`` over ``nsub`` substeps,
   F applied through its nonzero blocks (identity outside the base rows, see ``ContactEKF.transition``);
 * :func:`update`: the kinematic update of every foot (residuals, sparse H, gain by Cholesky), the Joseph
-  form evaluated in measurement space, the injection on SO(3) with the reset Jacobian, and the Cholesky
-  positive-definiteness check;
+  form evaluated in measurement space (``S K^T`` and ``K U^T + E K^T`` as BLAS products), the injection on
+  SO(3) with the reset Jacobian, and the Cholesky positive-definiteness check;
 * :func:`estimate`: the base pose, velocity and covariance diagonal (``base_outputs`` for one row);
+* :func:`imu_rows`: a stretch of a log's plain IMU samples, each row's estimate and :func:`imu_step` in one
+  call (the batch ``ContactEKF.run`` between kinematic updates);
 * :func:`leg_kinematics`: the feet relative to the IMU frame and their covariances from Pinocchio's frame
   poses and Jacobians (``LegKinematics.measure``); :func:`measure` the same from the compiled forward
   kinematics (:mod:`serow_lcd.robot.chain`), in one call.
@@ -41,7 +43,7 @@ STATUS_OK, STATUS_NONFINITE, STATUS_NOT_SPD, STATUS_S_NOT_SPD = 0, 1, 2, 3
 
 def work_size(n: int, nf: int) -> int:
     m = 6 * nf
-    return m * n + m + 3 * m * m + 3 * m * n + n + 2 * n * n
+    return m * n + m + 3 * m * m + 3 * m * n + n + n * n + n
 
 
 @njit
@@ -74,9 +76,10 @@ def _mv(A, x):
 
 
 @njit(fastmath={"reassoc", "contract"})
-def _cholesky_ok(A, n, Lw) -> bool:
-    """Cholesky of the symmetric (n,n) ``A`` into ``Lw`` (lower, row-major inner products); False if A is
-    not positive definite (a check only: the factor is not used, so reassociated sums are fine)."""
+def _cholesky_ok(A, n, Lw, dinv) -> bool:
+    """Cholesky of the symmetric (n,n) ``A`` into ``Lw`` (lower, row-major inner products) and the inverses of
+    its diagonal into ``dinv`` (n,); False if A is not positive definite (a NaN fails too). The off-diagonal
+    entries are multiplied by the diagonal's inverse, not divided by the diagonal (one division per row)."""
     for i in range(n):
         for j in range(i + 1):
             s = A[i, j]
@@ -85,30 +88,32 @@ def _cholesky_ok(A, n, Lw) -> bool:
             if i == j:
                 if not s > 0.0:
                     return False
-                Lw[i, i] = math.sqrt(s)
+                d = math.sqrt(s)
+                Lw[i, i] = d
+                dinv[i] = 1.0 / d
             else:
-                Lw[i, j] = s / Lw[j, j]
+                Lw[i, j] = s * dinv[j]
     return True
 
 
 @njit
-def _f_rows(F, P, n, T):
-    """Rows 0..8 of ``P`` <- rows 0..8 of F P, F the base transition (identity outside rows 0..8; its
-    nonzeros in those rows: theta/bias-g columns for the theta rows, theta/p/v/bias-a columns for the p and
-    v rows), as axpys over contiguous rows; ``T`` (9, n) scratch."""
-    acc = np.empty(n)  # a row of this function's own: provably not aliasing P, so the axpys vectorise
-    for i in range(9):
-        acc[:] = 0.0
-        for k in range(15):
-            f = F[i, k]
-            if f != 0.0:
-                row = P[k]
-                for j in range(n):
-                    acc[j] += f * row[j]
-        T[i, :] = acc
-    for i in range(9):
-        for j in range(n):
-            P[i, j] = T[i, j]
+def _f_rows(F, P, n):
+    """Rows 0..8 of ``P`` <- rows 0..8 of F P, F the base transition (identity outside rows 0..8), column by
+    column in place, each entry the sum over F's nonzeros in that row in column order (theta rows: the
+    theta and bias-g columns; p rows: theta, p, v, bias-a; v rows: theta, v, bias-a; see :func:`predict`)."""
+    for j in range(n):
+        x0, x1, x2 = P[0, j], P[1, j], P[2, j]
+        for c in range(3):
+            P[c, j] = F[c, 0] * x0 + F[c, 1] * x1 + F[c, 2] * x2 + F[c, 9] * P[9, j] + F[c, 10] * P[10, j] + (
+                F[c, 11] * P[11, j])
+        for c in range(3):
+            i = 3 + c
+            P[i, j] = F[i, 0] * x0 + F[i, 1] * x1 + F[i, 2] * x2 + P[i, j] + F[i, 6 + c] * P[6 + c, j] + (
+                F[i, 12] * P[12, j]) + F[i, 13] * P[13, j] + F[i, 14] * P[14, j]
+        for c in range(3):
+            i = 6 + c
+            P[i, j] = F[i, 0] * x0 + F[i, 1] * x1 + F[i, 2] * x2 + P[i, j] + F[i, 12] * P[12, j] + (
+                F[i, 13] * P[13, j]) + F[i, 14] * P[14, j]
 
 
 @njit
@@ -119,7 +124,6 @@ def predict(S, L, qd, nsub, dt, w_m, a_m):
     R = S[O_R:O_R + 9].reshape(3, 3)
     P = S[L[2]:L[2] + n * n].reshape(n, n)
     F = np.zeros((15, 15))
-    T = np.empty((9, n))
     y = np.empty(15)
     w = np.empty(3)
     a = np.empty(3)
@@ -153,7 +157,7 @@ def predict(S, L, qd, nsub, dt, w_m, a_m):
             S[O_V + k] += acc[k] * dt
         R[:, :] = _mm(R, E)
         # P <- sym(F P F^T + Q): rows 0..8 of F P as axpys, then each row's first 15 entries times F^T
-        _f_rows(F, P, n, T)
+        _f_rows(F, P, n)
         for i in range(n):
             for k in range(15):
                 y[k] = P[i, k]
@@ -175,10 +179,11 @@ def predict(S, L, qd, nsub, dt, w_m, a_m):
                 P[j, i] = v
 
 
-@njit
+@njit(inline="always")
 def _minus_rows(acc, base, coef, rows, i0, i1, n):
     """``acc = base - sum_{i0 <= i < i1} coef[i] rows[i]`` over the first ``n`` columns, row by row in that
-    order (the triangular solves and the gain's error term of :func:`update`)."""
+    order (the triangular solves and the gain's error term of :func:`update`; inlined, so the compiler sees
+    that ``acc`` is the caller's own array and vectorises the axpys)."""
     acc[:] = base
     for i in range(i0, i1):
         c = coef[i]
@@ -276,25 +281,28 @@ def update(S, L, M, scale, Wk, check_spd):
     # S = H U + Rn, symmetric: the lower triangle, mirrored
     for k1 in range(m):
         o = cstart[k1]
+        h = H[k1]
         for k2 in range(k1 + 1):
             s = Rn[k1, k2]
-            for c in range(o + clen[k1]):
-                if c >= 6 and c < o:
-                    continue
-                s += H[k1, c] * UT[k2, c]
+            u = UT[k2]
+            for c in range(6):
+                s += h[c] * u[c]
+            for c in range(o, o + clen[k1]):
+                s += h[c] * u[c]
             Sm[k1, k2] = s
             Sm[k2, k1] = s
-    if not _cholesky_ok(Sm, m, Lc):
+    dinv = Wk[q + n * n:q + n * n + n]  # past P's factor (used only at the end)
+    if not _cholesky_ok(Sm, m, Lc, dinv):
         return STATUS_S_NOT_SPD
     # K^T = S^-1 U^T (S = Lc Lc^T): forward then backward substitution, on rows of length n
     for k in range(m):
         _minus_rows(acc, UT[k], Lc[k], KT, 0, k, n)
-        d = 1.0 / Lc[k, k]
+        d = dinv[k]
         for j in range(n):
             KT[k, j] = acc[j] * d
     for k in range(m - 1, -1, -1):
         _minus_rows(acc, KT[k], Lc[:, k], KT, k + 1, m, n)
-        d = 1.0 / Lc[k, k]
+        d = dinv[k]
         for j in range(n):
             KT[k, j] = acc[j] * d
     for j in range(n):
@@ -308,9 +316,10 @@ def update(S, L, M, scale, Wk, check_spd):
             return STATUS_NONFINITE
     # Joseph form (I - K H) P (I - K H)^T + K Rn K^T = P - K U^T - U K^T + K S K^T
     #   = P - K U^T - E K^T with E = U - K S (~ 0: the gain's own error), for any gain K
+    np.dot(Sm, KT, ET)  # S K^T (one BLAS product), then E^T = U^T - S K^T
     for k in range(m):
-        _minus_rows(acc, UT[k], Sm[k], KT, 0, m, n)
-        ET[k, :] = acc
+        for j in range(n):
+            ET[k, j] = UT[k, j] - ET[k, j]
     X = np.dot(UKE[m:3 * m].T, UKE[0:2 * m])  # [K E] [U K]^T = K U^T + E K^T, one BLAS product
     for a in range(n):  # the result is symmetric: the upper triangle, mirrored (one pass)
         P[a, a] -= X[a, a]
@@ -343,7 +352,7 @@ def update(S, L, M, scale, Wk, check_spd):
             _sym_rows(P, n, dx, L[5 + i] + 3)
     if check_spd:
         Lw = Wk[q:q + n * n].reshape(n, n)
-        if not _cholesky_ok(P, n, Lw):
+        if not _cholesky_ok(P, n, Lw, dinv):
             return STATUS_NOT_SPD
     return STATUS_OK
 
@@ -370,20 +379,40 @@ def _sym_rows(P, n, dx, o):
 
 @njit
 def _reset_block(P, n, dx, o):
+    """``P <- G P G^T`` on the rows and columns ``o..o+2``, ``G = I - [dx[o:o+3]/2]x`` (written out, in place)."""
     if not _reset_applies(dx, o):
         return
-    G = np.eye(3) - 0.5 * _skew(dx[o:o + 3])
-    tmp = np.empty((3, n))
-    for a in range(3):
-        for j in range(n):
-            tmp[a, j] = G[a, 0] * P[o, j] + G[a, 1] * P[o + 1, j] + G[a, 2] * P[o + 2, j]
-    for a in range(3):
-        for j in range(n):
-            P[o + a, j] = tmp[a, j]
+    hx, hy, hz = 0.5 * dx[o], 0.5 * dx[o + 1], 0.5 * dx[o + 2]
+    # G = I - [h]x: rows (1, hz, -hy), (-hz, 1, hx), (hy, -hx, 1)
+    g00, g01, g02 = 1.0, 0.0 - -hz, 0.0 - hy
+    g10, g11, g12 = 0.0 - hz, 1.0, 0.0 - -hx
+    g20, g21, g22 = 0.0 - -hy, 0.0 - hx, 1.0
+    for j in range(n):
+        x0, x1, x2 = P[o, j], P[o + 1, j], P[o + 2, j]
+        P[o, j] = g00 * x0 + g01 * x1 + g02 * x2
+        P[o + 1, j] = g10 * x0 + g11 * x1 + g12 * x2
+        P[o + 2, j] = g20 * x0 + g21 * x1 + g22 * x2
     for i in range(n):
         x0, x1, x2 = P[i, o], P[i, o + 1], P[i, o + 2]
-        for a in range(3):
-            P[i, o + a] = x0 * G[a, 0] + x1 * G[a, 1] + x2 * G[a, 2]
+        P[i, o] = x0 * g00 + x1 * g01 + x2 * g02
+        P[i, o + 1] = x0 * g10 + x1 * g11 + x2 * g12
+        P[i, o + 2] = x0 * g20 + x1 * g21 + x2 * g22
+
+
+@njit
+def _quad_row(P, cols, c, m) -> float:
+    """``t P t^T`` for the row ``t`` with the values ``c[:m]`` at the (ascending) columns ``cols[:m]`` and zeros
+    elsewhere: sum over j of ``c_j (sum over k of P[j, k] c_k)`` in column order, a zero ``c_j`` skipped."""
+    s = 0.0
+    for jj in range(m):
+        cj = c[jj]
+        if cj != 0.0:
+            j = cols[jj]
+            t = 0.0
+            for kk in range(m):
+                t += P[j, cols[kk]] * c[kk]
+            s += cj * t
+    return s
 
 
 @njit
@@ -405,28 +434,31 @@ def estimate(S, L, R_bi, p_bi, out, row):
             o[3 * a + b] = R[a, 0] * R_bi[b, 0] + R[a, 1] * R_bi[b, 1] + R[a, 2] * R_bi[b, 2]
         o[9 + a] = S[O_P + a] + Rp[a]
         o[12 + a] = S[O_V + a] + Rl[a]
-    # T: the base-state error from the IMU-state error (models.base_error_jacobian); diag(T P15 T^T)
-    T = np.zeros((15, 15))
+    # T: the base-state error from the IMU-state error (models.base_error_jacobian); diag(T P15 T^T) row by
+    # row over each row's nonzero columns in column order: theta rows R_bi (columns 0..2); p rows -[R p_ib]x,
+    # then 1; v rows -[R lever]x, 1, then [R p_ib]x on the gyro-bias columns; bias rows 1
     Sp = _mm(R, _skew(p_ib))
     Sl = _mm(R, _skew(lever))
-    for a in range(15):
-        T[a, a] = 1.0
+    cols = np.empty(7, dtype=np.int64)
+    c = np.empty(7)
     for a in range(3):
         for b in range(3):
-            T[a, b] = R_bi[a, b]
-            T[3 + a, b] = -Sp[a, b]
-            T[6 + a, b] = -Sl[a, b]
-            T[6 + a, 9 + b] = Sp[a, b]
-    for i in range(15):
-        s = 0.0
-        for j in range(15):
-            tij = T[i, j]
-            if tij != 0.0:
-                t = 0.0
-                for k in range(15):
-                    t += P[j, k] * T[i, k]
-                s += tij * t
-        o[15 + i] = s
+            cols[b] = b
+            c[b] = R_bi[a, b]
+        o[15 + a] = _quad_row(P, cols, c, 3)
+        for b in range(3):
+            c[b] = -Sp[a, b]
+        cols[3], c[3] = 3 + a, 1.0
+        o[18 + a] = _quad_row(P, cols, c, 4)
+        for b in range(3):
+            c[b] = -Sl[a, b]
+            cols[4 + b], c[4 + b] = 9 + b, Sp[a, b]
+        cols[3] = 6 + a
+        o[21 + a] = _quad_row(P, cols, c, 7)
+    cols[0], c[0] = 0, 1.0
+    for i in range(9, 15):
+        cols[0] = i
+        o[15 + i] = _quad_row(P, cols, c, 1)
     for a in range(3):
         o[30 + a] = S[O_BG + a]
         o[33 + a] = S[O_BA + a]
@@ -609,6 +641,26 @@ def imu_step(S, L, qd, nsub, dt, w0, a0, w1, a1, alpha):
     for k in range(3):
         S[O_OM + k] = w1[k] - S[O_BG + k]
     return STATUS_OK
+
+
+@njit
+def imu_rows(S, L, qd, nsub, dt, ti, om, ac, r0, r1, R_bi, p_bi, t_out, out, row):
+    """The base-IMU samples ``r0..r1-1`` of a log (stamps ``ti`` (N,) int64 ns, readings ``om`` rad/s and ``ac``
+    m/s^2 (N,3)) with the filter at ``ti[r0-1]``: per sample the current estimate into ``out[row]``
+    (:func:`estimate`; the rows of samples ``r0-1..r1-2``) and its stamp into ``t_out[row]``, ``row += 1``, then :func:`imu_step` from the
+    previous reading, every interval ``nsub`` substeps of ``dt`` s with the process noise ``qd``. The same
+    arithmetic as :func:`imu_step` called per sample. Returns the first sample whose reading is not finite
+    (nothing changed from it on), else ``r1``."""
+    for r in range(r0, r1):
+        estimate(S, L, R_bi, p_bi, out, row)
+        t_out[row] = ti[r - 1]
+        row += 1
+        t_prev = ti[r - 1]
+        t = ti[r]
+        alpha = (0.5 * (t_prev + t) - t_prev) / (t - t_prev)
+        if imu_step(S, L, qd, nsub, dt, om[r - 1], ac[r - 1], om[r], ac[r], alpha):
+            return r
+    return r1
 
 
 def measure_work_size(n_joints: int, n_frames: int, nr: int) -> int:
