@@ -242,12 +242,35 @@ class Log:
         return all(a[k].equals(b[k], rtol=rtol, atol=atol) for k in a)
 
 
+_FEW_COLUMNS = 5  # up to this many columns np.interp one by one is faster than the shared search and gathers
+
+
+def interp_columns(xd: np.ndarray, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``np.interp(xd, x, v[:, j])`` for every column j of ``v`` (N, D) at once, bit for bit: one search of
+    ``xd`` (M,) in the increasing ``x`` (N,) and the same arithmetic as numpy's (``slope * (xd - x[j]) +
+    v[j]``, held at the ends), shared by every column. A few columns, and non-finite or unsorted input, go
+    column by column through ``np.interp`` itself."""
+    v = np.asarray(v, dtype=np.float64)
+    n = len(x)
+    if v.shape[1] <= _FEW_COLUMNS or n < 2 or len(xd) == 0 or not (np.isfinite(x).all() and np.isfinite(xd).all() and np.isfinite(v).all()
+                                     and (np.diff(x) >= 0).all()):
+        return np.stack([np.interp(xd, x, v[:, j]) for j in range(v.shape[1])], axis=1).reshape(len(xd), -1)
+    j = np.clip(np.searchsorted(x, xd, side="right") - 1, 0, n - 2)
+    v0 = v[j]
+    with np.errstate(divide="ignore", invalid="ignore"):  # repeated stamps at the ends: overwritten below
+        out = (v[j + 1] - v0) / (x[j + 1] - x[j])[:, None]
+        out *= (xd - x[j])[:, None]
+    out += v0
+    out[xd < x[0]] = v[0]
+    out[xd >= x[-1]] = v[-1]
+    return out
+
+
 def interp_to(t_ns_src: np.ndarray, values: np.ndarray, t_ns_dst: np.ndarray) -> np.ndarray:
     """Linear interpolation of ``values`` (N, ...) sampled at ``t_ns_src`` onto ``t_ns_dst`` (held at the ends)."""
     x = (t_ns_src - t_ns_src[0]).astype(np.float64)
     xd = (t_ns_dst - t_ns_src[0]).astype(np.float64)
-    v = values.reshape(len(t_ns_src), -1)
-    out = np.stack([np.interp(xd, x, v[:, j]) for j in range(v.shape[1])], axis=1)
+    out = interp_columns(xd, x, values.reshape(len(t_ns_src), -1))
     return out.reshape((len(t_ns_dst),) + values.shape[1:])
 
 

@@ -33,11 +33,14 @@ def _centred_norm(x: np.ndarray, m: np.ndarray) -> np.ndarray:
 
 
 def measure_offset(pred: np.ndarray, pred_ok: np.ndarray, gyro: np.ndarray, gyro_ok: np.ndarray, dt_s: float,
-                   max_lag_s: float, R: np.ndarray | None = None, center_s: float = 0.0) -> Offset:
+                   max_lag_s: float, R: np.ndarray | None = None, center_s: float = 0.0,
+                   rows: slice | None = None) -> Offset:
     """The offset of the stream behind ``pred`` (M,3) rad/s, the IMU's rates that stream predicts, against
     the ``gyro`` (M,3), both on one uniform grid of step ``dt_s`` and filtered alike, searched within
     ``center_s +- max_lag_s``. Without ``R`` the rate magnitudes are correlated (independent of the IMU
-    mount); with ``R`` (pred ~ R gyro) the vectors."""
+    mount); with ``R`` (pred ~ R gyro) the vectors. ``rows``: the grid rows to correlate over (all of them
+    by default; a stretch that holds every sample of ``pred_ok`` and ``max_lag_s`` beyond it gives the same
+    sums, faster)."""
     if center_s:
         t_s = np.arange(len(gyro)) * dt_s
         gyro, gyro_ok = shift(t_s, gyro, gyro_ok, center_s)
@@ -52,6 +55,8 @@ def measure_offset(pred: np.ndarray, pred_ok: np.ndarray, gyro: np.ndarray, gyro
         x, y = _centred_norm(pred, ok_p), _centred_norm(gyro, ok_g)
     else:
         x, y = np.nan_to_num(pred), np.nan_to_num(gyro) @ R.T
+    if rows is not None:
+        x, ok_p, y, ok_g = x[rows], ok_p[rows], y[rows], ok_g[rows]
     lag, c, lag2, c2 = xcorr_peak(x, ok_p, y, ok_g, round(max_lag_s / dt_s),
                                   min_sep=max(1, round(L.XCORR_RIVAL_SEP_S / dt_s)))
     d, d2 = center_s - lag * dt_s, center_s - lag2 * dt_s
@@ -117,9 +122,13 @@ def uncertainty(pred, ok_p, gyro, ok_g, dt_s: float, offset_s: float, R=None, pa
     """Standard error of an offset: the offsets measured near ``offset_s`` on each of ``parts`` quarters of
     the run (their std / sqrt(n)); NaN when fewer than two quarters can be measured."""
     ok = ok_p & np.isfinite(pred).all(axis=1)
+    # each quarter correlated on its own stretch of the grid: the samples it pairs with at the searched lags
+    pad = int(np.ceil(L.OFFSET_CHUNK_SEARCH_S / dt_s)) + 1
     rest = []
     for part in quarters(ok, parts):
-        o = measure_offset(pred, part & ok, gyro, ok_g, dt_s, L.OFFSET_CHUNK_SEARCH_S, R, offset_s)
+        idx = np.flatnonzero(part)
+        rows = slice(max(0, idx[0] - pad), idx[-1] + 1 + pad) if len(idx) else None
+        o = measure_offset(pred, part & ok, gyro, ok_g, dt_s, L.OFFSET_CHUNK_SEARCH_S, R, offset_s, rows)
         if o.measured:
             rest.append(o.offset_s)
     if len(rest) < 2:

@@ -15,7 +15,7 @@ from ..log import ImuStream
 from . import limits as L
 from .grid import Grid
 from .report import ERROR, INFO, WARNING, CheckReport
-from .signals import axis_angle_deg, body_rates, box, moving_rel_std, quarters, wahba
+from .signals import axis_angle_deg, body_rates, box, moving_rel_std, quarters, t_products, wahba
 from .stance import Stance, pick, steady
 
 
@@ -55,7 +55,7 @@ def kinematic_rates(g: Grid, st: Stance, span: int) -> tuple[np.ndarray, np.ndar
     with the sole f fixed in the world, ``R_wi = R_wf R_fi`` and ``R_fi = R_bf^T R_bi``, so the IMU rotates
     as ``R_fi`` does. Central differences over ``span`` grid samples; returns (rates, mask)."""
     def rates(f):  # the same for every stance hypothesis (the F/T as logged or exchanged): computed once
-        R_fi = g.memo(("R_fi", f), lambda: np.einsum("nji,njk->nik", g.R_bf[f], g.R_bi))
+        R_fi = g.memo(("R_fi", f), lambda: t_products(g.R_bf[f], g.R_bi))
         return g.memo(("w_fi", f, span), lambda: body_rates(R_fi, g.dt_s, span))
 
     w, m = pick({f: rates(f) for f in st.feet}, st)
@@ -118,8 +118,9 @@ def estimate_mount(up_pred, up_meas, m_up, w_pred=None, w_meas=None, m_w=None, s
         a_h, b_h = a - np.outer(a @ v, v), b - np.outer(b @ v, v)
         if np.sqrt(np.mean(np.sum(a_h ** 2, axis=1))) >= L.MIN_RATE_RMS_RAD_S:
             wt = np.ones(len(a))
+            sin_v, cos_v = np.cross(b_h, a_h) @ v, np.sum(a_h * b_h, axis=1)  # the same in every iteration
             for _ in range(5):
-                psi = float(np.arctan2(np.sum(wt * (np.cross(b_h, a_h) @ v)), np.sum(wt * np.sum(a_h * b_h, axis=1))))
+                psi = float(np.arctan2(np.sum(wt * sin_v), np.sum(wt * cos_v)))
                 Rv = so3.exp(psi * v)
                 res = np.linalg.norm(a_h - b_h @ Rv.T, axis=1)
                 scale = max(1.4826 * float(np.median(res)), 1e-6)

@@ -4,6 +4,7 @@ vectors onto another). Vectorised numpy; no knowledge of logs or robots."""
 from __future__ import annotations
 
 import numpy as np
+from scipy.fft import irfft, next_fast_len, rfft
 
 from ..log import interp_to
 
@@ -58,10 +59,18 @@ def box(x: np.ndarray, n: int) -> np.ndarray:
         return x.copy()
     h = n // 2
     c = np.concatenate([np.zeros((1,) + x.shape[1:]), np.cumsum(x, axis=0)])
-    i = np.arange(len(x))
+    if len(x) <= 2 * h:
+        i = np.arange(len(x))
+        lo, hi = np.clip(i - h, 0, len(x)), np.clip(i + h + 1, 0, len(x))
+        cnt = (hi - lo).reshape((-1,) + (1,) * (x.ndim - 1))
+        return (c[hi] - c[lo]) / cnt
+    out = np.empty_like(x)
+    out[h:len(x) - h] = c[n:] - c[:len(c) - n]  # full windows: slices instead of index arrays, same values
+    out[h:len(x) - h] /= n
+    i = np.r_[np.arange(h), np.arange(len(x) - h, len(x))]  # the shorter windows at the ends
     lo, hi = np.clip(i - h, 0, len(x)), np.clip(i + h + 1, 0, len(x))
-    cnt = (hi - lo).reshape((-1,) + (1,) * (x.ndim - 1))
-    return (c[hi] - c[lo]) / cnt
+    out[i] = (c[hi] - c[lo]) / (hi - lo).reshape((-1,) + (1,) * (x.ndim - 1))
+    return out
 
 
 def moving_rel_std(x: np.ndarray, n: int) -> np.ndarray:
@@ -82,6 +91,15 @@ def logs(R: np.ndarray) -> np.ndarray:
     return w * k[:, None]
 
 
+def t_products(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``A[n]^T B[n]`` for rotation stacks A, B (N,3,3): ``einsum("nji,njk->nik")`` bit for bit (the same sum
+    over j in the same order), without einsum's generic loop."""
+    out = A[:, 0, :, None] * B[:, 0, None, :]
+    out += A[:, 1, :, None] * B[:, 1, None, :]
+    out += A[:, 2, :, None] * B[:, 2, None, :]
+    return out
+
+
 def body_rates(R: np.ndarray, dt_s: float, span: int) -> np.ndarray:
     """Body-frame angular rates (N,3) rad/s of a rotation sequence R (N,3,3) sampled every ``dt_s``:
     ``log(R[k-h]^T R[k+h]) / (2 h dt)`` with ``h = span // 2`` (>= 1); NaN where the window leaves the data.
@@ -90,7 +108,7 @@ def body_rates(R: np.ndarray, dt_s: float, span: int) -> np.ndarray:
     h = max(1, int(span) // 2)
     out = np.full((len(R), 3), np.nan)
     if len(R) > 2 * h:
-        rel = np.einsum("nji,njk->nik", R[:-2 * h], R[2 * h:])
+        rel = t_products(R[:-2 * h], R[2 * h:])
         out[h:-h] = logs(rel) / (2 * h * dt_s)
     return out
 
@@ -108,18 +126,14 @@ def quarters(mask: np.ndarray, parts: int = 4) -> list[np.ndarray]:
     return out
 
 
-def _spectra(a: np.ndarray, size: int) -> list:
-    """The real FFTs (``size`` points) of a's columns."""
-    return [np.fft.rfft(a[:, j], size) for j in range(a.shape[1])]
-
-
-def _xc(fa: list, fb: list, size: int) -> np.ndarray:
-    """Circular ``sum_t a[t] b[t + k]`` for all k (index k mod size), summed over columns, from the columns'
-    :func:`_spectra` ``fa``, ``fb`` (each computed once, several correlations share them)."""
-    out = np.zeros(size)
-    for sa, sb in zip(fa, fb):
-        out += np.fft.irfft(np.conj(sa) * sb, size)
-    return out
+def _lagged_sums(a: np.ndarray, b: np.ndarray, groups: list, size: int, lags: np.ndarray) -> np.ndarray:
+    """For each group (a list of column pairs ``(i, j)``): ``sum_t sum_(i,j) a[t, i] b[t + k, j]`` at the
+    lags ``lags`` (index k mod ``size``; no wrap-around when ``size`` >= rows + max |k|). One real FFT of
+    every column, the products of a group summed in the frequency domain, one inverse FFT: (G, len(lags))."""
+    spec = rfft(np.concatenate([a, b], axis=1), size, axis=0)
+    fa, fb = np.conj(spec[:, :a.shape[1]]), spec[:, a.shape[1]:]
+    prod = np.stack([sum(fa[:, i] * fb[:, j] for i, j in g) for g in groups], axis=1)
+    return irfft(prod, size, axis=0)[lags].T
 
 
 def xcorr_peak(x: np.ndarray, mx: np.ndarray, y: np.ndarray, my: np.ndarray, max_lag: int,
@@ -136,15 +150,16 @@ def xcorr_peak(x: np.ndarray, mx: np.ndarray, y: np.ndarray, my: np.ndarray, max
     if n < 3 or not mx.any() or not my.any():
         return 0.0, 0.0, 0.0, -1.0
     L = int(min(max_lag, n - 2))
-    size = 1 << int(np.ceil(np.log2(2 * n)))
-    fx, fy = mx.astype(float)[:, None], my.astype(float)[:, None]
-    lags = np.arange(-L, L + 1) % size
-    num = _xc(_spectra(x, size), _spectra(y, size), size)[lags]
-    xx, yy = np.sum(x * x, axis=1, keepdims=True), np.sum(y * y, axis=1, keepdims=True)
-    sfx, sfy = _spectra(fx, size), _spectra(fy, size)
-    den = np.sqrt(np.maximum(_xc(_spectra(xx, size), sfy, size)[lags] * _xc(sfx, _spectra(yy, size), size)[lags],
-                             1e-300))
-    overlap = _xc(sfx, sfy, size)[lags]
+    size = next_fast_len(n + L, real=True)  # the lags up to L need n + L points without wrap-around
+    D = x.shape[1]
+    # columns: a = x (D), |x|^2, mask x; b = y (D), |y|^2, mask y. Sums over t of x[t] . y[t + k], of the
+    # energies of x and of y over the pairs both masks hold, and the count of those pairs
+    a = np.concatenate([x, np.sum(x * x, axis=1, keepdims=True), mx.astype(float)[:, None]], axis=1)
+    b = np.concatenate([y, np.sum(y * y, axis=1, keepdims=True), my.astype(float)[:, None]], axis=1)
+    groups = [[(c, c) for c in range(D)], [(D, D + 1)], [(D + 1, D)], [(D + 1, D + 1)]]
+    num, ex, ey, overlap = _lagged_sums(a, b, groups, size, np.arange(-L, L + 1) % size)
+    overlap = np.rint(overlap)  # a count of samples
+    den = np.sqrt(np.maximum(ex * ey, 1e-300))
     cc = np.where(overlap >= min_overlap * max(overlap[L], 1.0), num / den, -1.0)
     i = int(np.argmax(cc))
     frac = 0.0

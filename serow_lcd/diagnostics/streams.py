@@ -67,6 +67,8 @@ def check_streams(rep: CheckReport, log: Log, cfg) -> dict:
             continue
         for fld in _finite_fields(s):
             v = np.asarray(getattr(s, fld), dtype=float)
+            if np.isfinite(v).all():  # the common case, without a per-sample reduction
+                continue
             nf = ~np.isfinite(v.reshape(len(s), -1)).all(axis=1)
             if nf.any():
                 i = int(np.argmax(nf))

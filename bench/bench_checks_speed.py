@@ -1,0 +1,164 @@
+"""CPU time of the input checks (``check_log``) and of the scoring (``evaluate``) per base-IMU sample, an old
+revision against the checkout, in one run; and whether the findings and the metrics are the same.
+
+    python bench/bench_checks_speed.py --old-rev 2535a0c \\
+        --logs data/talos_mixed_friction_20s.bag,/tmp/walk60.bag,../shared/datasets/icub-real/com_sinusoid.bag:icub_genova04
+
+Each version runs in a fresh process (the old one from ``git archive REV`` in a temporary folder, with
+PYTHONPATH set to it), one after the other, with one BLAS thread. Per log (``PATH[:ROBOT]``, robot ``talos``
+by default): the smallest process CPU time over ``--repeat`` calls of ``check_log`` and of ``evaluate``
+(the estimate of one ``serow_lcd.run`` call, ``contact="lcd"``, against the log's reference), and of
+everything that ``run`` call does besides the contact source and the estimator (its CPU time minus that of
+``contact_probabilities`` + ``estimate`` on the same log, each the smallest over the repeats). "findings identical": every finding's id, level and message,
+on the log and on the known faults of ``bench/bench_checks.py`` and a few more (on talos logs), the same in
+both versions; "metrics identical": the run's metrics (timings and the real-time factor left out) equal to
+1e-12 relative.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _cases():
+    import numpy as np
+
+    from serow_lcd import faults as F
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from bench_checks import CASES
+
+    more = [("IMU gap 0.2 s at 0.3 s", lambda log: F.drop(log, "base_imu", 0.2, 0.3)),
+            ("F/T gap", lambda log: F.drop(log, "ft", 0.0, 0.1)),
+            ("joint stamps 50 s late", lambda log: F.delay(log, "joints", 50.0)),
+            ("F/T spikes", lambda log: F.spikes(log, "ft/left", 5, force_n=500.0, seed=1)),
+            ("frozen encoder", lambda log: F.freeze_joint(log, "leg_left_4_joint", 0.5, 0.2)),
+            ("IMU clipped", lambda log: F.clip_imu(log, accel_limit_m_s2=1.5)),
+            ("IMU mount rotvec (0.3, -0.2, 0.1)", lambda log: F.imu_mount(log, np.array([0.3, -0.2, 0.1])))]
+    return [(c[0], c[1]) for c in CASES] + more
+
+
+def _cpu(fn, repeat: int) -> tuple[float, object]:
+    best, out = math.inf, None
+    for _ in range(repeat):
+        t = time.process_time()
+        out = fn()
+        best = min(best, time.process_time() - t)
+    return best, out
+
+
+def _findings(rep) -> list:
+    return [[f.id, f.level, f.message] for f in rep.findings]
+
+
+def _strip(m):
+    if isinstance(m, dict):
+        return {k: _strip(v) for k, v in m.items() if k not in ("realtime_factor", "timings_s")}
+    return m
+
+
+def worker(logs: list, repeat: int, faults: bool) -> dict:
+    import serow_lcd
+    from serow_lcd.diagnostics import check_log
+    from serow_lcd.evaluation.metrics import evaluate
+    from serow_lcd.io import read_log
+    from serow_lcd.pipeline.run import contact_probabilities, estimate
+    from serow_lcd.robot import Robot
+
+    out = {}
+    for spec in logs:
+        path, _, robot = spec.partition(":")
+        rob = Robot(robot or "talos")
+        log = read_log(path, config=rob.config)
+        n = len(log.base_imu)
+        check_log(log, rob)  # compiled kernels, caches
+        t_check, rep = _cpu(lambda: check_log(log, rob), repeat)
+        serow_lcd.run(log, contact="lcd", robot=rob)
+        t_run, res = _cpu(lambda: serow_lcd.run(log, contact="lcd", robot=rob), repeat)
+        t_ce, _ = _cpu(lambda: estimate(log, rob, contact_probabilities(log, rob, "lcd")), repeat)
+        t_rest = t_run - t_ce
+        ref = log.mocap if log.mocap is not None and len(log.mocap) else log.ground_truth
+        t_eval = math.nan
+        if ref is not None and res.metrics is not None:
+            t_eval, _ = _cpu(lambda: evaluate(res.trajectory, ref), repeat)
+        found = {"log": _findings(rep)}
+        if faults and (robot or "talos") == "talos":
+            for name, fault in _cases():
+                found[name] = _findings(check_log(fault(log), rob, source=name))
+        out[spec] = {"n_imu": n, "check_us": t_check / n * 1e6, "eval_us": t_eval / n * 1e6,
+                     "rest_us": t_rest / n * 1e6, "findings": found, "metrics": _strip(res.metrics)}
+    return out
+
+
+def _close(a, b, rel=1e-12) -> bool:
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_close(a[k], b[k], rel) for k in a)
+    if isinstance(a, float) and isinstance(b, float):
+        return a == b or (math.isnan(a) and math.isnan(b)) or abs(a - b) <= rel * max(abs(a), abs(b))
+    return a == b
+
+
+def _run_version(src: Path, args) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(src), OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1",
+               MKL_NUM_THREADS="1")
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--worker", "--logs", args.logs,
+           "--repeat", str(args.repeat)] + ([] if args.faults else ["--no-faults"])
+    res = subprocess.run(cmd, env=env, cwd=tempfile.gettempdir(), capture_output=True, text=True, check=True)
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--old-rev", default="2535a0c")
+    ap.add_argument("--logs", default=str(ROOT / "data/talos_mixed_friction_20s.bag"))
+    ap.add_argument("--old-dir", help="an unpacked old tree to use instead of archiving --old-rev (keeps its "
+                    "numba cache between runs)")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--no-faults", dest="faults", action="store_false")
+    ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    args.logs = ",".join(str(Path(s.partition(":")[0]).resolve()) + (":" + s.partition(":")[2] if ":" in s else "")
+                         for s in args.logs.split(","))
+    if args.worker:
+        print(json.dumps(worker(args.logs.split(","), args.repeat, args.faults)))
+        return
+    print(f"load average at the start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    with tempfile.TemporaryDirectory() as tmp:
+        old_dir = Path(args.old_dir) if args.old_dir else Path(tmp) / "old"
+        if not args.old_dir:
+            old_dir.mkdir()
+            archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.old_rev], capture_output=True,
+                                     check=True)
+            subprocess.run(["tar", "-x", "-C", str(old_dir)], input=archive.stdout, check=True)
+        old = _run_version(old_dir, args)
+        new = _run_version(ROOT, args)
+    print(f"load average at the end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
+    print(f"| log | IMU samples | check_log {args.old_rev} | check_log now | ratio | evaluate {args.old_rev} | "
+          "evaluate now | ratio | run() besides contact + estimator, old | now | findings identical | metrics identical |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|")
+    for spec in args.logs.split(","):
+        o, n = old[spec], new[spec]
+        same = o["findings"] == n["findings"]
+        diff = [k for k in o["findings"] if o["findings"][k] != n["findings"].get(k)]
+        print(f"| {Path(spec.partition(':')[0]).name} | {n['n_imu']} | {o['check_us']:.2f} us | {n['check_us']:.2f} us"
+              f" | {o['check_us'] / n['check_us']:.2f}x | {o['eval_us']:.2f} us | {n['eval_us']:.2f} us | "
+              f"{o['eval_us'] / n['eval_us']:.2f}x | {o['rest_us']:.2f} us | {n['rest_us']:.2f} us | "
+              f"{'yes' if same else 'no: ' + ', '.join(diff)} ({len(o['findings'])} variants) | "
+              f"{'yes' if _close(o['metrics'], n['metrics']) else 'no'} |")
+        for k in diff:
+            for a, b in zip(o["findings"][k], n["findings"][k]):
+                if a != b:
+                    print(f"    {k}: {a}\n    {' ' * len(k)}  {b}")
+
+
+if __name__ == "__main__":
+    main()
