@@ -43,7 +43,7 @@ import numpy as np
 
 from ..errors import ConfigError, SerowError
 from ..geometry.so3 import exp as so3_exp
-from ..geometry.so3 import quats_xyzw_to_Rs, rotation_angles, rpy
+from ..geometry.so3 import quats_xyzw_to_Rs, rpy
 from ..results import Result
 
 ALIGN_WINDOW_S = 1.0          # the initial alignment averages the pairs of the first second
@@ -244,11 +244,26 @@ def rpe_pairs(delta: Delta, t_s: np.ndarray, dist_m: np.ndarray | None, rel_tol:
 
 
 def rpe_translation(i: np.ndarray, j: np.ndarray, p_e, R_e, p_r, R_r) -> np.ndarray:
-    """|translation of (T_r,i^-1 T_r,j)^-1 (T_e,i^-1 T_e,j)| per pair (m)."""
-    dR_r = np.swapaxes(R_r[i], 1, 2) @ R_r[j]
+    """|translation of (T_r,i^-1 T_r,j)^-1 (T_e,i^-1 T_e,j)| per pair (m): that translation is
+    ``dR_r^T (dp_e - dp_r)`` with ``dp = R_i^T (p_j - p_i)``, and the rotation ``dR_r^T`` keeps the norm."""
+    if len(i) and (np.diff(i) == 1).all():  # consecutive indices: views instead of copies
+        i = slice(int(i[0]), int(i[-1]) + 1)
     dp_r = np.einsum("nji,nj->ni", R_r[i], p_r[j] - p_r[i])
     dp_e = np.einsum("nji,nj->ni", R_e[i], p_e[j] - p_e[i])
-    return np.linalg.norm(np.einsum("nji,nj->ni", dR_r, dp_e - dp_r), axis=1)
+    return np.linalg.norm(dp_e - dp_r, axis=1)
+
+
+def _angles_after(R_al: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """The rotation angles (rad) of ``R_r,n^T R_al R_e,n`` from ``K = R_e R_r^T`` (N,3,3): the same angles as
+    those of its conjugate ``R_al K_n`` (the formula of :func:`serow_lcd.geometry.so3.rotation_angles`: ``atan2(|vee(M - M^T)|, tr M - 1)``),
+    whose four needed terms are linear in K's nine: one (N,9) x (9,4) product per alignment."""
+    C = np.zeros((3, 3, 4))  # (R_al K)[a, c] = sum_b R_al[a, b] K[b, c]
+    for col, (a, c, sign) in enumerate([(2, 1, 1), (1, 2, -1), (0, 2, 1), (2, 0, -1), (1, 0, 1), (0, 1, -1)]):
+        C[:, c, col // 2] += sign * R_al[a, :]
+    for a in range(3):
+        C[:, a, 3] += R_al[a, :]
+    v = K.reshape(len(K), 9) @ C.reshape(9, 4)
+    return np.arctan2(np.linalg.norm(v[:, :3], axis=1), v[:, 3] - 1.0)
 
 
 def _rmse(x: np.ndarray) -> float:
@@ -296,13 +311,12 @@ def evaluate(estimate, reference, realtime_factor: float = float("nan"), max_dt_
     t_s = (t_ns - t_ns[0]) * 1e-9
     al = {k: fit_alignment(k, t_s, p_e, R_e, p_r, R_r, align_window_s) for k in ALIGNMENTS}
     ate, ape_rot = {}, {}
+    K = R_e @ np.swapaxes(R_r, 1, 2)  # shared by the alignments' orientation errors
     for kind, a in al.items():
-        p_a, R_a = a.apply(p_e, R_e)
-        ate[kind] = _rmse(np.linalg.norm(p_a - p_r, axis=1))
-        ape_rot[kind] = _rmse(np.degrees(rotation_angles(np.swapaxes(R_r, 1, 2) @ R_a)))
-        if kind == "initial":  # kept for the per-axis errors below (only this one: memory on long logs)
-            initial = p_a, R_a
-    p_a, R_a = initial
+        ate[kind] = _rmse(np.linalg.norm(p_e @ a.R.T + a.t - p_r, axis=1))
+        ape_rot[kind] = _rmse(np.degrees(_angles_after(a.R, K)))
+    del K
+    p_a, R_a = al["initial"].apply(p_e, R_e)  # for the per-axis errors below
     e_init = p_a - p_r
     d_deg = _wrap_deg(rpy(R_a) - rpy(R_r))
     # distances along the whole reference (not only the paired samples: the same for every estimate rate)

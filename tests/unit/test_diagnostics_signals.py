@@ -95,3 +95,55 @@ def test_report_levels_and_strict():
     assert "error    e.f" in rep.summary().splitlines()[1]
     with pytest.raises(ValueError):
         Finding(id="x", level="fatal", subject="", message="")
+
+
+def _xcorr_direct(x, mx, y, my, max_lag, min_overlap=0.5):
+    """The normalised cross-correlation of xcorr_peak's docstring, lag by lag with plain sums (the reference
+    for its FFT path)."""
+    x = np.where(mx[:, None], x.reshape(len(x), -1), 0.0)
+    y = np.where(my[:, None], y.reshape(len(y), -1), 0.0)
+    n, out, counts = len(x), [], []
+    for k in range(-max_lag, max_lag + 1):
+        a, b = (slice(0, n - k), slice(k, n)) if k >= 0 else (slice(-k, n), slice(0, n + k))
+        both = mx[a] & my[b]
+        counts.append(both.sum())
+        xa, yb = x[a][both], y[b][both]
+        out.append(np.sum(xa * yb) / np.sqrt(max(np.sum(xa * xa) * np.sum(yb * yb), 1e-300)))
+    counts = np.array(counts)
+    return np.where(counts >= min_overlap * max(counts[max_lag], 1), out, -1.0)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_xcorr_fft_path_equals_the_direct_sums(seed):
+    """The FFT of length next_fast_len(n + L) (no wrap-around at the searched lags) gives the correlation of
+    the direct sums at every lag, hence the same peak and rival, on masked signals with a known shift."""
+    rng = np.random.default_rng(seed)
+    n, L, shift = int(rng.integers(300, 1500)), int(rng.integers(5, 120)), int(rng.integers(-40, 40))
+    d = int(rng.integers(1, 4))
+    base = _smooth_noise(n + 100, seed, width=int(rng.integers(3, 20)))[:, :d]
+    x, y = base[50:50 + n], base[50 + shift:50 + shift + n]
+    mx, my = rng.random(n) > 0.1, np.ones(n, dtype=bool)
+    mx[int(rng.integers(0, n // 2)):][:int(rng.integers(0, n // 4))] = False
+    ref = _xcorr_direct(x, mx, y, my, L)
+    lag, c, lag2, c2 = S.xcorr_peak(x, mx, y, my, L, min_sep=10)
+    i = int(np.argmax(ref))
+    assert round(lag) == i - L and c == pytest.approx(ref[i], abs=1e-12)
+    if abs(shift) <= L - 1:
+        assert round(lag) == -shift  # y[t] = x[t + shift]: x[t] meets y[t - shift]
+    peaks = np.flatnonzero((ref[1:-1] > ref[:-2]) & (ref[1:-1] >= ref[2:])) + 1
+    peaks = peaks[np.abs(peaks - i) >= 10]
+    if len(peaks):
+        assert c2 == pytest.approx(ref[peaks].max(), abs=1e-12)
+
+
+def test_box_and_t_products_match_their_reference_formulas():
+    rng = np.random.default_rng(5)
+    for n, w in [(1, 3), (4, 9), (50, 3), (50, 8), (1000, 21)]:
+        x = rng.normal(size=(n, 3))
+        h = (w | 1) // 2
+        c = np.concatenate([np.zeros((1, 3)), np.cumsum(x, axis=0)])
+        i = np.arange(n)
+        lo, hi = np.clip(i - h, 0, n), np.clip(i + h + 1, 0, n)
+        assert np.array_equal(S.box(x, w), (c[hi] - c[lo]) / (hi - lo)[:, None])  # bit for bit
+    A, B = rng.normal(size=(2, 300, 3, 3))
+    assert np.array_equal(S.t_products(A, B), np.einsum("nji,njk->nik", A, B))

@@ -24,3 +24,21 @@ def test_interp_to():
     t = np.array([0, 10, 20], dtype=np.int64)
     v = np.array([[0.0], [1.0], [3.0]])
     assert np.allclose(interp_to(t, v, np.array([5, 15, 30])), [[0.5], [2.0], [3.0]])
+
+
+def test_interp_columns_is_np_interp_bit_for_bit():
+    from serow_lcd.log import interp_columns
+
+    rng = np.random.default_rng(0)
+    for trial in range(60):
+        n, d = int(rng.integers(2, 80)), int(rng.integers(1, 12))
+        x = np.sort(rng.normal(size=n) * 1e3)
+        if trial % 3 == 0:
+            x = np.round(x, -2)  # repeated stamps
+        xd = np.concatenate([rng.uniform(x[0] - 50, x[-1] + 50, size=200), x])
+        v = rng.normal(size=(n, d))
+        want = np.stack([np.interp(xd, x, v[:, k]) for k in range(d)], axis=1)
+        assert np.array_equal(interp_columns(xd, x, v), want)
+    v[0, 0] = np.nan  # non-finite values: np.interp itself
+    assert np.array_equal(interp_columns(xd, x, v), np.stack([np.interp(xd, x, v[:, k]) for k in range(d)], 1),
+                          equal_nan=True)
