@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import limits as L
-from .signals import quarters, xcorr_peak
+from .signals import finite_rows, quarters, row_dot, row_norm, xcorr_peak
 
 
 @dataclass
@@ -25,7 +25,7 @@ class Offset:
 
 
 def _centred_norm(x: np.ndarray, m: np.ndarray) -> np.ndarray:
-    n = np.linalg.norm(np.nan_to_num(x), axis=1)
+    n = row_norm(np.nan_to_num(x))
     out = np.zeros(len(x))
     if m.any():
         out[m] = n[m] - n[m].mean()
@@ -44,11 +44,12 @@ def measure_offset(pred: np.ndarray, pred_ok: np.ndarray, gyro: np.ndarray, gyro
     if center_s:
         t_s = np.arange(len(gyro)) * dt_s
         gyro, gyro_ok = shift(t_s, gyro, gyro_ok, center_s)
-    ok_p = pred_ok & np.isfinite(pred).all(axis=1)
-    ok_g = gyro_ok & np.isfinite(gyro).all(axis=1)
-    if ok_p.sum() < 10 or ok_g.sum() < 10:
+    ok_p = pred_ok & finite_rows(pred)
+    ok_g = gyro_ok & finite_rows(gyro)
+    if np.count_nonzero(ok_p) < 10 or np.count_nonzero(ok_g) < 10:
         return Offset(0.0, 0.0, False, "too few samples")
-    rms = float(np.sqrt(np.mean(np.sum(pred[ok_p] ** 2, axis=1))))
+    p_ok = pred[ok_p]
+    rms = float(np.sqrt(np.mean(row_dot(p_ok, p_ok))))
     if rms < L.MIN_RATE_RMS_RAD_S:
         return Offset(0.0, 0.0, False, f"too little rotation (RMS {rms:.3f} rad/s)")
     if R is None:
@@ -121,7 +122,7 @@ def resolve(norm: Offset, pred, ok, gy, ok_g, dt_s: float, mount_for) -> tuple[O
 def uncertainty(pred, ok_p, gyro, ok_g, dt_s: float, offset_s: float, R=None, parts: int = 4) -> float:
     """Standard error of an offset: the offsets measured near ``offset_s`` on each of ``parts`` quarters of
     the run (their std / sqrt(n)); NaN when fewer than two quarters can be measured."""
-    ok = ok_p & np.isfinite(pred).all(axis=1)
+    ok = ok_p & finite_rows(pred)
     # each quarter correlated on its own stretch of the grid: the samples it pairs with at the searched lags
     pad = int(np.ceil(L.OFFSET_CHUNK_SEARCH_S / dt_s)) + 1
     rest = []

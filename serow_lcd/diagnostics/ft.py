@@ -12,7 +12,7 @@ from ..geometry.frames import GRAVITY_M_S2
 from . import limits as L
 from .grid import Grid
 from .report import ERROR, INFO, WARNING, CheckReport
-from .signals import advance, box
+from .signals import advance, box, row_norm
 from .stance import Stance
 
 _MAX_FK = 200  # F/T-to-sole rotations evaluated at most at this many samples when they depend on joints
@@ -83,7 +83,7 @@ def up_in_base(g: Grid, R_err_gravity: np.ndarray) -> tuple[np.ndarray, np.ndarr
         return g.R_wb[:, 2, :].copy(), g.valid_mocap, "mocap"
     a = box(g.accel, g.n(4 * L.STILL_WINDOW_S)) @ R_err_gravity.T
     u = np.einsum("nij,nj->ni", g.R_bi, a)
-    return u / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-12), g.valid_imu, "accelerometer"
+    return u / np.maximum(row_norm(u), 1e-12)[:, None], g.valid_imu, "accelerometer"
 
 
 def check_swap(rep: CheckReport, g: Grid, st: Stance, up_b: np.ndarray, up_ok: np.ndarray, topics: dict,

@@ -15,7 +15,7 @@ from ..log import ImuStream
 from . import limits as L
 from .grid import Grid
 from .report import ERROR, INFO, WARNING, CheckReport
-from .signals import axis_angle_deg, body_rates, box, moving_rel_std, quarters, t_products, wahba
+from .signals import axis_angle_deg, body_rates, box, finite_rows, moving_rel_std, quarters, row_dot, row_norm, t_products, wahba
 from .stance import Stance, pick, steady
 
 
@@ -61,7 +61,7 @@ def kinematic_rates(g: Grid, st: Stance, span: int) -> tuple[np.ndarray, np.ndar
     w, m = pick({f: rates(f) for f in st.feet}, st)
     h = max(1, span // 2)
     okq = g.memo(("valid_q", 2 * h + 1), lambda: box(g.valid_q.astype(float), 2 * h + 1) > 0.999)
-    return w, m & steady(st, 2 * max(h, g.n(L.STANCE_SETTLE_S)) + 1) & okq & np.isfinite(w).all(axis=1)
+    return w, m & steady(st, 2 * max(h, g.n(L.STANCE_SETTLE_S)) + 1) & okq & finite_rows(w)
 
 
 def mocap_rates(g: Grid, span: int) -> tuple[np.ndarray, np.ndarray]:
@@ -69,7 +69,7 @@ def mocap_rates(g: Grid, span: int) -> tuple[np.ndarray, np.ndarray]:
     h = max(1, span // 2)
     w = body_rates(g.R_wb, g.dt_s, span)
     ok = box(g.valid_mocap.astype(float), 2 * h + 1) > 0.999
-    return w, ok & np.isfinite(w).all(axis=1)
+    return w, ok & finite_rows(w)
 
 
 def gyro_in_base(g: Grid, span: int, R_bi: np.ndarray, R_err: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -79,7 +79,7 @@ def gyro_in_base(g: Grid, span: int, R_bi: np.ndarray, R_err: np.ndarray) -> tup
     gy, ok = filtered_gyro(g, span)
     w_bi = body_rates(R_bi, g.dt_s, span)
     y = np.einsum("nij,nj->ni", R_bi, gy @ R_err.T - np.nan_to_num(w_bi))
-    return y, ok & np.isfinite(w_bi).all(axis=1) & (box(g.valid_q.astype(float), 2 * (span // 2) + 1) > 0.999)
+    return y, ok & finite_rows(w_bi) & (box(g.valid_q.astype(float), 2 * (span // 2) + 1) > 0.999)
 
 
 def filtered_gyro(g: Grid, span: int) -> tuple[np.ndarray, np.ndarray]:
@@ -116,13 +116,13 @@ def estimate_mount(up_pred, up_meas, m_up, w_pred=None, w_meas=None, m_w=None, s
     if w_pred is not None and m_w is not None and m_w.sum() > 10:
         a, b = w_pred[m_w], w_meas[m_w] @ R.T
         a_h, b_h = a - np.outer(a @ v, v), b - np.outer(b @ v, v)
-        if np.sqrt(np.mean(np.sum(a_h ** 2, axis=1))) >= L.MIN_RATE_RMS_RAD_S:
+        if np.sqrt(np.mean(row_dot(a_h, a_h))) >= L.MIN_RATE_RMS_RAD_S:
             wt = np.ones(len(a))
-            sin_v, cos_v = np.cross(b_h, a_h) @ v, np.sum(a_h * b_h, axis=1)  # the same in every iteration
+            sin_v, cos_v = np.cross(b_h, a_h) @ v, row_dot(a_h, b_h)  # the same in every iteration
             for _ in range(5):
                 psi = float(np.arctan2(np.sum(wt * sin_v), np.sum(wt * cos_v)))
                 Rv = so3.exp(psi * v)
-                res = np.linalg.norm(a_h - b_h @ Rv.T, axis=1)
+                res = row_norm(a_h - b_h @ Rv.T)
                 scale = max(1.4826 * float(np.median(res)), 1e-6)
                 wt = 1.0 / (1.0 + (res / (2.0 * scale)) ** 2)
             R = Rv @ R

@@ -7,7 +7,7 @@ import numpy as np
 from . import limits as L
 from .grid import Grid
 from .report import ERROR, INFO, WARNING, CheckReport
-from .signals import advance
+from .signals import advance, finite_rows
 from .stance import Stance, pick, steady
 
 _UNITS = ((500.0, 2000.0, "millimetres"), (50.0, 200.0, "centimetres"))
@@ -29,7 +29,7 @@ def check_mocap_units(rep: CheckReport, g: Grid, st: Stance, name: str, lag_n: i
     p_m, ok_m = advance(g.p_wb, g.valid_mocap, lag_n)  # the mocap sample that matches grid sample k: k + lag_n
     v_m = _velocity(np.where(ok_m[:, None], p_m, np.nan), g.dt_s, span)
     v_k, m = pick({f: _velocity(-np.einsum("nij,nj->ni", g.R_wb, g.p_bf[f]), g.dt_s, span) for f in st.feet}, st)
-    m = m & steady(st, 2 * (span // 2) + 1) & g.valid_q & np.isfinite(v_m).all(axis=1) & np.isfinite(v_k).all(axis=1)
+    m = m & steady(st, 2 * (span // 2) + 1) & g.valid_q & finite_rows(v_m) & finite_rows(v_k)
     z = np.abs(np.median(g.p_wb[g.valid_mocap, 2])) if g.valid_mocap.any() else 0.0
     speed = np.linalg.norm(v_m[:, :2], axis=1)
     v95 = float(np.percentile(speed[np.isfinite(speed)], 95)) if np.isfinite(speed).any() else 0.0

@@ -26,6 +26,37 @@ def resample(t_src_ns: np.ndarray, values: np.ndarray, t_dst_ns: np.ndarray,
     return out, valid
 
 
+def finite_rows(a: np.ndarray) -> np.ndarray:
+    """``np.isfinite(a).all(axis=1)`` for a (N, D), column by column (a reduction along a short row is slow)."""
+    a = np.asarray(a)
+    ok = np.isfinite(a[:, 0])
+    for c in range(1, a.shape[1]):
+        ok &= np.isfinite(a[:, c])
+    return ok
+
+
+def row_sum(a: np.ndarray) -> np.ndarray:
+    """``a.sum(axis=1)`` for a (N, D), column by column: the same sums in the same order (numpy adds a short
+    row left to right), without a reduction along a short row."""
+    out = a[:, 0].copy()
+    for c in range(1, a.shape[1]):
+        out += a[:, c]
+    return out
+
+
+def row_dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.sum(a * b, axis=1)`` for a, b (N, D), as :func:`row_sum`."""
+    out = a[:, 0] * b[:, 0]
+    for c in range(1, a.shape[1]):
+        out += a[:, c] * b[:, c]
+    return out
+
+
+def row_norm(a: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(a, axis=1)`` for a (N, D) real, by :func:`row_dot`."""
+    return np.sqrt(row_dot(a, a))
+
+
 def take_columns(a: np.ndarray, cols: list[int]) -> np.ndarray:
     """``a[:, cols]``, as a view (no copy) when ``cols`` are all of a's columns in order."""
     return a if list(cols) == list(range(a.shape[1])) else a[:, cols]
@@ -35,10 +66,10 @@ def resample_quats(t_src_ns: np.ndarray, quat: np.ndarray, t_dst_ns: np.ndarray,
                    gap_factor: float) -> tuple[np.ndarray, np.ndarray]:
     """:func:`resample` for unit quaternions (N,4) xyzw: hemisphere-continuous, interpolated, renormalised."""
     q = np.array(quat, dtype=float)
-    flip = np.cumprod(np.where(np.sum(q[1:] * q[:-1], axis=1) < 0, -1.0, 1.0))
+    flip = np.cumprod(np.where(row_dot(q[1:], q[:-1]) < 0, -1.0, 1.0))
     q[1:] *= flip[:, None]
     out, valid = resample(t_src_ns, q, t_dst_ns, gap_factor)
-    return out / np.linalg.norm(out, axis=1, keepdims=True), valid
+    return out / row_norm(out)[:, None], valid
 
 
 def advance(x: np.ndarray, ok: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
@@ -78,7 +109,7 @@ def moving_rel_std(x: np.ndarray, n: int) -> np.ndarray:
     norm of the window mean. Unit-free: the same for m/s^2 and g."""
     m = box(x, n)
     var = box(x * x, n) - m * m
-    return np.sqrt(np.maximum(var.sum(axis=1), 0.0)) / np.maximum(np.linalg.norm(m, axis=1), 1e-12)
+    return np.sqrt(np.maximum(row_sum(var), 0.0)) / np.maximum(row_norm(m), 1e-12)
 
 
 def logs(R: np.ndarray) -> np.ndarray:
@@ -93,11 +124,12 @@ def logs(R: np.ndarray) -> np.ndarray:
 
 def t_products(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """``A[n]^T B[n]`` for rotation stacks A, B (N,3,3): ``einsum("nji,njk->nik")`` bit for bit (the same sum
-    over j in the same order), without einsum's generic loop."""
-    out = A[:, 0, :, None] * B[:, 0, None, :]
-    out += A[:, 1, :, None] * B[:, 1, None, :]
-    out += A[:, 2, :, None] * B[:, 2, None, :]
-    return out
+    over j in the same order), on component-major copies (3,3,N); the result is a (N,3,3) view of one."""
+    a, b = np.ascontiguousarray(A.transpose(1, 2, 0)), np.ascontiguousarray(B.transpose(1, 2, 0))
+    out = a[0][:, None, :] * b[0][None, :, :]
+    out += a[1][:, None, :] * b[1][None, :, :]
+    out += a[2][:, None, :] * b[2][None, :, :]
+    return out.transpose(2, 0, 1)
 
 
 def body_rates(R: np.ndarray, dt_s: float, span: int) -> np.ndarray:
@@ -126,14 +158,16 @@ def quarters(mask: np.ndarray, parts: int = 4) -> list[np.ndarray]:
     return out
 
 
-def _lagged_sums(a: np.ndarray, b: np.ndarray, groups: list, size: int, lags: np.ndarray) -> np.ndarray:
-    """For each group (a list of column pairs ``(i, j)``): ``sum_t sum_(i,j) a[t, i] b[t + k, j]`` at the
-    lags ``lags`` (index k mod ``size``; no wrap-around when ``size`` >= rows + max |k|). One real FFT of
-    every column, the products of a group summed in the frequency domain, one inverse FFT: (G, len(lags))."""
-    spec = rfft(np.concatenate([a, b], axis=1), size, axis=0)
-    fa, fb = np.conj(spec[:, :a.shape[1]]), spec[:, a.shape[1]:]
-    prod = np.stack([sum(fa[:, i] * fb[:, j] for i, j in g) for g in groups], axis=1)
-    return irfft(prod, size, axis=0)[lags].T
+def _lagged_sums(rows: np.ndarray, groups: list, size: int, lags: np.ndarray) -> np.ndarray:
+    """For each group (a list of row pairs ``(i, j)`` of ``rows`` (R, size), signals zero-padded to ``size``):
+    ``sum_t sum_(i,j) rows[i, t] rows[j, t + k]`` at the lags ``lags`` (index k mod ``size``; no wrap-around
+    when the padding is at least max |k|). One real FFT of every row, the products of a group summed in the
+    frequency domain, one inverse FFT: (G, len(lags))."""
+    spec = rfft(rows, axis=1)
+    prod = np.empty((len(groups), spec.shape[1]), dtype=complex)
+    for k, g in enumerate(groups):
+        prod[k] = sum(np.conj(spec[i]) * spec[j] for i, j in g)
+    return irfft(prod, size, axis=1)[:, lags]
 
 
 def xcorr_peak(x: np.ndarray, mx: np.ndarray, y: np.ndarray, my: np.ndarray, max_lag: int,
@@ -144,20 +178,26 @@ def xcorr_peak(x: np.ndarray, mx: np.ndarray, y: np.ndarray, my: np.ndarray, max
     the lag and value of the highest other local maximum at least ``min_sep`` samples away (value -1 when
     none; a periodic motion, such as a gait, has rivals one period away). ``x``, ``y`` (N,) or (N,D) with
     masks ``mx``, ``my`` (N,)."""
-    x = np.where(mx[:, None], np.asarray(x, dtype=float).reshape(len(x), -1), 0.0)
-    y = np.where(my[:, None], np.asarray(y, dtype=float).reshape(len(y), -1), 0.0)
-    n = len(x)
+    x = np.asarray(x, dtype=float).reshape(len(x), -1)
+    y = np.asarray(y, dtype=float).reshape(len(y), -1)
+    n, D = x.shape
     if n < 3 or not mx.any() or not my.any():
         return 0.0, 0.0, 0.0, -1.0
     L = int(min(max_lag, n - 2))
     size = next_fast_len(n + L, real=True)  # the lags up to L need n + L points without wrap-around
-    D = x.shape[1]
-    # columns: a = x (D), |x|^2, mask x; b = y (D), |y|^2, mask y. Sums over t of x[t] . y[t + k], of the
-    # energies of x and of y over the pairs both masks hold, and the count of those pairs
-    a = np.concatenate([x, np.sum(x * x, axis=1, keepdims=True), mx.astype(float)[:, None]], axis=1)
-    b = np.concatenate([y, np.sum(y * y, axis=1, keepdims=True), my.astype(float)[:, None]], axis=1)
-    groups = [[(c, c) for c in range(D)], [(D, D + 1)], [(D + 1, D)], [(D + 1, D + 1)]]
-    num, ex, ey, overlap = _lagged_sums(a, b, groups, size, np.arange(-L, L + 1) % size)
+    # rows, zero-padded: x's D columns (0 where mx is False), |x|^2, mx; then the same for y. The sums over t
+    # of x[t] . y[t + k], of the energies of x and of y over the pairs both masks hold, and their count
+    buf = np.zeros((2 * D + 4, size))
+    for r, (v, m) in enumerate(((x, mx), (y, my))):
+        o = r * (D + 2)
+        for c in range(D):
+            np.copyto(buf[o + c, :n], v[:, c], where=m)
+            buf[o + D, :n] += buf[o + c, :n] * buf[o + c, :n]
+        buf[o + D + 1, :n] = m
+    ix, iy = 0, D + 2
+    groups = [[(ix + c, iy + c) for c in range(D)], [(ix + D, iy + D + 1)], [(ix + D + 1, iy + D)],
+              [(ix + D + 1, iy + D + 1)]]
+    num, ex, ey, overlap = _lagged_sums(buf, groups, size, np.arange(-L, L + 1) % size)
     overlap = np.rint(overlap)  # a count of samples
     den = np.sqrt(np.maximum(ex * ey, 1e-300))
     cc = np.where(overlap >= min_overlap * max(overlap[L], 1.0), num / den, -1.0)

@@ -8,7 +8,7 @@ import numpy as np
 
 from . import limits as L
 from .grid import Grid
-from .signals import box, moving_rel_std
+from .signals import box, moving_rel_std, row_norm
 
 E_Z = np.array([0.0, 0.0, 1.0])
 
@@ -35,7 +35,7 @@ class Stance:
 
 def stance(g: Grid, feet: list, f_scale: dict | None = None) -> Stance:
     """The stance of each grid sample (see :class:`Stance`)."""
-    norms = {f: np.where(g.valid_ft[f], np.linalg.norm(g.force[f], axis=1), 0.0) for f in feet}
+    norms = {f: np.where(g.valid_ft[f], row_norm(g.force[f]), 0.0) for f in feet}
     F = np.stack([norms[f] for f in feet], axis=1)
     total = F.sum(axis=1)
     ok = np.all(np.stack([g.valid_ft[f] for f in feet], axis=1), axis=1)
@@ -73,7 +73,8 @@ def pick(per_foot: dict, st: Stance) -> tuple[np.ndarray, np.ndarray]:
 def steady(st: Stance, n: int) -> np.ndarray:
     """(M,) the same foot stands over the whole centred window of ``n`` samples."""
     onehot = (st.foot[:, None] == np.arange(len(st.feet))[None, :]).astype(float)
-    return box(onehot, n).max(axis=1) > 0.999
+    b = box(onehot, n)
+    return np.maximum.reduce([b[:, k] for k in range(b.shape[1])]) > 0.999  # = b.max(axis=1), column-wise
 
 
 def up_in_imu_flat(g: Grid, st: Stance) -> tuple[np.ndarray, np.ndarray]:
@@ -96,7 +97,7 @@ def gravity_samples(g: Grid, st: Stance) -> tuple[np.ndarray, np.ndarray, str]:
     from: the still periods when there are STILL_MIN_S of them, else the whole run box-filtered over
     STILL_WINDOW_S (dynamic accelerations then average out only partly)."""
     a = box(g.accel, g.n(L.STILL_WINDOW_S))
-    u = a / np.maximum(np.linalg.norm(a, axis=1, keepdims=True), 1e-12)
+    u = a / np.maximum(row_norm(a), 1e-12)[:, None]
     if st.still.sum() * g.dt_s >= L.STILL_MIN_S:
         return u, st.still.copy(), f"{st.still.sum() * g.dt_s:.1f} s still"
     return u, g.valid_imu.copy(), "the whole run (no still period)"

@@ -243,11 +243,18 @@ def rpe_pairs(delta: Delta, t_s: np.ndarray, dist_m: np.ndarray | None, rel_tol:
     return i[ok], j[ok]
 
 
+def _rows(idx: np.ndarray):
+    """``idx`` as a slice when its indices are consecutive (a view instead of a copy when indexing), else
+    itself."""
+    if len(idx) and int(idx[-1]) - int(idx[0]) + 1 == len(idx) and (np.diff(idx) == 1).all():
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+    return idx
+
+
 def rpe_translation(i: np.ndarray, j: np.ndarray, p_e, R_e, p_r, R_r) -> np.ndarray:
     """|translation of (T_r,i^-1 T_r,j)^-1 (T_e,i^-1 T_e,j)| per pair (m): that translation is
     ``dR_r^T (dp_e - dp_r)`` with ``dp = R_i^T (p_j - p_i)``, and the rotation ``dR_r^T`` keeps the norm."""
-    if len(i) and (np.diff(i) == 1).all():  # consecutive indices: views instead of copies
-        i = slice(int(i[0]), int(i[-1]) + 1)
+    i, j = _rows(i), _rows(j)
     dp_r = np.einsum("nji,nj->ni", R_r[i], p_r[j] - p_r[i])
     dp_e = np.einsum("nji,nj->ni", R_e[i], p_e[j] - p_e[i])
     return np.linalg.norm(dp_e - dp_r, axis=1)
@@ -281,6 +288,7 @@ def _pairs(estimate, reference, max_dt_s: float, reference_name: str, need: int 
                          f"{reference_name} pose (estimate {len(estimate.t_ns)} poses, {reference_name} "
                          f"{len(reference.t_ns)})")
     t_ns = np.asarray(reference.t_ns, dtype=np.int64)[ir]
+    ie, ir = _rows(ie), _rows(ir)  # the arrays below are only read
     p_e = np.asarray(estimate.p_wb, dtype=float)[ie]
     p_r = np.asarray(reference.p_wb, dtype=float)[ir]
     q_e = np.asarray(estimate.quat_wb, dtype=float)[ie]
