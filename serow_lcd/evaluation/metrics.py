@@ -243,6 +243,11 @@ def rpe_pairs(delta: Delta, t_s: np.ndarray, dist_m: np.ndarray | None, rel_tol:
     return i[ok], j[ok]
 
 
+def _norms(d: np.ndarray) -> np.ndarray:
+    """``np.linalg.norm(d, axis=1)`` of vectors d (N,3), the same numbers, without a reduction along rows of 3."""
+    return np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2])
+
+
 def _rows(idx: np.ndarray):
     """``idx`` as a slice when its indices are consecutive (a view instead of a copy when indexing), else
     itself."""
@@ -257,7 +262,7 @@ def rpe_translation(i: np.ndarray, j: np.ndarray, p_e, R_e, p_r, R_r) -> np.ndar
     i, j = _rows(i), _rows(j)
     dp_r = np.einsum("nji,nj->ni", R_r[i], p_r[j] - p_r[i])
     dp_e = np.einsum("nji,nj->ni", R_e[i], p_e[j] - p_e[i])
-    return np.linalg.norm(dp_e - dp_r, axis=1)
+    return _norms(dp_e - dp_r)
 
 
 def _angles_after(R_al: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -270,7 +275,7 @@ def _angles_after(R_al: np.ndarray, K: np.ndarray) -> np.ndarray:
     for a in range(3):
         C[:, a, 3] += R_al[a, :]
     v = K.reshape(len(K), 9) @ C.reshape(9, 4)
-    return np.arctan2(np.linalg.norm(v[:, :3], axis=1), v[:, 3] - 1.0)
+    return np.arctan2(_norms(v[:, :3]), v[:, 3] - 1.0)
 
 
 def _rmse(x: np.ndarray) -> float:
@@ -321,7 +326,7 @@ def evaluate(estimate, reference, realtime_factor: float = float("nan"), max_dt_
     ate, ape_rot = {}, {}
     K = R_e @ np.swapaxes(R_r, 1, 2)  # shared by the alignments' orientation errors
     for kind, a in al.items():
-        ate[kind] = _rmse(np.linalg.norm(p_e @ a.R.T + a.t - p_r, axis=1))
+        ate[kind] = _rmse(_norms(p_e @ a.R.T + a.t - p_r))
         ape_rot[kind] = _rmse(np.degrees(_angles_after(a.R, K)))
     del K
     p_a, R_a = al["initial"].apply(p_e, R_e)  # for the per-axis errors below
