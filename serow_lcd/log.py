@@ -252,13 +252,14 @@ def interp_columns(xd: np.ndarray, x: np.ndarray, v: np.ndarray) -> np.ndarray:
     column by column through ``np.interp`` itself."""
     v = np.asarray(v, dtype=np.float64)
     n = len(x)
-    if v.shape[1] <= _FEW_COLUMNS or n < 2 or len(xd) == 0 or not (np.isfinite(x).all() and np.isfinite(xd).all() and np.isfinite(v).all()
-                                     and (np.diff(x) >= 0).all()):
+    if v.shape[1] <= _FEW_COLUMNS or n < 2 or len(xd) == 0 or not (
+            np.isfinite(x).all() and np.isfinite(xd).all() and np.isfinite(v).all() and (np.diff(x) >= 0).all()):
         return np.stack([np.interp(xd, x, v[:, j]) for j in range(v.shape[1])], axis=1).reshape(len(xd), -1)
     j = np.clip(np.searchsorted(x, xd, side="right") - 1, 0, n - 2)
-    v0 = v[j]
+    v0, v1 = np.take(v, j, axis=0), np.take(v, j + 1, axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):  # repeated stamps at the ends: overwritten below
-        out = (v[j + 1] - v0) / (x[j + 1] - x[j])[:, None]
+        out = np.subtract(v1, v0, out=v1)
+        out /= (x[j + 1] - x[j])[:, None]
         out *= (xd - x[j])[:, None]
     out += v0
     out[xd < x[0]] = v[0]

@@ -89,7 +89,9 @@ def box(x: np.ndarray, n: int) -> np.ndarray:
     if n == 1 or len(x) == 0:
         return x.copy()
     h = n // 2
-    c = np.concatenate([np.zeros((1,) + x.shape[1:]), np.cumsum(x, axis=0)])
+    c = np.empty((len(x) + 1,) + x.shape[1:])
+    c[0] = 0.0
+    np.cumsum(x, axis=0, out=c[1:])
     if len(x) <= 2 * h:
         i = np.arange(len(x))
         lo, hi = np.clip(i - h, 0, len(x)), np.clip(i + h + 1, 0, len(x))
