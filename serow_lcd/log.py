@@ -242,6 +242,17 @@ class Log:
         return all(a[k].equals(b[k], rtol=rtol, atol=atol) for k in a)
 
 
+def all_finite(a: np.ndarray) -> bool:
+    """``np.isfinite(a).all()``, in one summing pass: a sum is finite only when every term is (a sum that
+    overflows, or a non-finite one, is decided by the exact test)."""
+    a = np.asarray(a)
+    if a.size == 0:
+        return True
+    with np.errstate(over="ignore", invalid="ignore"):
+        total = np.add.reduce(a.ravel())
+    return bool(np.isfinite(total)) or bool(np.isfinite(a).all())
+
+
 _FEW_COLUMNS = 5  # up to this many columns np.interp one by one is faster than the shared search and gathers
 
 
@@ -253,7 +264,7 @@ def interp_columns(xd: np.ndarray, x: np.ndarray, v: np.ndarray) -> np.ndarray:
     v = np.asarray(v, dtype=np.float64)
     n = len(x)
     if v.shape[1] <= _FEW_COLUMNS or n < 2 or len(xd) == 0 or not (
-            np.isfinite(x).all() and np.isfinite(xd).all() and np.isfinite(v).all() and (np.diff(x) >= 0).all()):
+            all_finite(x) and all_finite(xd) and all_finite(v) and (np.diff(x) >= 0).all()):
         return np.stack([np.interp(xd, x, v[:, j]) for j in range(v.shape[1])], axis=1).reshape(len(xd), -1)
     j = np.clip(np.searchsorted(x, xd, side="right") - 1, 0, n - 2)
     v0, v1 = np.take(v, j, axis=0), np.take(v, j + 1, axis=0)

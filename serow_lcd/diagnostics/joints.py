@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..log import Log
+from ..log import Log, all_finite
 from . import limits as L
 from .report import ERROR, INFO, WARNING, CheckReport
 from .signals import box, resample, take_columns
@@ -38,7 +38,7 @@ def check_joints(rep: CheckReport, log: Log, robot, topic: str) -> float:
     if not missing and not extra:
         rep.add("joints.names", INFO, "joints", f"{topic}: all {len(need)} joints of the leg and IMU chains present",
                 required=len(need), logged=len(js.names))
-    if len(js) == 0 or not np.isfinite(js.q).all():
+    if len(js) == 0 or not all_finite(js.q):
         return 1.0
     lookup = {n: i for i, n in enumerate(robot.joint_names)}
     known = [(k, lookup[n]) for k, n in enumerate(js.names) if n in lookup]
@@ -86,7 +86,7 @@ def _velocity(rep, js, cols, scale, topic) -> None:
         rep.add("joints.velocity", INFO, "joints", f"{topic}: field 'velocity' is all zero (not recorded; the "
                 "estimators differentiate the positions)", recorded=False)
         return
-    if len(js) < 5 or not np.isfinite(v).all():
+    if len(js) < 5 or not all_finite(v):
         return
     # on a uniform grid with differences over MOCAP_VEL_SPAN_S: jittery stamps would swamp a derivative
     d = np.diff(js.t_ns)

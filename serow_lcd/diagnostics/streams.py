@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..io.bag import role_topics
-from ..log import LabelStream, Log
+from ..log import LabelStream, Log, all_finite
 from . import limits as L
 from .report import ERROR, INFO, WARNING, CheckReport
 
@@ -67,7 +67,7 @@ def check_streams(rep: CheckReport, log: Log, cfg) -> dict:
             continue
         for fld in _finite_fields(s):
             v = np.asarray(getattr(s, fld), dtype=float)
-            if np.isfinite(v).all():  # the common case, without a per-sample reduction
+            if all_finite(v):  # the common case, without a per-sample reduction
                 continue
             nf = ~np.isfinite(v.reshape(len(s), -1)).all(axis=1)
             if nf.any():

@@ -42,3 +42,11 @@ def test_interp_columns_is_np_interp_bit_for_bit():
     v[0, 0] = np.nan  # non-finite values: np.interp itself
     assert np.array_equal(interp_columns(xd, x, v), np.stack([np.interp(xd, x, v[:, k]) for k in range(d)], 1),
                           equal_nan=True)
+
+
+def test_all_finite_is_isfinite_all():
+    from serow_lcd.log import all_finite
+
+    cases = [np.zeros(0), np.ones((3, 4)), np.array([1.0, np.nan]), np.array([np.inf, -np.inf]), np.array([np.inf]),
+             np.array([1e308, 1e308]), np.array([1, 2]), np.array([[0.0, -np.inf], [1.0, 2.0]])]
+    assert [all_finite(a) for a in cases] == [bool(np.isfinite(a).all()) for a in cases]
