@@ -66,6 +66,32 @@ def _strip(m):
     return m
 
 
+def micro(repeat: int) -> dict:
+    """CPU ms per call of the pieces that changed, on fixed-seed inputs of a 60 s walk's grid (12000 samples
+    at 200 Hz; joints 30000 x 32 at 500 Hz)."""
+    import numpy as np
+
+    from serow_lcd.diagnostics import signals as S
+    from serow_lcd.log import interp_to
+
+    rng = np.random.default_rng(0)
+    n = 12000
+    base = S.box(S.box(rng.normal(size=(n + 100, 3)), 15), 15)
+    x, y = base[50:50 + n], base[47:47 + n]
+    m = np.ones(n, dtype=bool)
+    m[100:300] = False
+    t_src = np.cumsum(rng.integers(1_900_000, 2_100_000, size=30000))
+    q = rng.normal(size=(30000, 32))
+    t_dst = np.arange(t_src[0], t_src[-1], 5_000_000)
+    R = np.linalg.qr(rng.normal(size=(n, 3, 3)))[0]
+    cases = {"xcorr_peak 3-D, 400 lags": lambda: S.xcorr_peak(x, m, y, m, 400, min_sep=20),
+             "xcorr_peak 3-D, 20 lags": lambda: S.xcorr_peak(x, m, y, m, 20, min_sep=20),
+             "interp_to 32 columns": lambda: interp_to(t_src, q, t_dst),
+             "box (12000, 32), 41": lambda: S.box(q[:n], 41),
+             "body_rates (12000, 3, 3)": lambda: S.body_rates(R, 0.005, 10)}
+    return {k: 1e3 * _cpu(f, 5 * repeat)[0] for k, f in cases.items()}
+
+
 def worker(logs: list, repeat: int, faults: bool) -> dict:
     import serow_lcd
     from serow_lcd.diagnostics import check_log
@@ -129,7 +155,9 @@ def main() -> None:
     args.logs = ",".join(str(Path(s.partition(":")[0]).resolve()) + (":" + s.partition(":")[2] if ":" in s else "")
                          for s in args.logs.split(","))
     if args.worker:
-        print(json.dumps(worker(args.logs.split(","), args.repeat, args.faults)))
+        out = worker(args.logs.split(","), args.repeat, args.faults)
+        out["micro"] = micro(args.repeat)
+        print(json.dumps(out))
         return
     print(f"load average at the start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     with tempfile.TemporaryDirectory() as tmp:
@@ -158,6 +186,9 @@ def main() -> None:
             for a, b in zip(o["findings"][k], n["findings"][k]):
                 if a != b:
                     print(f"    {k}: {a}\n    {' ' * len(k)}  {b}")
+    print(f"\n| piece (fixed-seed inputs) | {args.old_rev} CPU [ms] | now CPU [ms] | ratio |\n|---|---:|---:|---:|")
+    for k, v in old["micro"].items():
+        print(f"| {k} | {v:.2f} | {new['micro'][k]:.2f} | {v / new['micro'][k]:.2f}x |")
 
 
 if __name__ == "__main__":

@@ -265,7 +265,7 @@ def interp_columns(xd: np.ndarray, x: np.ndarray, v: np.ndarray) -> np.ndarray:
     n = len(x)
     if v.shape[1] <= _FEW_COLUMNS or n < 2 or len(xd) == 0 or not (
             all_finite(x) and all_finite(xd) and all_finite(v) and (np.diff(x) >= 0).all()):
-        return np.stack([np.interp(xd, x, v[:, j]) for j in range(v.shape[1])], axis=1).reshape(len(xd), -1)
+        return np.stack([np.interp(xd, x, v[:, j]) for j in range(v.shape[1])], axis=1)
     j = np.clip(np.searchsorted(x, xd, side="right") - 1, 0, n - 2)
     v0, v1 = np.take(v, j, axis=0), np.take(v, j + 1, axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):  # repeated stamps at the ends: overwritten below

@@ -39,6 +39,7 @@ def test_interp_columns_is_np_interp_bit_for_bit():
         v = rng.normal(size=(n, d))
         want = np.stack([np.interp(xd, x, v[:, k]) for k in range(d)], axis=1)
         assert np.array_equal(interp_columns(xd, x, v), want)
+    assert interp_columns(xd[:0], x, v).shape == (0, d)  # no stamps to interpolate at
     v[0, 0] = np.nan  # non-finite values: np.interp itself
     assert np.array_equal(interp_columns(xd, x, v), np.stack([np.interp(xd, x, v[:, k]) for k in range(d)], 1),
                           equal_nan=True)
