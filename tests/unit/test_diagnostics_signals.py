@@ -147,3 +147,25 @@ def test_box_and_t_products_match_their_reference_formulas():
         assert np.array_equal(S.box(x, w), (c[hi] - c[lo]) / (hi - lo)[:, None])  # bit for bit
     A, B = rng.normal(size=(2, 300, 3, 3))
     assert np.array_equal(S.t_products(A, B), np.einsum("nji,njk->nik", A, B))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_offset_on_a_stretch_equals_the_offset_on_the_whole_grid(seed):
+    """uncertainty() correlates each quarter on its own stretch of the grid (the quarter and the search range
+    on each side): the same offset and correlation as on the whole grid, the gyro shifted by the same centre."""
+    from serow_lcd.diagnostics.clocks import measure_offset
+
+    rng = np.random.default_rng(seed)
+    n, dt = 4000, 0.005
+    w = _smooth_noise(n + 40, seed, width=9) * 5.0
+    pred, gyro = w[20:20 + n], w[17:17 + n]  # the gyro 3 samples (15 ms) ahead
+    ok = np.ones(n, dtype=bool)
+    part = np.zeros(n, dtype=bool)
+    a = int(rng.integers(0, n - 1000))
+    part[a:a + 1000] = True
+    R = np.eye(3)
+    whole = measure_offset(pred, part, gyro, ok, dt, 0.1, R, 0.012)
+    pad = int(np.ceil(0.1 / dt)) + 1
+    cut = measure_offset(pred, part, gyro, ok, dt, 0.1, R, 0.012, slice(max(0, a - pad), a + 1000 + pad))
+    assert whole.measured and cut.measured and cut.offset_s == pytest.approx(whole.offset_s, abs=1e-12)
+    assert cut.corr == pytest.approx(whole.corr, abs=1e-12)
