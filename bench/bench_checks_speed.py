@@ -12,7 +12,8 @@ everything that ``run`` call does besides the contact source and the estimator (
 ``contact_probabilities`` + ``estimate`` on the same log, each the smallest over the repeats). "findings identical": every finding's id, level and message,
 on the log and on the known faults of ``bench/bench_checks.py`` and a few more (on talos logs), the same in
 both versions; "metrics identical": the run's metrics (timings and the real-time factor left out) equal to
-1e-12 relative.
+1e-12 relative, with the largest relative difference. A second table times the changed pieces on fixed-seed
+inputs (the steadiest figure on a loaded machine).
 """
 from __future__ import annotations
 
@@ -125,12 +126,17 @@ def worker(logs: list, repeat: int, faults: bool) -> dict:
     return out
 
 
-def _close(a, b, rel=1e-12) -> bool:
+def _rel_diff(a, b) -> float:
+    """The largest relative difference between two metrics dicts (inf when their structure differs)."""
     if isinstance(a, dict) and isinstance(b, dict):
-        return a.keys() == b.keys() and all(_close(a[k], b[k], rel) for k in a)
+        return max((_rel_diff(a[k], b[k]) for k in a), default=0.0) if a.keys() == b.keys() else math.inf
+    if isinstance(a, list) and isinstance(b, list):
+        return max((_rel_diff(x, y) for x, y in zip(a, b)), default=0.0) if len(a) == len(b) else math.inf
     if isinstance(a, float) and isinstance(b, float):
-        return a == b or (math.isnan(a) and math.isnan(b)) or abs(a - b) <= rel * max(abs(a), abs(b))
-    return a == b
+        if a == b or (math.isnan(a) and math.isnan(b)):
+            return 0.0
+        return abs(a - b) / max(abs(a), abs(b))
+    return 0.0 if a == b else math.inf
 
 
 def _run_version(src: Path, args) -> dict:
@@ -181,7 +187,7 @@ def main() -> None:
               f" | {o['check_us'] / n['check_us']:.2f}x | {o['eval_us']:.2f} us | {n['eval_us']:.2f} us | "
               f"{o['eval_us'] / n['eval_us']:.2f}x | {o['rest_us']:.2f} us | {n['rest_us']:.2f} us | "
               f"{'yes' if same else 'no: ' + ', '.join(diff)} ({len(o['findings'])} variants) | "
-              f"{'yes' if _close(o['metrics'], n['metrics']) else 'no'} |")
+              f"{'yes' if (d := _rel_diff(o['metrics'], n['metrics'])) <= 1e-12 else 'no'} (max rel. diff {d:.1e}) |")
         for k in diff:
             for a, b in zip(o["findings"][k], n["findings"][k]):
                 if a != b:
