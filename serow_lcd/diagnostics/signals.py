@@ -191,6 +191,7 @@ def xcorr_peak(x: np.ndarray, mx: np.ndarray, y: np.ndarray, my: np.ndarray, max
     # of x[t] . y[t + k], of the energies of x and of y over the pairs both masks hold, and their count
     buf = np.zeros((2 * D + 4, size))
     for r, (v, m) in enumerate(((x, mx), (y, my))):
+        m = np.asarray(m, dtype=bool)
         o = r * (D + 2)
         for c in range(D):
             np.copyto(buf[o + c, :n], v[:, c], where=m)
