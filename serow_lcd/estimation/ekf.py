@@ -251,6 +251,7 @@ class ContactEKF(Estimator):
         velocity, joints for the IMU mount and the feet: :func:`serow_lcd.estimation.models.initial_imu_state`)."""
         frame = self.kin.measure(np.asarray(init.q_j, dtype=float))
         self._frame = frame
+        self._mount = frame.mount if self._k is not None else None  # R_bi, p_bi for the compiled estimate
         R_bi, p_bi = frame.R_bi, frame.p_bi
         self.t = int(init.t_ns)
         self.bg = np.asarray(init.b_g, dtype=float).copy()
@@ -458,6 +459,8 @@ class ContactEKF(Estimator):
             self._advance_without_imu(t)
         frame = self.kin.measure(q)
         self._frame = frame
+        if self._k is not None:
+            self._mount = frame.mount
         if kin_gap:
             self._pib_t = None  # no mount velocity differenced across the gap
         # IMU-mount velocity (torso joints), backward difference between joint samples
@@ -871,7 +874,7 @@ class ContactEKF(Estimator):
         it in tests/unit/test_ekf_filter.py)."""
         if self._k is not None:
             out = np.empty((1, 36))
-            self._k.estimate(self._S, self._L, self._frame.R_bi, self._frame.p_bi, out, 0)
+            self._k.estimate(self._S, self._L, self._mount, out, 0)
             o = out[0]
             return BaseEstimate(self.t, o[0:9].reshape(3, 3), o[9:12], o[12:15], o[15:30], o[30:33], o[33:36])
         R_wi, p_wi, v_wi, w, R_bi, p_bi, p_ib_dot, P15 = self._raw()
@@ -1016,8 +1019,8 @@ class ContactEKF(Estimator):
             return i, k, pending
         nsub, dt, qd = self._substeps(span)
         row = buf.row
-        bad = self._k.imu_rows(self._S, self._L, qd, nsub, dt, ti_a, om, ac, i, r, self._frame.R_bi,
-                               self._frame.p_bi, buf.t, buf.out, row)
+        bad = self._k.imu_rows(self._S, self._L, qd, nsub, dt, ti_a, om, ac, i, r, self._mount, buf.t,
+                               buf.out, row)
         n = bad - i
         buf.row = row + n
         self.counters["imu_samples"] += n
@@ -1061,7 +1064,7 @@ class _KernelRows:
     def add(self, ekf: ContactEKF) -> None:
         i = self.row
         self.t[i] = ekf.t
-        ekf._k.estimate(ekf._S, ekf._L, ekf._frame.R_bi, ekf._frame.p_bi, self.out, i)
+        ekf._k.estimate(ekf._S, ekf._L, ekf._mount, self.out, i)
         self.row = i + 1
 
     def finish(self):

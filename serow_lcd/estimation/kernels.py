@@ -416,9 +416,12 @@ def _quad_row(P, cols, c, m) -> float:
 
 
 @njit
-def estimate(S, L, R_bi, p_bi, out, row):
+def estimate(S, L, mount, out, row):
     """The base estimate into ``out[row]`` (36,): ``R_wb`` (9), ``p_wb``, ``v_wb`` (3 each), the covariance
-    diagonal (15, columns base.COV_COLUMNS), ``b_g``, ``b_a`` (3 each)."""
+    diagonal (15, columns base.COV_COLUMNS), ``b_g``, ``b_a`` (3 each); ``mount`` (12,) the IMU mount ``R_bi``
+    (row-major) and ``p_bi`` m (:attr:`serow_lcd.estimation.models.CompiledFrame.mount`)."""
+    R_bi = mount[0:9].reshape(3, 3)
+    p_bi = mount[9:12]
     n = L[0]
     R = S[O_R:O_R + 9].reshape(3, 3)
     P = S[L[2]:L[2] + n * n].reshape(n, n)
@@ -644,7 +647,7 @@ def imu_step(S, L, qd, nsub, dt, w0, a0, w1, a1, alpha):
 
 
 @njit
-def imu_rows(S, L, qd, nsub, dt, ti, om, ac, r0, r1, R_bi, p_bi, t_out, out, row):
+def imu_rows(S, L, qd, nsub, dt, ti, om, ac, r0, r1, mount, t_out, out, row):
     """The base-IMU samples ``r0..r1-1`` of a log (stamps ``ti`` (N,) int64 ns, readings ``om`` rad/s and ``ac``
     m/s^2 (N,3)) with the filter at ``ti[r0-1]``: per sample the current estimate into ``out[row]``
     (:func:`estimate`; the rows of samples ``r0-1..r1-2``) and its stamp into ``t_out[row]``, ``row += 1``, then :func:`imu_step` from the
@@ -652,7 +655,7 @@ def imu_rows(S, L, qd, nsub, dt, ti, om, ac, r0, r1, R_bi, p_bi, t_out, out, row
     arithmetic as :func:`imu_step` called per sample. Returns the first sample whose reading is not finite
     (nothing changed from it on), else ``r1``."""
     for r in range(r0, r1):
-        estimate(S, L, R_bi, p_bi, out, row)
+        estimate(S, L, mount, out, row)
         t_out[row] = ti[r - 1]
         row += 1
         t_prev = ti[r - 1]

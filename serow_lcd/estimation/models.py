@@ -121,6 +121,11 @@ class KinematicsFrame:
     feet: dict = field(default_factory=dict)
     packed: np.ndarray | None = None
 
+    @property
+    def mount(self) -> np.ndarray:
+        """(12,): ``R_bi`` row-major then ``p_bi`` (as :attr:`CompiledFrame.mount`; a new array per call)."""
+        return np.concatenate([np.ravel(self.R_bi), self.p_bi]).astype(np.float64)
+
     def packed_feet(self, feet) -> np.ndarray:
         """(n_feet, 48) in the order ``feet``: per foot ``p_if`` (3), ``R_if`` (9, row-major), ``Sigma`` (36)."""
         if self.packed is None:
@@ -132,17 +137,39 @@ class KinematicsFrame:
 class CompiledFrame:
     """A :class:`KinematicsFrame` as the compiled kinematics write it: everything in one buffer ``buf``
     (:func:`serow_lcd.estimation.kernels.leg_kinematics`: ``R_bi`` (9), ``p_bi`` (3), per foot ``p_if``,
-    ``R_if``, ``Sigma`` (48), then per foot ``J_q`` (6 nj)); ``R_bi``, ``p_bi``, ``packed`` and the feet's
-    :class:`FootMeasurement` fields are views into it, the feet built on first use (the EKF's hot path reads
-    the buffer)."""
+    ``R_if``, ``Sigma`` (48), then per foot ``J_q`` (6 nj)); ``mount`` the first 12 (``R_bi`` row-major,
+    ``p_bi``: what the compiled estimate reads); ``R_bi``, ``p_bi``, ``packed`` and the feet's
+    :class:`FootMeasurement` fields are views into it, each built on first use (the EKF's hot path reads the
+    buffer)."""
 
-    __slots__ = ("buf", "R_bi", "p_bi", "packed", "_feet", "_kin")
+    __slots__ = ("buf", "mount", "_R_bi", "_p_bi", "_packed", "_feet", "_kin")
 
     def __init__(self, buf: np.ndarray, kin: "LegKinematics"):
-        nf = len(kin.feet)
-        self.buf, self._kin, self._feet = buf, kin, None
-        self.R_bi, self.p_bi = buf[0:9].reshape(3, 3), buf[9:12]
-        self.packed = buf[12:12 + 48 * nf].reshape(nf, 48)
+        self.buf, self.mount, self._kin = buf, buf[0:12], kin
+        self._R_bi = self._p_bi = self._packed = self._feet = None
+
+    @property
+    def R_bi(self) -> np.ndarray:
+        if self._R_bi is None:
+            self._R_bi = self.buf[0:9].reshape(3, 3)
+        return self._R_bi
+
+    @property
+    def p_bi(self) -> np.ndarray:
+        if self._p_bi is None:
+            self._p_bi = self.buf[9:12]
+        return self._p_bi
+
+    @property
+    def packed(self) -> np.ndarray:
+        if self._packed is None:
+            nf = len(self._kin.feet)
+            self._packed = self.buf[12:12 + 48 * nf].reshape(nf, 48)
+        return self._packed
+
+    @packed.setter
+    def packed(self, value) -> None:  # None: the view is built again from the buffer on the next use
+        self._packed = value
 
     @property
     def feet(self) -> dict:
@@ -155,9 +182,7 @@ class CompiledFrame:
         return self._feet
 
     def packed_feet(self, feet) -> np.ndarray:
-        """(n_feet, 48), as :meth:`KinematicsFrame.packed_feet` (rebuilt from the feet when ``packed`` is None)."""
-        if self.packed is None:
-            self.packed = KinematicsFrame.packed_feet(self, feet)
+        """(n_feet, 48), as :meth:`KinematicsFrame.packed_feet` (the buffer's, in the kinematics' feet order)."""
         return self.packed
 
 
