@@ -249,7 +249,7 @@ def all_finite(a: np.ndarray) -> bool:
     if a.size == 0:
         return True
     with np.errstate(over="ignore", invalid="ignore"):
-        total = np.add.reduce(a.ravel())
+        total = np.add.reduce(a, axis=None)  # any memory layout, no copy
     return bool(np.isfinite(total)) or bool(np.isfinite(a).all())
 
 

@@ -182,8 +182,17 @@ def prepare_inputs(log: Log, robot, contact=None) -> EstimatorInputs:
         match = robot.check_joints(js.names, where=f"{where}: field 'name'")
     except ConfigError as e:
         raise LogError(str(e)) from None
-    q_j = np.tile(robot.reference_joints(), (len(js), 1))
-    q_j[:, match.model_idx] = js.q[:, match.log_cols]
+    q_j = np.empty((len(js), robot.nj))
+    if len(match.model_idx) == robot.nj:  # every model joint logged: one gather of the log's columns
+        cols = np.empty(robot.nj, dtype=np.intp)
+        cols[match.model_idx] = match.log_cols
+        if js.q.dtype == np.float64:
+            np.take(js.q, cols, axis=1, out=q_j)
+        else:
+            q_j[:] = np.take(js.q, cols, axis=1)
+    else:
+        q_j[:] = robot.reference_joints()
+        q_j[:, match.model_idx] = np.take(js.q, match.log_cols, axis=1)
     _check_finite(q_j, "joints field 'q'", js.t_ns)
     feet = list(robot.feet)
     p = {}
