@@ -12,7 +12,8 @@ directory, in a fresh interpreter that reports its own peak RSS (``VmHWM``) and 
   checks are off: ``--no-checks``), ``--estimator ekf --contact lcd``.
 * ``compare``: ``--n-logs`` windows of ``--window`` seconds cut from the simulated walks ``--walks`` (default:
   the bundled log; windows are reused when the walks are too short for as many distinct ones),
-  ``--estimators ekf --contacts lcd,threshold --jobs 1``.
+  ``--estimators ekf --contacts lcd,threshold --jobs 1`` (and ``--no-cache`` where the tree has the run store: every
+  run computed).
 
 Both trees first run the bundled log once, so numba's compile (cached on disk) is not in the figures. The
 run outputs of the two trees are compared byte for byte (``metrics.json`` without its timings).
@@ -129,6 +130,14 @@ def measure(tree: Path, args: list[str], cwd: Path) -> dict:
     return r
 
 
+def _no_cache(tree: Path, command: str) -> list:
+    """``["--no-cache"]`` for a ``compare`` of a tree that keeps finished runs in a store (a warm store would run
+    nothing), else ``[]``."""
+    cli = tree / "serow_lcd" / "cli"
+    text = "".join(p.read_text() for p in cli.glob("*.py")) if cli.is_dir() else ""
+    return ["--no-cache"] if command == "compare" and '"--no-cache"' in text else []
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--old", required=True, type=Path, help="source tree of the old version")
@@ -149,7 +158,8 @@ def main() -> None:
                 ("compare", ["compare", *map(str, logs), "--estimators", "ekf", "--contacts", "lcd,threshold",
                              "--jobs", "1"])]
         for label, cmd in jobs:
-            r = {name: measure(tree, [*cmd, "--out", str(d / f"{label}_{name}")], d) for name, tree in trees.items()}
+            r = {name: measure(tree, [*cmd, *_no_cache(tree, label), "--out", str(d / f"{label}_{name}")], d)
+                 for name, tree in trees.items()}
             rows.append((label, r))
         same = {f: (d / "run_old" / f).read_bytes() == (d / "run_new" / f).read_bytes() for f in SAME_FILES}
         m_old, m_new = (_metrics(d / f"run_{name}" / "metrics.json") for name in trees)
