@@ -661,11 +661,13 @@ def write_bag(log: Log, path, config="talos", compression: str | None = None) ->
     tmpdir = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}."))
     try:
         tmp = tmpdir / ("out.bag" if ros1 else "out")
-        if ros1:
+        if ros1 and not compression:  # written in bulk, the same bytes as rosbags' writer (io/rawwrite.py)
+            from .rawwrite import Ros1Writer
+            w = Ros1Writer(tmp)
+        elif ros1:
             from rosbags.rosbag1 import Writer
             w = Writer(tmp)
-            if compression:
-                w.set_compression(Writer.CompressionFormat[compression.upper()])
+            w.set_compression(Writer.CompressionFormat[compression.upper()])
         else:
             from rosbags.rosbag2 import StoragePlugin, Writer
             w = Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP if st == "mcap" else StoragePlugin.SQLITE3)
