@@ -18,8 +18,8 @@ Rows (the log is a 60 s simulated walk, ``--log``; make it with
 * ``lcd``: ``LcdSource.step`` alone, us per call (one foot's F/T and foot IMU sample);
 * ``graph`` / ``fixed-lag``: ``run(..., estimator="graph" | "graph-fixed-lag")``, real-time factor = log
   duration / CPU time of the whole call;
-* ``simulate``: ``sim.api.simulate`` of a 20 s mixed-friction walk (seed 1, every sensor and label, no file),
-  real-time factor;
+* ``simulate``: ``sim.api.simulate`` of a 20 s mixed-friction walk (seed 1, every sensor and label) written to
+  a ROS1 bag, as ``serow-lcd simulate --out X.bag`` runs it (the figure that command prints), real-time factor;
 * ``read``: ``io.read_log`` of a ``--long-minutes`` 500 Hz log with every stream (ROS1 bag, written once by
   ``bench_io.make_log`` into the system temp dir), seconds and the reading process's peak RSS.
 
@@ -155,10 +155,11 @@ def probe_lcd(log_path, n_max=4000):
 def probe_simulate(duration_s=20.0, seed=1):
     from serow_lcd.sim.api import simulate
 
-    simulate("mixed-friction", 0.5, seed, out=None, progress=False)  # imports, model load, first compile
-    t0 = _clock()
-    res = simulate("mixed-friction", duration_s, seed, out=None, progress=False)
-    wall, cpu = _since(t0)
+    with tempfile.TemporaryDirectory() as d:
+        simulate("mixed-friction", 0.5, seed, out=str(Path(d) / "warm.bag"), progress=False)  # imports, model load
+        t0 = _clock()
+        res = simulate("mixed-friction", duration_s, seed, out=str(Path(d) / "walk.bag"), progress=False)
+        wall, cpu = _since(t0)
     return {"duration_s": duration_s, "wall_s": wall, "cpu_s": cpu, "n": len(res.log.base_imu)}
 
 
