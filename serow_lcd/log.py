@@ -267,7 +267,7 @@ def interp_columns(xd: np.ndarray, x: np.ndarray, v: np.ndarray) -> np.ndarray:
             all_finite(x) and all_finite(xd) and all_finite(v) and (np.diff(x) >= 0).all()):
         return np.stack([np.interp(xd, x, v[:, j]) for j in range(v.shape[1])], axis=1)
     j = np.clip(np.searchsorted(x, xd, side="right") - 1, 0, n - 2)
-    v0, v1 = np.take(v, j, axis=0), np.take(v, j + 1, axis=0)
+    v0, v1 = v[j], v[j + 1]  # row gathers: faster than np.take(axis=0) on a strided view (a log's columns)
     with np.errstate(divide="ignore", invalid="ignore"):  # repeated stamps at the ends: overwritten below
         out = np.subtract(v1, v0, out=v1)
         out /= (x[j + 1] - x[j])[:, None]

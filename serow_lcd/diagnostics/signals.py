@@ -82,6 +82,9 @@ def advance(x: np.ndarray, ok: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarr
     return out, m
 
 
+_WIDE_ROWS = 8  # box: columns beyond which the running sums are kept column-major
+
+
 def box(x: np.ndarray, n: int) -> np.ndarray:
     """Centred moving average over ``n`` samples (odd; made odd) along axis 0; shorter windows at the ends."""
     x = np.asarray(x, dtype=float)
@@ -89,7 +92,10 @@ def box(x: np.ndarray, n: int) -> np.ndarray:
     if n == 1 or len(x) == 0:
         return x.copy()
     h = n // 2
-    c = np.empty((len(x) + 1,) + x.shape[1:])
+    # the running sums column-major when the rows are wide (numpy accumulates a C-ordered (N, D) along axis
+    # 0 slowly; the same additions in the same order either way)
+    wide = x.ndim == 2 and x.shape[1] > _WIDE_ROWS
+    c = np.empty((len(x) + 1,) + x.shape[1:], order="F" if wide else "C")
     c[0] = 0.0
     np.cumsum(x, axis=0, out=c[1:])
     if len(x) <= 2 * h:

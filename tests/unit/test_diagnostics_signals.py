@@ -138,10 +138,10 @@ def test_xcorr_fft_path_equals_the_direct_sums(seed):
 
 def test_box_and_t_products_match_their_reference_formulas():
     rng = np.random.default_rng(5)
-    for n, w in [(1, 3), (4, 9), (50, 3), (50, 8), (1000, 21)]:
-        x = rng.normal(size=(n, 3))
+    for (n, w), d in [((n, w), d) for n, w in [(1, 3), (4, 9), (50, 3), (50, 8), (1000, 21)] for d in (3, 32)]:
+        x = rng.normal(size=(n, d))  # 32 columns: the column-major running sums
         h = (w | 1) // 2
-        c = np.concatenate([np.zeros((1, 3)), np.cumsum(x, axis=0)])
+        c = np.concatenate([np.zeros((1, d)), np.cumsum(x, axis=0)])
         i = np.arange(n)
         lo, hi = np.clip(i - h, 0, n), np.clip(i + h + 1, 0, n)
         assert np.array_equal(S.box(x, w), (c[hi] - c[lo]) / (hi - lo)[:, None])  # bit for bit

@@ -37,6 +37,8 @@ def test_interp_columns_is_np_interp_bit_for_bit():
             x = np.round(x, -2)  # repeated stamps
         xd = np.concatenate([rng.uniform(x[0] - 50, x[-1] + 50, size=200), x])
         v = rng.normal(size=(n, d))
+        if trial % 2:
+            v = rng.normal(size=(n, 3 * d))[:, d:2 * d]  # a strided view, as a log's joint columns
         want = np.stack([np.interp(xd, x, v[:, k]) for k in range(d)], axis=1)
         assert np.array_equal(interp_columns(xd, x, v), want)
     assert interp_columns(xd[:0], x, v).shape == (0, d)  # no stamps to interpolate at
