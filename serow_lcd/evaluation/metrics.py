@@ -44,6 +44,7 @@ import numpy as np
 from ..errors import ConfigError, SerowError
 from ..geometry.so3 import exp as so3_exp
 from ..geometry.so3 import quats_xyzw_to_Rs, rpy
+from ..log import all_finite
 from ..results import Result
 
 ALIGN_WINDOW_S = 1.0          # the initial alignment averages the pairs of the first second
@@ -300,7 +301,7 @@ def _pairs(estimate, reference, max_dt_s: float, reference_name: str, need: int 
     q_r = np.asarray(reference.quat_wb, dtype=float)[ir]
     for name, a in (("estimate position", p_e), ("estimate orientation", q_e), (f"{reference_name} position", p_r),
                     (f"{reference_name} orientation", q_r)):
-        if not np.all(np.isfinite(a)):
+        if not all_finite(a):
             raise SerowError(f"cannot evaluate: {name} has non-finite values")
     return t_ns, p_e, quats_xyzw_to_Rs(q_e), p_r, quats_xyzw_to_Rs(q_r)
 
@@ -334,7 +335,7 @@ def evaluate(estimate, reference, realtime_factor: float = float("nan"), max_dt_
     d_deg = _wrap_deg(rpy(R_a) - rpy(R_r))
     # distances along the whole reference (not only the paired samples: the same for every estimate rate)
     p_ref = np.asarray(reference.p_wb, dtype=float)
-    ok = np.all(np.isfinite(p_ref), axis=1)
+    ok = np.isfinite(p_ref[:, 0]) & np.isfinite(p_ref[:, 1]) & np.isfinite(p_ref[:, 2])  # per column: fast
     t_ref = (np.asarray(reference.t_ns, dtype=np.int64)[ok] - t_ns[0]) * 1e-9
     dist = np.interp(t_s, t_ref, path_distances(t_ref, p_ref[ok], distance_step_s))
     dist -= dist[0]

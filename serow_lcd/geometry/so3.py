@@ -142,20 +142,24 @@ def R_to_quat_xyzw(R: np.ndarray) -> np.ndarray:
 
 
 def quats_xyzw_to_Rs(q: np.ndarray) -> np.ndarray:
-    """Vectorised :func:`quat_xyzw_to_R`: (N,4) xyzw -> (N,3,3)."""
-    q = np.asarray(q, dtype=float)
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+    """Vectorised :func:`quat_xyzw_to_R`: (N,4) xyzw -> (N,3,3). Each product of two components once, on
+    (N,) arrays, each entry written once: the numbers of the entry-by-entry formula, bit for bit."""
+    q = np.asarray(q, dtype=float).reshape(-1, 4)
+    x, y, z, w = q.T.copy()  # contiguous components (a log's quaternions are a strided view)
+    n = np.sqrt(x * x + y * y + z * z + w * w)  # np.linalg.norm(q, axis=1): the row's squares summed in order
+    x /= n
+    y /= n
+    z /= n
+    w /= n
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz, xw, yw, zw = x * y, x * z, y * z, x * w, y * w, z * w
     R = np.empty((len(q), 3, 3))
-    R[:, 0, 0] = 1 - 2 * (y * y + z * z)
-    R[:, 0, 1] = 2 * (x * y - z * w)
-    R[:, 0, 2] = 2 * (x * z + y * w)
-    R[:, 1, 0] = 2 * (x * y + z * w)
-    R[:, 1, 1] = 1 - 2 * (x * x + z * z)
-    R[:, 1, 2] = 2 * (y * z - x * w)
-    R[:, 2, 0] = 2 * (x * z - y * w)
-    R[:, 2, 1] = 2 * (y * z + x * w)
-    R[:, 2, 2] = 1 - 2 * (x * x + y * y)
+    for k, s in enumerate((yy + zz, xx + zz, xx + yy)):  # 1 - 2 (b^2 + c^2) on the diagonal
+        s *= 2
+        np.subtract(1, s, out=R[:, k, k])
+    for (a, b), s in zip(((0, 1), (0, 2), (1, 0), (1, 2), (2, 0), (2, 1)),
+                         (xy - zw, xz + yw, xy + zw, yz - xw, xz - yw, yz + xw)):
+        np.multiply(s, 2, out=R[:, a, b])
     return R
 
 

@@ -53,3 +53,10 @@ def test_all_finite_is_isfinite_all():
     cases = [np.zeros(0), np.ones((3, 4)), np.array([1.0, np.nan]), np.array([np.inf, -np.inf]), np.array([np.inf]),
              np.array([1e308, 1e308]), np.array([1, 2]), np.array([[0.0, -np.inf], [1.0, 2.0]])]
     assert [all_finite(a) for a in cases] == [bool(np.isfinite(a).all()) for a in cases]
+    rng = np.random.default_rng(4)
+    for trial in range(40):  # strided (N, D) views, as a log's fields: the matrix-vector path
+        n, d = int(rng.integers(1, 300)), int(rng.integers(1, 12))
+        a = rng.normal(size=(n, 3 * d))[:, d:2 * d] * 10.0 ** rng.integers(0, 300)
+        if trial % 4:
+            a[rng.integers(n), rng.integers(d)] = [np.nan, np.inf, -np.inf][trial % 3]
+        assert all_finite(a) == bool(np.isfinite(a).all())

@@ -99,3 +99,23 @@ def test_vectorised_forms_match_the_scalar_ones():
     q = so3.Rs_to_quats_xyzw(Rs)
     v = rng.normal(0.0, 1.0, (300, 3))
     assert np.allclose(so3.rotate_by_quats_xyzw(q, v), np.einsum("nij,nj->ni", Rs, v), atol=1e-12)
+
+
+def test_quats_to_Rs_is_the_entrywise_formula_bit_for_bit():
+    """quats_xyzw_to_Rs (each product once, each entry written once) against the entry-by-entry formula on
+    normalised quaternions: the same numbers, bit for bit, on contiguous and strided input."""
+    def reference(q):
+        q = q / np.linalg.norm(q, axis=1, keepdims=True)
+        x, y, z, w = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+        return np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+                         2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+                         2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], 1).reshape(-1, 3, 3)
+
+    rng = np.random.default_rng(3)
+    for n in (0, 1, 7, 5000):
+        q = rng.normal(size=(n, 4)) * rng.uniform(0.2, 3.0, size=(n, 1))  # not unit
+        strided = rng.normal(size=(n, 11))[:, 3:7]  # a view into a log's wider buffer
+        for a in (q, strided):
+            got = so3.quats_xyzw_to_Rs(a)
+            assert got.shape == (n, 3, 3) and got.flags.c_contiguous
+            assert np.array_equal(got, reference(a))
