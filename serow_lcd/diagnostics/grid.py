@@ -84,7 +84,11 @@ def resampled_joints(log: Log, robot, t_ns: np.ndarray, q_scale: float = 1.0) ->
         order = np.argsort(t_src, kind="stable")
         t_src, q_log = t_src[order], q_log[order]
     q_res, valid = resample(t_src, q_log, t_ns, L.GAP_FACTOR)
-    q = np.tile(robot.reference_joints(), (len(t_ns), 1))
+    ref = np.asarray(robot.reference_joints(), dtype=float)
+    if sorted(cols) == list(range(len(ref))):  # every model joint logged: the columns put in the robot's order
+        # by one gather along the rows (a column scatter into a (M, nj) array is several times slower)
+        return np.take(q_res, np.argsort(cols), axis=1), valid
+    q = np.tile(ref, (len(t_ns), 1))
     q[:, cols] = q_res
     return q, valid
 

@@ -58,8 +58,9 @@ def row_norm(a: np.ndarray) -> np.ndarray:
 
 
 def take_columns(a: np.ndarray, cols: list[int]) -> np.ndarray:
-    """``a[:, cols]``, as a view (no copy) when ``cols`` are all of a's columns in order."""
-    return a if list(cols) == list(range(a.shape[1])) else a[:, cols]
+    """``a[:, cols]``, as a view (no copy) when ``cols`` are all of a's columns in order (else by ``np.take``
+    along the rows: the same copy, several times faster than fancy indexing on a wide array)."""
+    return a if list(cols) == list(range(a.shape[1])) else np.take(a, cols, axis=1)
 
 
 def resample_quats(t_src_ns: np.ndarray, quat: np.ndarray, t_dst_ns: np.ndarray,

@@ -1,5 +1,6 @@
 """serow_lcd.diagnostics.check_log on the bundled simulated walk and on known faults injected into it:
 each fault is named by its own finding, at its level, with the measured value, and nothing else fails."""
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -156,3 +157,26 @@ def test_without_mocap_the_flat_soles_give_the_vertical(log, robot):
     _only_errors(rep, "imu.mount")
     assert "flat stance soles" in rep.errors[0].message
     _only_errors(check_log(F.ft_swap(bare), robot), "ft.feet")
+
+
+def test_resampled_joints_in_the_robots_order_whatever_the_logs(log, robot):
+    """The grid's joints: every model joint logged (any order) by one gather, a joint missing by the
+    reference posture's column; both the log's columns resampled, bit for bit the column scatter."""
+    from serow_lcd.diagnostics.grid import resampled_joints
+    from serow_lcd.diagnostics.signals import resample
+
+    t = np.arange(int(log.joints.t_ns[0]), int(log.joints.t_ns[-1]), 5_000_000, dtype=np.int64)
+    lookup = {n: i for i, n in enumerate(robot.joint_names)}
+    for drop in (None, log.joints.names[3]):
+        keep = [k for k, n in enumerate(log.joints.names) if n != drop]
+        keep = keep[5:] + keep[:5]  # another order than the log's (a rotation: not its own inverse)
+        js = log.joints
+        sub = type(js)(t_ns=js.t_ns, names=[js.names[k] for k in keep], q=js.q[:, keep], v=js.v[:, keep],
+                       tau=js.tau[:, keep])
+        q, ok = resampled_joints(dataclasses.replace(log, joints=sub), robot, t)
+        want = np.tile(robot.reference_joints(), (len(t), 1))
+        res, ok_want = resample(sub.t_ns, sub.q, t, 5.0)
+        want[:, [lookup[n] for n in sub.names]] = res
+        assert np.array_equal(q, want) and np.array_equal(ok, ok_want)
+        col = lookup[log.joints.names[3]]
+        assert (drop is None) == (not np.array_equal(q[:, col], np.full(len(t), robot.reference_joints()[col])))
