@@ -92,7 +92,15 @@ class Alignment:
     n_poses: int
 
     def apply(self, p: np.ndarray, Rs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return p @ self.R.T + self.t, self.R[None] @ Rs
+        return self.move(p), self.rotate(Rs)
+
+    def move(self, p: np.ndarray) -> np.ndarray:
+        """Positions (N,3) m: ``R p + t``."""
+        return p @ self.R.T + self.t
+
+    def rotate(self, Rs: np.ndarray) -> np.ndarray:
+        """Orientations (N,3,3): ``R R_wb``."""
+        return self.R[None] @ Rs
 
     def to_dict(self) -> dict:
         r, pch, y = np.degrees(rpy(self.R))
@@ -326,12 +334,15 @@ def evaluate(estimate, reference, realtime_factor: float = float("nan"), max_dt_
     al = {k: fit_alignment(k, t_s, p_e, R_e, p_r, R_r, align_window_s) for k in ALIGNMENTS}
     ate, ape_rot = {}, {}
     K = R_e @ np.swapaxes(R_r, 1, 2)  # shared by the alignments' orientation errors
+    e_init = None  # the initial alignment's position errors, for the per-axis errors below
     for kind, a in al.items():
-        ate[kind] = _rmse(_norms(p_e @ a.R.T + a.t - p_r))
+        e = a.move(p_e) - p_r
+        if kind == "initial":
+            e_init = e
+        ate[kind] = _rmse(_norms(e))
         ape_rot[kind] = _rmse(np.degrees(_angles_after(a.R, K)))
     del K
-    p_a, R_a = al["initial"].apply(p_e, R_e)  # for the per-axis errors below
-    e_init = p_a - p_r
+    R_a = al["initial"].rotate(R_e)
     d_deg = _wrap_deg(rpy(R_a) - rpy(R_r))
     # distances along the whole reference (not only the paired samples: the same for every estimate rate)
     p_ref = np.asarray(reference.p_wb, dtype=float)
