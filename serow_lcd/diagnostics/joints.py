@@ -103,7 +103,8 @@ def _velocity(rep, js, cols, scale, topic) -> None:
     dq = (q[2 * h:] - q[:-2 * h]) / (2 * h * dt)
     vb = box(vg, 2 * h + 1)[h:-h]
     m = box(ok.astype(float), 2 * h + 1)[h:-h] > 0.999
-    dq, vb = dq[m], vb[m]
+    if not m.all():  # (all rows kept: the same contiguous rows, without copying them)
+        dq, vb = dq[m], vb[m]
     den = float(np.sum(dq * dq))
     if dq.size == 0 or den / dq.size < 1e-4:  # RMS joint speed below 0.01 rad/s: nothing to compare
         return
