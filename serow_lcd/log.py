@@ -249,13 +249,8 @@ def all_finite(a: np.ndarray) -> bool:
     if a.size == 0:
         return True
     with np.errstate(over="ignore", invalid="ignore"):
-        if a.dtype == np.float64 and a.ndim == 2 and a.strides[1] == 8 and a.strides[0] >= 8 * a.shape[1]:
-            # the columns' sums by one matrix-vector product (a strided view of a log's wider buffer is
-            # summed row by row, slowly, by a reduction): finite only when every column's terms are
-            total = np.dot(np.ones(len(a)), a)
-        else:
-            total = np.add.reduce(a, axis=None)  # any memory layout, no copy
-    return bool(np.isfinite(total).all()) or bool(np.isfinite(a).all())
+        total = np.add.reduce(a, axis=None)  # any memory layout, no copy
+    return bool(np.isfinite(total)) or bool(np.isfinite(a).all())
 
 
 _FEW_COLUMNS = 5  # up to this many columns np.interp one by one is faster than the shared search and gathers
