@@ -5,7 +5,8 @@ revision against the checkout, in one run; and whether the findings and the metr
         --logs data/talos_mixed_friction_20s.bag,/tmp/walk60.bag,../shared/datasets/icub-real/com_sinusoid.bag:icub_genova04
 
 Each version runs in a fresh process (the old one from ``git archive REV`` in a temporary folder, with
-PYTHONPATH set to it), one after the other, with one BLAS thread. Per log (``PATH[:ROBOT]``, robot ``talos``
+PYTHONPATH set to it), one after the other, with one BLAS thread; ``--rounds N`` alternates them N times
+and keeps each figure's smallest. Per log (``PATH[:ROBOT]``, robot ``talos``
 by default): the smallest process CPU time over ``--repeat`` calls of ``check_log`` and of ``evaluate``
 (the estimate of one ``serow_lcd.run`` call, ``contact="lcd"``, against the log's reference), and of
 everything that ``run`` call does besides the contact source and the estimator (its CPU time minus that of
@@ -73,6 +74,7 @@ def micro(repeat: int) -> dict:
     import numpy as np
 
     from serow_lcd.diagnostics import signals as S
+    from serow_lcd.geometry import so3
     from serow_lcd.log import interp_to
 
     rng = np.random.default_rng(0)
@@ -83,11 +85,15 @@ def micro(repeat: int) -> dict:
     m[100:300] = False
     t_src = np.cumsum(rng.integers(1_900_000, 2_100_000, size=30000))
     q = rng.normal(size=(30000, 32))
+    q_log = rng.normal(size=(30000, 96))[:, 32:64]  # a log's joint columns: a strided view
+    quat = rng.normal(size=(30000, 13))[:, 3:7]  # a log's quaternions: a strided view
     t_dst = np.arange(t_src[0], t_src[-1], 5_000_000)
     R = np.linalg.qr(rng.normal(size=(n, 3, 3)))[0]
     cases = {"xcorr_peak 3-D, 400 lags": lambda: S.xcorr_peak(x, m, y, m, 400, min_sep=20),
              "xcorr_peak 3-D, 20 lags": lambda: S.xcorr_peak(x, m, y, m, 20, min_sep=20),
              "interp_to 32 columns": lambda: interp_to(t_src, q, t_dst),
+             "interp_to 32 strided columns": lambda: interp_to(t_src, q_log, t_dst),
+             "quats_xyzw_to_Rs (30000, 4) strided": lambda: so3.quats_xyzw_to_Rs(quat),
              "box (12000, 32), 41": lambda: S.box(q[:n], 41),
              "body_rates (12000, 3, 3)": lambda: S.body_rates(R, 0.005, 10)}
     return {k: 1e3 * _cpu(f, 5 * repeat)[0] for k, f in cases.items()}
@@ -148,6 +154,16 @@ def _run_version(src: Path, args) -> dict:
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
+def _fastest(a: dict, b: dict) -> dict:
+    """``a`` with each timing the smaller of ``a``'s and ``b``'s (two runs of one version)."""
+    out = {k: dict(v) for k, v in a.items()}
+    for spec, v in b.items():
+        for key in (v if spec == "micro" else ("check_us", "eval_us", "rest_us")):
+            if isinstance(v[key], float) and not math.isnan(v[key]):
+                out[spec][key] = min(out[spec][key], v[key]) if not math.isnan(out[spec][key]) else v[key]
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--old-rev", default="2535a0c")
@@ -156,6 +172,9 @@ def main() -> None:
                     "numba cache between runs)")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--no-faults", dest="faults", action="store_false")
+    ap.add_argument("--rounds", type=int, default=1, help="old and new run alternately this many times (the "
+                    "findings from the first round), each figure the smallest over the rounds: steadier when "
+                    "the machine's load changes")
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
     args.logs = ",".join(str(Path(s.partition(":")[0]).resolve()) + (":" + s.partition(":")[2] if ":" in s else "")
@@ -173,8 +192,10 @@ def main() -> None:
             archive = subprocess.run(["git", "-C", str(ROOT), "archive", args.old_rev], capture_output=True,
                                      check=True)
             subprocess.run(["tar", "-x", "-C", str(old_dir)], input=archive.stdout, check=True)
-        old = _run_version(old_dir, args)
-        new = _run_version(ROOT, args)
+        old, new = _run_version(old_dir, args), _run_version(ROOT, args)
+        quick = argparse.Namespace(**{**vars(args), "faults": False})
+        for _ in range(args.rounds - 1):
+            old, new = _fastest(old, _run_version(old_dir, quick)), _fastest(new, _run_version(ROOT, quick))
     print(f"load average at the end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
     print(f"| log | IMU samples | check_log {args.old_rev} | check_log now | ratio | evaluate {args.old_rev} | "
           "evaluate now | ratio | run() besides contact + estimator, old | now | findings identical | metrics identical |")

@@ -24,6 +24,7 @@ from .imu import (
     check_gyro_scale,
     estimate_mount,
     filtered_gyro,
+    gravity_fit,
     gravity_rotation,
     gyro_in_base,
     kinematic_rates,
@@ -127,7 +128,8 @@ def _joints_clock(rep: CheckReport, g, st, grav: dict, cfg, topics: dict):
     t_s = (g.t_ns - g.t_ns[0]) * 1e-9
     max_lag = min(L.MAX_OFFSET_S, 0.25 * t_s[-1])
     up = (grav["pred"], grav["meas"], grav["m"])
-    mt = estimate_mount(*up, source=grav["source"])
+    fit = gravity_fit(*up)  # the same samples in every full-run mount below
+    mt = estimate_mount(*up, source=grav["source"], gravity=fit)
     # the stance from the F/T as logged, and with the feet's F/T exchanged: the one whose stance legs
     # predict the gyro better wins (the feet check below says whether the topics are swapped)
     spans = [g.n(s) for s in L.DIFF_SPANS_S]
@@ -138,12 +140,12 @@ def _joints_clock(rep: CheckReport, g, st, grav: dict, cfg, topics: dict):
 
     def mount_for(d_s: float):
         gy_al, m_al = shift(t_s, gy, m_gy, d_s)
-        return estimate_mount(*up, w_k, gy_al, m_k & m_al, source=grav["source"]).R_err
+        return estimate_mount(*up, w_k, gy_al, m_k & m_al, source=grav["source"], gravity=fit).R_err
 
     off, _R = resolve(off, w_k, m_k, gy, m_gy, g.dt_s, mount_for)
     if off.measured:
         gy_al, m_al = shift(t_s, gy, m_gy, off.offset_s)
-        mt = estimate_mount(*up, w_k, gy_al, m_k & m_al, source=grav["source"])
+        mt = estimate_mount(*up, w_k, gy_al, m_k & m_al, source=grav["source"], gravity=fit)
         off.sigma_s = uncertainty(w_k, m_k, gy, m_gy, g.dt_s, off.offset_s, mt.R_err)
         mt.sigma_deg = mount_sigma(mt, *up, w_k, gy_al, m_k & m_al)
         if _clock_ok(off):

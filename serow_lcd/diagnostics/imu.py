@@ -104,14 +104,24 @@ def gravity_rotation(up_pred: np.ndarray, up_meas: np.ndarray, m: np.ndarray) ->
     return wahba(up_pred[m], up_meas[m], np.full(int(m.sum()), 1.0 / max(int(m.sum()), 1)), prior=1e-3)
 
 
-def estimate_mount(up_pred, up_meas, m_up, w_pred=None, w_meas=None, m_w=None, source: str = "") -> Mount:
-    """The tilt from gravity (unit vectors: predicted ~ R measured, the smallest such rotation), then the
-    rotation about the vertical, which gravity cannot see, from the horizontal components of time-aligned
-    gyro pairs (rad/s) with Cauchy weights. The vertical gyro component is left out: a stance foot that
-    spins on a slippery floor corrupts it, while roll and pitch rates need the foot to lift."""
+def gravity_fit(up_pred, up_meas, m_up) -> tuple[np.ndarray, np.ndarray, float]:
+    """The gravity part of :func:`estimate_mount`: ``(R, v, tilt_deg)``, the smallest rotation that maps the
+    measured gravity directions onto the predicted ones, the mean predicted vertical ``v`` (unit) and the
+    angle between the mean directions (deg). Several mounts fitted on the same samples share it."""
     R = gravity_rotation(up_pred, up_meas, m_up)
     v = _unit(np.mean(up_pred[m_up], axis=0))
     tilt = float(np.degrees(np.arccos(np.clip(v @ _unit(up_meas[m_up].mean(0)), -1, 1))))
+    return R, v, tilt
+
+
+def estimate_mount(up_pred, up_meas, m_up, w_pred=None, w_meas=None, m_w=None, source: str = "",
+                   gravity: tuple | None = None) -> Mount:
+    """The tilt from gravity (unit vectors: predicted ~ R measured, the smallest such rotation), then the
+    rotation about the vertical, which gravity cannot see, from the horizontal components of time-aligned
+    gyro pairs (rad/s) with Cauchy weights. The vertical gyro component is left out: a stance foot that
+    spins on a slippery floor corrupts it, while roll and pitch rates need the foot to lift. ``gravity``:
+    :func:`gravity_fit` of the same ``up_pred, up_meas, m_up`` when the caller has it."""
+    R, v, tilt = gravity if gravity is not None else gravity_fit(up_pred, up_meas, m_up)
     used = False
     if w_pred is not None and m_w is not None and m_w.sum() > 10:
         a, b = w_pred[m_w], w_meas[m_w] @ R.T
