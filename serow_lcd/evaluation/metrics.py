@@ -44,6 +44,7 @@ import numpy as np
 from ..errors import ConfigError, SerowError
 from ..geometry.so3 import exp as so3_exp
 from ..geometry.so3 import quats_xyzw_to_Rs, rpy
+from ..log import all_finite
 from ..results import Result
 
 ALIGN_WINDOW_S = 1.0          # the initial alignment averages the pairs of the first second
@@ -91,7 +92,15 @@ class Alignment:
     n_poses: int
 
     def apply(self, p: np.ndarray, Rs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        return p @ self.R.T + self.t, self.R[None] @ Rs
+        return self.move(p), self.rotate(Rs)
+
+    def move(self, p: np.ndarray) -> np.ndarray:
+        """Positions (N,3) m: ``R p + t``."""
+        return p @ self.R.T + self.t
+
+    def rotate(self, Rs: np.ndarray) -> np.ndarray:
+        """Orientations (N,3,3): ``R R_wb``."""
+        return self.R[None] @ Rs
 
     def to_dict(self) -> dict:
         r, pch, y = np.degrees(rpy(self.R))
@@ -300,7 +309,7 @@ def _pairs(estimate, reference, max_dt_s: float, reference_name: str, need: int 
     q_r = np.asarray(reference.quat_wb, dtype=float)[ir]
     for name, a in (("estimate position", p_e), ("estimate orientation", q_e), (f"{reference_name} position", p_r),
                     (f"{reference_name} orientation", q_r)):
-        if not np.all(np.isfinite(a)):
+        if not all_finite(a):
             raise SerowError(f"cannot evaluate: {name} has non-finite values")
     return t_ns, p_e, quats_xyzw_to_Rs(q_e), p_r, quats_xyzw_to_Rs(q_r)
 
@@ -325,16 +334,19 @@ def evaluate(estimate, reference, realtime_factor: float = float("nan"), max_dt_
     al = {k: fit_alignment(k, t_s, p_e, R_e, p_r, R_r, align_window_s) for k in ALIGNMENTS}
     ate, ape_rot = {}, {}
     K = R_e @ np.swapaxes(R_r, 1, 2)  # shared by the alignments' orientation errors
+    e_init = None  # the initial alignment's position errors, for the per-axis errors below
     for kind, a in al.items():
-        ate[kind] = _rmse(_norms(p_e @ a.R.T + a.t - p_r))
+        e = a.move(p_e) - p_r
+        if kind == "initial":
+            e_init = e
+        ate[kind] = _rmse(_norms(e))
         ape_rot[kind] = _rmse(np.degrees(_angles_after(a.R, K)))
     del K
-    p_a, R_a = al["initial"].apply(p_e, R_e)  # for the per-axis errors below
-    e_init = p_a - p_r
+    R_a = al["initial"].rotate(R_e)
     d_deg = _wrap_deg(rpy(R_a) - rpy(R_r))
     # distances along the whole reference (not only the paired samples: the same for every estimate rate)
     p_ref = np.asarray(reference.p_wb, dtype=float)
-    ok = np.all(np.isfinite(p_ref), axis=1)
+    ok = np.isfinite(p_ref[:, 0]) & np.isfinite(p_ref[:, 1]) & np.isfinite(p_ref[:, 2])  # per column: fast
     t_ref = (np.asarray(reference.t_ns, dtype=np.int64)[ok] - t_ns[0]) * 1e-9
     dist = np.interp(t_s, t_ref, path_distances(t_ref, p_ref[ok], distance_step_s))
     dist -= dist[0]

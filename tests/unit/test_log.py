@@ -37,6 +37,8 @@ def test_interp_columns_is_np_interp_bit_for_bit():
             x = np.round(x, -2)  # repeated stamps
         xd = np.concatenate([rng.uniform(x[0] - 50, x[-1] + 50, size=200), x])
         v = rng.normal(size=(n, d))
+        if trial % 2:
+            v = rng.normal(size=(n, 3 * d))[:, d:2 * d]  # a strided view, as a log's joint columns
         want = np.stack([np.interp(xd, x, v[:, k]) for k in range(d)], axis=1)
         assert np.array_equal(interp_columns(xd, x, v), want)
     assert interp_columns(xd[:0], x, v).shape == (0, d)  # no stamps to interpolate at
@@ -51,3 +53,10 @@ def test_all_finite_is_isfinite_all():
     cases = [np.zeros(0), np.ones((3, 4)), np.array([1.0, np.nan]), np.array([np.inf, -np.inf]), np.array([np.inf]),
              np.array([1e308, 1e308]), np.array([1, 2]), np.array([[0.0, -np.inf], [1.0, 2.0]])]
     assert [all_finite(a) for a in cases] == [bool(np.isfinite(a).all()) for a in cases]
+    rng = np.random.default_rng(4)
+    for trial in range(40):  # strided (N, D) views, as a log's fields: the matrix-vector path
+        n, d = int(rng.integers(1, 300)), int(rng.integers(1, 12))
+        a = rng.normal(size=(n, 3 * d))[:, d:2 * d] * 10.0 ** rng.integers(0, 300)
+        if trial % 4:
+            a[rng.integers(n), rng.integers(d)] = [np.nan, np.inf, -np.inf][trial % 3]
+        assert all_finite(a) == bool(np.isfinite(a).all())
