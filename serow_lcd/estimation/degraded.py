@@ -106,7 +106,7 @@ def _saturated(x: np.ndarray, full_range: float, floor: float, min_repeats: int)
     levels = [full_range] if hit.any() else []
     for j in range(x.shape[1]):
         for ext in (x[:, j].max(initial=0.0), x[:, j].min(initial=0.0)):
-            if abs(ext) < floor:
+            if not floor <= abs(ext) < np.inf:  # below the floor, or not finite (a bad reading, rejected later)
                 continue
             at = np.abs(x[:, j] - ext) <= 1e-6 * abs(ext)
             if np.count_nonzero(at) >= min_repeats:
