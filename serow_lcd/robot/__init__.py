@@ -408,36 +408,41 @@ class _KinModel:
         The per-sample arithmetic is that of :meth:`_frame` without Jacobians."""
         if Q_j.ndim != 2 or Q_j.shape[1] != self.nj:
             raise ValueError(f"Q_j has shape {Q_j.shape}, expected (M, {self.nj})")
-        m, d = self.model, self.data
         M = len(Q_j)
-        names = [None, *self.sole_ids]  # None: the IMU
-        fids = [self.imu_id, *self.sole_ids.values()]
+        names = [None, *self.sole_ids]  # None: the IMU, then the soles (the order of _frame_ids)
         R_out = {k: np.empty((M, 3, 3)) for k in names}
         p_out = {k: np.empty((M, 3)) for k in names}
         chain = self.chain() if self.base_fixed and resolve_backend() == "numba" else None
-        Qr = None if chain is not None else np.ascontiguousarray(Q_j[:, self.cols])
-        H = np.empty((min(M, block), len(fids), 4, 4))  # one block of poses at a time: bounded memory
+        H = np.empty((min(M, block), len(names), 4, 4))  # one block of poses at a time: bounded memory
         for a in range(0, M, block):
             n = min(block, M - a)
-            if chain is not None:  # compiled (robot.chain: Pinocchio's arithmetic), the frames in _frame_ids order
+            if chain is not None:  # compiled (robot.chain: Pinocchio's arithmetic)
                 chain.poses(Q_j[a:a + n], self.cols, H[:n])
-            for k in range(n if chain is None else 0):
-                pin.forwardKinematics(m, d, Qr[a + k])
-                if self.base_fixed:
-                    for i, f in enumerate(fids):
-                        H[k, i] = pin.updateFramePlacement(m, d, f).homogeneous
-                    continue
-                Mb = pin.updateFramePlacement(m, d, self.base_id)  # into the base frame, as _frame does
-                Rb, tb = Mb.rotation, Mb.translation
-                for i, f in enumerate(fids):
-                    Mf = pin.updateFramePlacement(m, d, f)
-                    H[k, i, :3, :3] = Rb.T @ Mf.rotation
-                    H[k, i, :3, 3] = Rb.T @ (Mf.translation - tb)
+            else:
+                self._pin_poses(Q_j[a:a + n, self.cols], H[:n])
             for i, name in enumerate(names):
                 R_out[name][a:a + n] = H[:n, i, :3, :3] @ self.R_frame_imu if name is None else H[:n, i, :3, :3]
                 p_out[name][a:a + n] = H[:n, i, :3, 3]
         feet = {k: (R_out[k], p_out[k]) for k in self.sole_ids}
         return feet, (R_out[None], p_out[None])
+
+    def _pin_poses(self, Qr: np.ndarray, H: np.ndarray) -> None:
+        """Pinocchio's poses (4,4) of the frames of :attr:`_frame_ids` in the base frame for every row of ``Qr``
+        (the reduced joints, :attr:`cols`) into ``H`` (M, n_frames, 4, 4): :meth:`_frame`'s arithmetic without
+        Jacobians."""
+        m, d, fids = self.model, self.data, self._frame_ids
+        for k in range(len(Qr)):
+            pin.forwardKinematics(m, d, Qr[k])
+            if self.base_fixed:
+                for i, f in enumerate(fids):
+                    H[k, i] = pin.updateFramePlacement(m, d, f).homogeneous
+                continue
+            Mb = pin.updateFramePlacement(m, d, self.base_id)  # into the base frame, as _frame does
+            Rb, tb = Mb.rotation, Mb.translation
+            for i, f in enumerate(fids):
+                Mf = pin.updateFramePlacement(m, d, f)
+                H[k, i, :3, :3] = Rb.T @ Mf.rotation
+                H[k, i, :3, 3] = Rb.T @ (Mf.translation - tb)
 
     def compute(self, q_j: np.ndarray, jacobians: bool, imu: bool, feet: bool = True):
         if q_j.shape != (self.nj,):
