@@ -238,10 +238,18 @@ class ContactEKF(Estimator):
             self._k = k
             self._work = np.zeros(k.work_size(self.n, nf))
             self._scale = np.ones(nf)
+        # kernels.kin_step: the compiled kinematics with the chain, its scalars in two small arrays
+        self._fused = self._k is not None and self.kin._chain is not None
+        if self._fused:
+            nz = self.noise
+            self._fa = np.array([0.0, 1.0, self.slip_speed_floor ** 2, nz.gyro_noise_rad_s_sqrt_hz ** 2, 0.0])
+            self._ia = np.array([int(self.check_spd)], dtype=np.int64)
         # the posterior the slip gate starts from: p_wi (3), R_wi (9), P_vv (9), per foot p_if (3)
         self._post_x = np.zeros(21 + 3 * nf)
         self._pib = np.zeros(3)  # the previous joint sample's p_ib (IMU mount, IMU frame), m
         self._test = np.zeros(nf, dtype=np.bool_)
+        self._trust = np.zeros(nf, dtype=np.bool_)
+        self._slip = np.zeros(nf, dtype=np.bool_)
         self._ratio = np.zeros(nf)
         self._limits = np.zeros(nf)
 
@@ -279,8 +287,8 @@ class ContactEKF(Estimator):
         self._blind = False
         self._support = None  # the stance foot assumed while the IMU is silent and no foot is trusted
         self._post_t = None  # stamp of the posterior in self._post_x (None: none the gate may use)
-        self._post_trusted = [False] * len(self.feet)  # which feet were trusted then
-        self._slipping = {}
+        self._trust[:] = False  # which feet were trusted then (per foot, in self.feet order)
+        self._slip[:] = False  # which feet the gate found slipping (tested against the release level)
         self._all_gated_since = None
         self.gated_at = []  # (t_ns, foot) of every gated foot, for tools (bench/slip_gate.py)
         self._initialized = True
@@ -457,10 +465,6 @@ class ContactEKF(Estimator):
             return  # decimated: the kinematic update runs at kin_update_hz (schedule.RateScheduler)
         if t > self.t and self._imu_prev is not None:
             self._advance_without_imu(t)
-        frame = self.kin.measure(q)
-        self._frame = frame
-        if self._k is not None:
-            self._mount = frame.mount
         if kin_gap:
             self._pib_t = None  # no mount velocity differenced across the gap
         # IMU-mount velocity (torso joints), backward difference between joint samples
@@ -468,6 +472,64 @@ class ContactEKF(Estimator):
         self._pib_t = t
         weighting, p_min = self.weighting, self.noise.p_min
         weights = {f: contact_scale(pv, weighting, p_min) for f, pv in zip(feet, ps)}
+        w_prev = self.w
+        if (self._fused and not (self._blind or kin_gap)
+                and not any(weights[f] >= 0.5 > w_prev[f] for f in feet)):
+            self._kin_step(q, weights, w_prev, pib_dt)  # the usual case, compiled in one call
+        else:
+            self._kin_update_steps(q, weights, w_prev, pib_dt, kin_gap)
+        self.counters["kin_updates"] += 1
+        self._post_t = self.t
+        trust = self._trust
+        for i, f in enumerate(feet):
+            trust[i] = weights[f] >= 0.5
+
+    def _kin_step(self, q: np.ndarray, weights: dict, w_prev: dict, pib_dt: float) -> None:
+        """The kinematic update with no touchdown, no gap and the IMU alive (what :meth:`_kin_update_steps`
+        does then, the same arithmetic): the measurement, the slip gate's ratios and the update in one compiled
+        call (:func:`kernels.kin_step`); the gate's decision in Python only when a tested foot fails."""
+        self._support = None
+        if weights != w_prev:  # a new weights object only when a weight changed (the process noise is cached on it)
+            self.w = weights
+        feet, k, kin = self.feet, self._k, self.kin
+        tested, trusted = self._gate_tests(weights) if self.gate is not None else ((), 0)
+        sc = self._scale
+        for i, f in enumerate(feet):
+            sc[i] = 1.0 / weights[f]
+        fa = self._fa
+        fa[0] = kin._var_u  # (set_encoder_steps may change it)
+        fa[1] = (self.t - self._post_t) * 1e-9 if tested else 1.0
+        fa[4] = pib_dt
+        ch = kin._chain
+        out = np.empty(kin._out_size)
+        status = k.kin_step(q, ch.ints, ch.floats, kin._cols, kin._leg_f, kin._meas_work, out, self._S, self._L, sc,
+                            self._work, self._post_x, self._pib, self._test, self._limits, self._ratio, kin.var_q,
+                            fa, self._ia)
+        frame = CompiledFrame(out, kin)
+        self._frame = frame
+        self._mount = frame.mount
+        if status == k.STATUS_GATE:  # a tested foot moved: the gate decides (re-anchors), then the update
+            gated = self._gate_decide(frame, tested, trusted, self._ratio.tolist())
+            for i, f in enumerate(feet):
+                sc[i] = 1e6 if f in gated else 1.0 / weights[f]
+            status = k.kin_update(self._S, self._L, frame.buf, sc, self._work, self.check_spd, self._post_x,
+                                  self._pib, pib_dt)
+        else:  # every tested foot stood still (the gate's usual case)
+            self._all_gated_since = None
+            slip = self._slip
+            for i, _ in tested:
+                slip[i] = False
+        if status:
+            self._raise_status(status)
+
+    def _kin_update_steps(self, q: np.ndarray, weights: dict, w_prev: dict, pib_dt: float, kin_gap: bool) -> None:
+        """The kinematic update step by step: the measurement, the blind-support foot, the re-anchoring after a
+        gap or at a touchdown, the slip gate, the update (compiled or numpy)."""
+        feet = self.feet
+        frame = self.kin.measure(q)
+        self._frame = frame
+        if self._k is not None:
+            self._mount = frame.mount
         if self._blind and self.faults.blind_support_weight and max(weights.values()) < 0.5:
             # no IMU and no trusted foot: the robot is carried by its stance foot (walking has no flight phase)
             f = self._support = support_foot(self.R, frame, self._support, self.faults.blind_support_switch_m)
@@ -476,7 +538,6 @@ class ContactEKF(Estimator):
             self._support = None
         if kin_gap:
             self._after_kin_gap(frame, weights)
-        w_prev = self.w
         for f in feet:
             if weights[f] >= 0.5 > w_prev[f]:
                 self._anchor(f, frame.feet[f], weights[f])
@@ -506,9 +567,6 @@ class ContactEKF(Estimator):
             px[0:3], px[3:12], px[12:21] = self.p, self.R.ravel(), self.Pc[V, V].ravel()
             for i, f in enumerate(self.feet):
                 px[21 + 3 * i:24 + 3 * i] = frame.feet[f].p_if
-        self.counters["kin_updates"] += 1
-        self._post_t = self.t
-        self._post_trusted = [weights[f] >= 0.5 for f in feet]
 
     def _scheduled(self, t_ns: int, kin_gap: bool = False) -> bool:
         """A valid joint sample at ``t_ns`` (not before the filter time) meets the rate scheduler: its stamp
@@ -723,34 +781,46 @@ class ContactEKF(Estimator):
         A single trusted foot may be gated for at most ``max_all_gated_s`` (0.1 s, longer than a real slip of
         the support foot); past that it stays in, because a gate that may reject every measurement loses
         lock once the velocity is off. Returns the gated feet (docs/estimation.md, "Slip gate")."""
-        test, limits, slip = self._test, self._limits, self._slipping
+        tested, trusted = self._gate_tests(weights)
+        if not tested:
+            self._all_gated_since = None
+            return ()
+        ratio = self._gate_ratios(frame, (self.t - self._post_t) * 1e-9).tolist()
+        if not any(ratio[i] > 1.0 for i, _ in tested):  # the usual case: every tested foot stood still
+            self._all_gated_since = None
+            for i, _ in tested:
+                self._slip[i] = False
+            return ()
+        return self._gate_decide(frame, tested, trusted, ratio)
+
+    def _gate_tests(self, weights) -> tuple[list, int]:
+        """The slip gate's first half (:meth:`_gate`): which feet are tested (``self._test``, their limits in
+        ``self._limits``), as ``(tested [(index, foot)], the number of trusted feet)``; an untrusted foot is
+        no longer slipping."""
+        test, limits, slip = self._test, self._limits, self._slip
         trusted = 0
         tested = []  # (index, foot) of the feet tested
         post_t = self._post_t
         usable = post_t is not None and post_t < self.t <= post_t + 3 * max(self._kin_period_ns, 2_000_000)
-        post_trusted = self._post_trusted
+        post_trusted = self._trust
         for i, f in enumerate(self.feet):
             test[i] = False
             if weights[f] < 0.5:
-                slip[f] = False
+                slip[i] = False
                 continue
             trusted += 1
             if usable and post_trusted[i]:
                 test[i] = True
                 tested.append((i, f))
-                limits[i] = self._release_d2 if slip.get(f) else self._gate_d2
-        if not tested:
-            self._all_gated_since = None
-            return ()
-        ratio = self._gate_ratios(frame, (self.t - post_t) * 1e-9).tolist()
+                limits[i] = self._release_d2 if slip[i] else self._gate_d2
+        return tested, trusted
+
+    def _gate_decide(self, frame, tested: list, trusted: int, ratio: list) -> list:
+        """The slip gate's second half (:meth:`_gate`), when a tested foot's ``ratio`` exceeds 1: which feet
+        are gated (re-anchored at ``frame``); returns them."""
         slipping = [f for i, f in tested if ratio[i] > 1.0]
-        if not slipping:  # the usual case: every tested foot stood still
-            self._all_gated_since = None
-            for _, f in tested:
-                slip[f] = False
-            return ()
         tests = {f: ratio[i] for i, f in tested}
-        if slipping and len(slipping) == trusted:
+        if len(slipping) == trusted:
             if trusted >= 2:  # every trusted foot at once: the base velocity, not the feet
                 slipping.remove(min(slipping, key=tests.get))
             else:
@@ -762,8 +832,8 @@ class ContactEKF(Estimator):
                     slipping = []
         else:
             self._all_gated_since = None
-        for f in tests:
-            self._slipping[f] = f in slipping
+        for i, f in tested:
+            self._slip[i] = f in slipping
         for f in slipping:
             self._anchor(f, frame.feet[f], 1.0)
             self.gated_at.append((self.t, f))
@@ -934,11 +1004,13 @@ class ContactEKF(Estimator):
         sat_a = np.zeros(ni, dtype=bool) if sat is None else np.asarray(sat.accel, dtype=bool)
         sat_g = np.zeros(ni, dtype=bool) if sat is None else np.asarray(sat.gyro, dtype=bool)
         fast = self._plain_imu_rows(ti_a, om, ac, sat_a | sat_g)
+        ctx = None
         if fast is not None:  # the joint samples joints() would accept (a decimated one is then only counted)
             valid = np.isfinite(q).all(axis=1) if q.dtype == _F64 and q.shape[1:] == self._q_shape else np.zeros(nk, bool)
             for n, f in enumerate(feet):
                 if f in self.off:
                     valid &= (P[:, n] >= -1e-9) & (P[:, n] <= 1.0 + 1e-9)
+            ctx = self._events_context(inputs, fast, valid, t0) if self._fused and not self._blind else None
             fast = (fast, valid.tolist())
         # Python ints, bools and floats once (vectorised), not a conversion per sample
         ti, tk, sat_a, sat_g, P = ti_a.tolist(), inputs.t_kin_ns.tolist(), sat_a.tolist(), sat_g.tolist(), P.tolist()
@@ -950,7 +1022,10 @@ class ContactEKF(Estimator):
             imu_next = k >= nk or (i < ni and ti[i] <= tk[k])
             if imu_next and plain is not None and plain[i] and pending is not None and pending == ti[i - 1] == self.t:
                 # the filter at the previous IMU sample, its row pending: a compiled stretch from sample i on
-                i2, k2, p2 = self._imu_stretch(i, k, ti_a, ti, tk, om, ac, q, feet, P, fast, buf, pending)
+                if ctx is not None:  # the whole loop compiled while the events allow (kernels.run_events)
+                    i2, k2, p2 = self._run_compiled(i, k, pending, ctx, ti, om, ac, buf)
+                else:
+                    i2, k2, p2 = self._imu_stretch(i, k, ti_a, ti, tk, om, ac, q, feet, P, fast, buf, pending)
                 if i2 > i or k2 > k:
                     i, k, pending = i2, k2, p2
                     continue
@@ -987,6 +1062,85 @@ class ContactEKF(Estimator):
             ok[1:] &= dt <= self._imu_gap_ns
         ok[0] = False
         return ok
+
+    def _events_context(self, inputs: EstimatorInputs, plain: np.ndarray, valid: np.ndarray, t0: int) -> dict:
+        """The arrays :func:`kernels.run_events` reads over a run (:meth:`_run_compiled`): the log's samples, the
+        feet's P(stable) in ``self.feet`` order (1 for a foot the inputs lack, as :meth:`joints` reads it), the
+        whole-log checks, the loop state and constants, and the scratch."""
+        k, nf, kin = self._k, len(self.feet), self.kin
+        nk = len(inputs.t_kin_ns)
+        Pk = np.empty((nk, nf))
+        for n, f in enumerate(self.feet):
+            Pk[:, n] = inputs.p_stable[f] if f in inputs.p_stable else 1.0
+        E = np.zeros(k.E_SIZE, dtype=np.int64)
+        E[k.E_T0], E[k.E_KGAP], E[k.E_KPERIOD] = t0, self._kin_gap_ns, self._kin_period_ns
+        E[k.E_PERIOD], E[k.E_HALF] = self._kin_schedule.period_ns, self._kin_schedule.half_ns
+        E[k.E_BINARY], E[k.E_GATE], E[k.E_SPD] = self.weighting == "binary", self.gate is not None, self.check_spd
+        C = np.zeros(k.C_SIZE)
+        C[k.C_PMIN], C[k.C_FLOOR2], C[k.C_GYRO_VAR] = self.noise.p_min, self._fa[2], self._fa[3]
+        if self.gate is not None:
+            C[k.C_GATE_D2], C[k.C_RELEASE_D2] = self._gate_d2, self._release_d2
+        return {"E": E, "C": C, "ti": np.ascontiguousarray(inputs.imu.t_ns, dtype=np.int64),
+                "tk": np.ascontiguousarray(inputs.t_kin_ns, dtype=np.int64), "q": inputs.q_j, "P": Pk,
+                "valid": valid, "plain": plain, "qfoot": np.ascontiguousarray(self._q_foot, dtype=np.int64),
+                "K": np.empty(kin._out_size), "Kl": np.empty(kin._out_size), "w": np.empty(nf)}
+
+    def _run_compiled(self, i, k, pending, ctx, ti, om, ac, buf):
+        """:func:`kernels.run_events` from IMU sample ``i`` and joint sample ``k`` (the filter at IMU sample
+        ``i - 1``, its row ``pending``): the filter's loop state into the kernel and back, the counters, the
+        weights, the latest frame. Returns the next ``(i, k, pending)`` of :meth:`run`'s loop."""
+        kk, kin, feet, sched = self._k, self.kin, self.feet, self._kin_schedule
+        E, C, w, Kl = ctx["E"], ctx["C"], ctx["w"], ctx["Kl"]
+        span = ti[i] - ti[i - 1]
+        nsub, dt, qd = self._substeps(span)
+        last, pib_t, post_t = self._last_joint_ns, self._pib_t, self._post_t
+        E[kk.E_I], E[kk.E_K], E[kk.E_T], E[kk.E_PEND], E[kk.E_HAS_PEND] = i, k, self.t, pending, 1
+        E[kk.E_DUE], E[kk.E_HAS_DUE] = sched.due_ns or 0, sched.due_ns is not None
+        E[kk.E_LAST], E[kk.E_HAS_LAST] = last or 0, last is not None
+        E[kk.E_PIBT], E[kk.E_HAS_PIBT] = pib_t or 0, pib_t is not None
+        E[kk.E_POSTT], E[kk.E_HAS_POSTT] = post_t or 0, post_t is not None
+        E[kk.E_ROW], E[kk.E_SPAN], E[kk.E_NSUB] = buf.row, span, nsub
+        E[kk.E_NIMU] = E[kk.E_NUPD] = E[kk.E_NSKIP] = E[kk.E_STATUS] = 0
+        C[kk.C_DT], C[kk.C_VAR_U] = dt, kin._var_u
+        w0 = self.w
+        for n, f in enumerate(feet):
+            w[n] = w0[f]
+        Kl[:] = self._frame.buf
+        ch = kin._chain
+        kk.run_events(E, C, self._S, self._L, qd, self._q_unit, ctx["qfoot"], ctx["ti"], om, ac, ctx["tk"], ctx["q"],
+                      ctx["P"], ctx["valid"], ctx["plain"], ch.ints, ch.floats, kin._cols, kin._leg_f, kin._meas_work,
+                      ctx["K"], Kl, self._work, self._post_x, self._pib, w, self._trust, self._slip, self._test,
+                      self._limits, self._ratio, self._scale, kin.var_q, buf.t, buf.out)
+        i2, k2 = int(E[kk.E_I]), int(E[kk.E_K])
+        n_imu, n_upd, n_skip = int(E[kk.E_NIMU]), int(E[kk.E_NUPD]), int(E[kk.E_NSKIP])
+        c = self.counters
+        if n_imu:
+            self.t = int(E[kk.E_T])
+            self._imu_prev = (ti[i2 - 1], om[i2 - 1], ac[i2 - 1])
+            self._blind = False
+            c["imu_samples"] += n_imu
+        if n_upd or n_skip:
+            sched.due_ns = int(E[kk.E_DUE]) if E[kk.E_HAS_DUE] else None
+            sched.updates += n_upd
+            sched.skipped += n_skip
+            self._last_joint_ns = int(E[kk.E_LAST])
+            c["kin_skipped"] += n_skip
+        if n_upd:
+            c["kin_updates"] += n_upd
+            self._pib_t, self._post_t = int(E[kk.E_PIBT]), int(E[kk.E_POSTT])
+            wd = dict(zip(feet, w.tolist()))
+            if wd != w0:  # a new weights object, and the process noise's cache on it (the kernel wrote qd)
+                self.w = self._q_w = wd
+                self._q_key = tuple(wd.values())
+            self._frame = CompiledFrame(Kl.copy(), kin)
+            self._mount = self._frame.mount
+            self._support = None
+            if self.gate is not None:
+                self._all_gated_since = None
+        buf.row = int(E[kk.E_ROW])
+        if E[kk.E_STATUS]:
+            self._raise_status(int(E[kk.E_STATUS]))
+        return i2, k2, int(E[kk.E_PEND]) if E[kk.E_HAS_PEND] else None
 
     def _imu_stretch(self, i, k, ti_a, ti, tk, om, ac, q, feet, P, fast, buf, pending):
         """The IMU samples from ``i`` on (the filter at sample ``i - 1``'s stamp, its row ``pending``) up to the
