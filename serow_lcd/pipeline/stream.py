@@ -58,7 +58,8 @@ class StreamingEstimator:
         self.source = get_source(contact, self.robot, model=model, **copts)
         self.ekf = ContactEKF(self.robot, weighting=weighting, backend=backend, **ekf_options)
         self.p_stable = {f: 1.0 for f in self.robot.feet}
-        self._ekf_imu, self._ekf_joints, self._source_step = self.ekf.imu, self.ekf.joints, self.source.step  # bound once
+        self._ekf_joints, self._source_step = self.ekf.joints, self.source.step  # bound once
+        self.imu = self.ekf.imu  # imu() is the EKF's own (same signature): no wrapper in the loop
 
     def initialize(self, init: InitialState) -> None:
         """Start at ``init`` (``init.omega_i``, the gyro reading then, gives the IMU's lever-arm velocity)."""
@@ -68,8 +69,9 @@ class StreamingEstimator:
 
     def imu(self, t_ns: int, omega_i, accel_i, accel_saturated: bool = False, gyro_saturated: bool = False) -> None:
         """One base-IMU sample: ``omega_i`` (3,) rad/s, ``accel_i`` (3,) m/s^2 specific force, IMU frame;
-        ``accel_saturated`` / ``gyro_saturated``: the reading is clipped (extra process noise)."""
-        self._ekf_imu(t_ns, omega_i, accel_i, accel_saturated, gyro_saturated)
+        ``accel_saturated`` / ``gyro_saturated``: the reading is clipped (extra process noise). (Each
+        instance binds this name straight to its EKF's :meth:`ContactEKF.imu`, which this calls.)"""
+        self.ekf.imu(t_ns, omega_i, accel_i, accel_saturated, gyro_saturated)
 
     def foot(self, foot: str, t_ns: int, f_ft, tau_ft, accel_foot=None, omega_foot=None) -> float:
         """One F/T sample of ``foot`` (``f_ft`` N, ``tau_ft`` N m) with its foot IMU (``accel_foot`` m/s^2,

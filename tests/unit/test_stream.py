@@ -194,3 +194,55 @@ def test_batch_run_rejects_a_bad_sample_inside_a_stretch(robot, walk, what):
     assert str(batch.value) == str(loop.value)
     assert ("contact probability" if what == "probability" else "joints" if what == "joint" else "base_imu") in str(
         batch.value)
+
+
+@pytest.mark.parametrize("hz", [None, 100.0], ids=["every-sample", "100Hz"])
+@pytest.mark.parametrize("fault", list(FAULTS))
+def test_one_call_kinematic_update_equals_the_kernels_one_by_one(robot, walk, fault, hz):
+    """The kinematic update in one compiled call (kernels.kin_step, the streaming joints()) and the batch loop
+    compiled (kernels.run_events, run()) against the same filter calling the measurement, the gate and the
+    update kernels one after the other (``_fused`` off: joints() step by step, run() with its IMU stretches):
+    bit for bit, the same counters and gated feet. A tight slip gate (level 0.5) makes feet fail it, so the
+    gate's decision in Python after a kernel's exit is exercised too."""
+    from serow_lcd.contact import get_source
+    from serow_lcd.estimation.base import ImuSample, iter_samples
+    from serow_lcd.estimation.ekf import ContactEKF
+
+    pytest.importorskip("numba")
+    log = FAULTS[fault](walk)
+    inputs = prepare_inputs(log, robot, get_source("schmitt", robot).batch(log))
+    opts = dict(kin_update_hz=hz, gate=0.5, gate_release=0.3, backend="numba")
+
+    def loop(fused: bool):
+        ekf = ContactEKF(robot, **opts)
+        assert ekf._fused
+        ekf._fused = fused
+        init = ekf.start(inputs)
+        buf, pending = ekf.row_buffer(inputs, int(init.t_ns)), None
+        for smp in iter_samples(inputs, saturation=ekf.saturation):
+            if pending is not None and smp.t_ns > pending:
+                buf.add(ekf)
+                pending = None
+            ekf.step(smp)
+            if smp.__class__ is ImuSample:
+                if smp.t_ns >= init.t_ns:
+                    pending = smp.t_ns
+            elif ekf._blind and ekf.t == smp.t_ns:
+                buf.add(ekf)
+        if pending is not None:
+            buf.add(ekf)
+        return ekf.rows_trajectory(buf, init, inputs.contact_source), ekf.gated_at
+
+    ref, ref_gated = loop(False)
+    one, one_gated = loop(True)
+    a = ContactEKF(robot, **opts)
+    batch = a.run(inputs)
+    b = ContactEKF(robot, **opts)
+    b._fused = False
+    steps = b.run(inputs)
+    assert ref.info["gated"] > 0 and ref.info["kin_updates"] > 10
+    assert one_gated == ref_gated == a.gated_at == b.gated_at
+    for tr in (one, batch, steps):
+        assert tr.info == ref.info
+        for name in ("t_ns", "p_wb", "quat_wb", "v_wb", "cov_diag", "b_g", "b_a"):
+            assert np.array_equal(getattr(tr, name), getattr(ref, name)), name
