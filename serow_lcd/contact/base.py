@@ -123,12 +123,24 @@ class ContactSource:
 
     def __init__(self, robot=None):
         self.robot = robot
+        self._p_latest: dict = {}
 
     def reset(self) -> None:
-        """Forget all per-foot state."""
+        """Forget all per-foot state (subclasses that keep more call this too)."""
+        self._p_latest = {}
 
     def step(self, foot: str, t_ns: int, f_ft, tau_ft, accel_foot=None, omega_foot=None) -> float:
         raise NotImplementedError
+
+    def observe(self, foot: str, t_ns: int, f_ft, tau_ft, accel_foot=None, omega_foot=None) -> None:
+        """One sample into the source's state, P(stable) left to :meth:`latest` (for when it is read less
+        often than the samples come). Here the step itself, its result kept: sources whose step costs little
+        need no more; the LCD source overrides both and leaves out the forward pass."""
+        self._p_latest[foot] = self.step(foot, t_ns, f_ft, tau_ft, accel_foot, omega_foot)
+
+    def latest(self, foot: str) -> float:
+        """P(stable) of the latest sample of ``foot`` given to :meth:`observe` (1.0 before any)."""
+        return self._p_latest.get(foot, 1.0)
 
     def feet(self, log: Log) -> list[str]:
         return list(log.ft.keys())

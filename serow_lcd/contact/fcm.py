@@ -78,6 +78,7 @@ class FcmSource(ContactSource):
         return RobotUnits(float(self.robot.weight_n), float(feet[foot].length_m))
 
     def reset(self) -> None:
+        super().reset()
         self._state = {}
         self._debias = {}
 

@@ -1,7 +1,9 @@
 """Compiled (numba) streaming step of the LCD contact source: one call per F/T sample does the foot-IMU
 debiasing (:class:`serow_lcd.contact.features.StanceDebias`), the robot-unit scaling |x| / scale, the
 temporal window and the float64 forward pass of the MLP (``LcdModel.predict_one_scaled``; its products
-written as axpys over the weight rows of the nonzero inputs, equal to numpy's gemv to round-off).
+written as axpys over the weight rows of the nonzero inputs, equal to numpy's gemv to round-off). The same
+step split in two, for P(stable) computed only when it is read: :func:`lcd_observe` (the state and the
+network input) and :func:`lcd_latest` (the forward pass on the latest input).
 
 The ``numba`` back end of :meth:`serow_lcd.contact.lcd.LcdSource.step` for models on raw channels (see
 :mod:`serow_lcd.jit`), and :func:`forward_batch` the same forward pass over a batch of inputs (the
@@ -12,7 +14,7 @@ Parameters ``Pm`` (float64): the weights and biases of the 5 layers in order, ``
 then ``b_k``; the output layer only its stable unit (column 0). Dims ``I`` (int64): ``[d_in, h1, h2, h3, h4,
 window, d, debias, n_idx, idx...]`` (``d`` inputs per sample, ``idx`` the channel of each). Per-foot
 state ``st`` (float64): ``[threshold_n, n_stance, sum_a (3), sum_w (3), bias_a (3), bias_w (3), window
-filled, div (d), window buffer (window * d)]``.
+filled, div (d), window buffer (window * d: the latest network input(s))]``.
 """
 from __future__ import annotations
 
@@ -85,8 +87,9 @@ def _layer(x, nin, Pm, o, nout, h, relu):
 
 
 @njit
-def lcd_step(f_ft, tau_ft, accel_foot, omega_foot, st, Pm, I):  # noqa: E741  (I: the layer-dims array)
-    """P(stable) of one F/T sample of one foot; updates the foot's state ``st`` (debias sums, window)."""
+def lcd_observe(f_ft, tau_ft, accel_foot, omega_foot, st, I):  # noqa: E741  (I: the layer-dims array)
+    """One F/T sample of one foot into its state ``st``: the debias sums, and the network input of the sample
+    (the window, for a temporal model) in the window buffer; the forward pass is :func:`lcd_latest`'s."""
     d = I[6]
     window = I[5]
     x = np.empty(12)
@@ -123,13 +126,27 @@ def lcd_step(f_ft, tau_ft, accel_foot, omega_foot, st, Pm, I):  # noqa: E741  (I
                 st[ob + k] = st[ob + k - d]
             for k in range(d):
                 st[ob + k] = abs(x[I[9 + k]]) * st[ST_DIV + k]
-        z = st[ob:ob + window * d]
     else:
-        z = np.empty(d)
         for k in range(d):
-            z[k] = abs(x[I[9 + k]]) * st[ST_DIV + k]
+            st[ob + k] = abs(x[I[9 + k]]) * st[ST_DIV + k]
+
+
+@njit
+def lcd_latest(st, Pm, I):  # noqa: E741  (I: the layer-dims array)
+    """P(stable) of the foot's latest observed sample: the forward pass of the input :func:`lcd_observe` left
+    in ``st``."""
+    d = I[6]
+    ob = ST_DIV + d
     nmax = max(I[1], I[2], I[3], I[4])
-    return _forward(z, Pm, I, np.empty(nmax), np.empty(nmax))
+    return _forward(st[ob:ob + I[5] * d], Pm, I, np.empty(nmax), np.empty(nmax))
+
+
+@njit
+def lcd_step(f_ft, tau_ft, accel_foot, omega_foot, st, Pm, I):  # noqa: E741  (I: the layer-dims array)
+    """P(stable) of one F/T sample of one foot; updates the foot's state ``st`` (debias sums, window):
+    :func:`lcd_observe` then :func:`lcd_latest`, in one call."""
+    lcd_observe(f_ft, tau_ft, accel_foot, omega_foot, st, I)
+    return lcd_latest(st, Pm, I)
 
 
 @njit

@@ -87,9 +87,11 @@ class LcdSource(ContactSource):
             from . import kernels
 
             self._kern, self._lcd_step = kernels, kernels.lcd_step
+            self._lcd_observe, self._lcd_latest = kernels.lcd_observe, kernels.lcd_latest
             self._params = kernels.pack_model(self.model.W, self.model.b)
             self._dims = kernels.dims(self.model.W, self._window, self._idx, self.debias_imu)
         self._kst: dict = {}
+        self._z: dict = {}
 
     def prepare(self, log: Log) -> Log:
         """The log as this source reads it: foot IMUs per ``foot_imu`` (virtual ones added where needed) and,
@@ -127,9 +129,11 @@ class LcdSource(ContactSource):
         return self._units[foot]
 
     def reset(self) -> None:
+        super().reset()
         self._debias = {}
         self._win = {}
         self._kst = {}
+        self._z = {}
 
     def _debiaser(self, foot: str) -> StanceDebias:
         d = self._debias.get(foot)
@@ -144,19 +148,51 @@ class LcdSource(ContactSource):
             if st is not None and (f_ft.__class__ is tau_ft.__class__ is accel_foot.__class__
                                    is omega_foot.__class__ is np.ndarray):
                 return self._lcd_step(f_ft, tau_ft, accel_foot, omega_foot, st, self._params, self._dims)
+            st, f_ft, tau_ft, accel_foot, omega_foot = self._compiled_args(foot, f_ft, tau_ft, accel_foot, omega_foot)
+            return self._kern.lcd_step(f_ft, tau_ft, accel_foot, omega_foot, st, self._params, self._dims)
+        return self.model.predict_one_scaled(self._input(foot, f_ft, tau_ft, accel_foot, omega_foot))
+
+    def observe(self, foot, t_ns, f_ft, tau_ft, accel_foot=None, omega_foot=None) -> None:
+        """:meth:`step` without the forward pass: the sample goes into the foot's state (debiasing, window) and
+        :meth:`latest` computes P(stable) when it is read (``step`` = ``observe`` then ``latest``, the same bits)."""
+        if self._kern is not None:
+            st = self._kst.get(foot)
+            if st is None or not (f_ft.__class__ is tau_ft.__class__ is accel_foot.__class__
+                                  is omega_foot.__class__ is np.ndarray):
+                st, f_ft, tau_ft, accel_foot, omega_foot = self._compiled_args(foot, f_ft, tau_ft, accel_foot,
+                                                                               omega_foot)
+            self._lcd_observe(f_ft, tau_ft, accel_foot, omega_foot, st, self._dims)
+            return
+        self._z[foot] = self._input(foot, f_ft, tau_ft, accel_foot, omega_foot)
+
+    def latest(self, foot) -> float:
+        """P(stable) of the latest sample of ``foot`` given to :meth:`observe` or :meth:`step` (1.0 before any)."""
+        if self._kern is not None:
+            st = self._kst.get(foot)
+            return 1.0 if st is None else self._lcd_latest(st, self._params, self._dims)  # (made at a first sample)
+        z = self._z.get(foot)
+        return 1.0 if z is None else self.model.predict_one_scaled(z)
+
+    def _compiled_args(self, foot, f_ft, tau_ft, accel_foot, omega_foot):
+        """The compiled step's per-foot state (made on first use) and the readings as float64 arrays."""
         if accel_foot is None or omega_foot is None:
             raise SerowError(f"contact source '{self.name}' needs the foot IMU (accel_foot, omega_foot) of "
                              f"foot '{foot}'")
-        if self._kern is not None:
-            st = self._kst.get(foot)
-            if st is None:
-                st = self._kst[foot] = self._kern.foot_state(
-                    self.stance_weight_fraction * self.units(foot).weight_n, self._div[foot], self._window,
-                    float(StanceDebias._A0[2]))
-            if not (f_ft.__class__ is tau_ft.__class__ is accel_foot.__class__ is omega_foot.__class__ is np.ndarray):
-                f_ft, tau_ft, accel_foot, omega_foot = (np.asarray(v, dtype=np.float64)
-                                                        for v in (f_ft, tau_ft, accel_foot, omega_foot))
-            return self._kern.lcd_step(f_ft, tau_ft, accel_foot, omega_foot, st, self._params, self._dims)
+        st = self._kst.get(foot)
+        if st is None:
+            st = self._kst[foot] = self._kern.foot_state(
+                self.stance_weight_fraction * self.units(foot).weight_n, self._div[foot], self._window,
+                float(StanceDebias._A0[2]))
+        if not (f_ft.__class__ is tau_ft.__class__ is accel_foot.__class__ is omega_foot.__class__ is np.ndarray):
+            f_ft, tau_ft, accel_foot, omega_foot = (np.asarray(v, dtype=np.float64)
+                                                    for v in (f_ft, tau_ft, accel_foot, omega_foot))
+        return st, f_ft, tau_ft, accel_foot, omega_foot
+
+    def _input(self, foot, f_ft, tau_ft, accel_foot, omega_foot) -> np.ndarray:
+        """The numpy step's network input of one sample (the foot's debias state and window updated)."""
+        if accel_foot is None or omega_foot is None:
+            raise SerowError(f"contact source '{self.name}' needs the foot IMU (accel_foot, omega_foot) of "
+                             f"foot '{foot}'")
         if foot not in self._div:
             self.units(foot)
         x = self._x
@@ -184,7 +220,7 @@ class LcdSource(ContactSource):
                 buf[d:] = buf[:-d].copy()
                 buf[:d] = z
             z = buf
-        return self.model.predict_one_scaled(z)
+        return z
 
     # ----- vectorised batch
     def channels(self, log: Log, foot: str) -> tuple[np.ndarray, np.ndarray]:

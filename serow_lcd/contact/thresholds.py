@@ -88,6 +88,7 @@ class SchmittSource(ContactSource):
         self._state: dict = {}
 
     def reset(self) -> None:
+        super().reset()
         self._state = {}
 
     def step(self, foot, t_ns, f_ft, tau_ft, accel_foot=None, omega_foot=None) -> float:

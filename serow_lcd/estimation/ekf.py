@@ -574,6 +574,18 @@ class ContactEKF(Estimator):
             for i, f in enumerate(self.feet):
                 px[21 + 3 * i:24 + 3 * i] = frame.feet[f].p_if
 
+    def kin_update_due(self, t_ns: int) -> bool:
+        """Whether a valid joint sample at ``t_ns`` would run a kinematic update now (what :meth:`joints` would
+        decide: the rate scheduler, or a joint gap; nothing changes). True before :meth:`initialize`."""
+        if not self._initialized:
+            return True
+        if t_ns < self.t:
+            return False
+        last = self._last_joint_ns
+        if self._kin_gap_ns and last is not None and t_ns - last > self._kin_gap_ns:
+            return True
+        return self._kin_schedule.would_trigger(t_ns)
+
     def _scheduled(self, t_ns: int, kin_gap: bool = False) -> bool:
         """A valid joint sample at ``t_ns`` (not before the filter time) meets the rate scheduler: its stamp
         becomes the latest joint sample's; True when it triggers an update (always after a joint gap), else it
@@ -995,9 +1007,12 @@ class ContactEKF(Estimator):
         """Batch run over a log's inputs: the streaming :meth:`imu` and :meth:`joints` in time order (an IMU
         sample before a joint sample of the same stamp, as :func:`iter_samples` orders them), one trajectory
         row per IMU stamp (the estimate after every sample with that stamp; :meth:`estimate` gives the same
-        row) and, inside IMU gaps, per kinematic update. With the compiled back end, a stretch of plain IMU
-        samples between kinematic updates (the joint samples in it decimated) runs in one kernel call
-        (:meth:`_imu_stretch`): the same arithmetic, the same rows."""
+        row) and, inside IMU gaps, per kinematic update. With the compiled back end and kinematics, the loop runs
+        in one kernel (:meth:`_run_compiled`, :func:`kernels.run_events`) for as long as each event is a plain
+        one (a clean IMU sample, a decimated joint sample, a kinematic update with no touchdown, gap or slip);
+        without the compiled kinematics, a stretch of plain IMU samples between kinematic updates (the joint
+        samples in it decimated) is one kernel call (:meth:`_imu_stretch`). Either way the same arithmetic, the
+        same rows, the same counters as the per-sample calls (tests/unit/test_stream.py)."""
         init = self.start(inputs, init)
         sat = self.saturation
         t0 = int(init.t_ns)

@@ -6,17 +6,22 @@
     # then, as the samples arrive (stamps int64 ns, SI units, each sensor in its own frame):
     est.imu(t_ns, omega_i, accel_i)               # base IMU: the prediction
     est.foot("left", t_ns, f_ft, tau_ft, accel_foot, omega_foot)   # one foot's F/T + foot IMU: P(stable)
+    #   or est.observe_foot(...): the same without the return value; P(stable) computed when an update reads it
     est.joints(t_ns, q_j)                         # joint encoders: the kinematic update, latest P(stable)
     x = est.estimate()                            # BaseEstimate: R_wb, p_wb, v_wb, cov_diag, b_g, b_a
 
 Every call goes straight to the contact source's ``step`` and the EKF's ``imu`` / ``joints`` (what its
 ``step`` does with a sample): nothing is buffered or reordered, so samples must come in time order per
 stream, and a joint sample uses the probabilities of the F/T samples fed before it (a foot not yet seen
-counts as stable, p = 1).
+counts as stable, p = 1). ``foot`` computes P(stable) at every F/T sample; ``observe_foot`` takes the sample
+into the contact source's state (the LCD's debiasing and window) and leaves the probability to the next
+joint sample that runs a kinematic update (``ContactEKF.kin_update_due``): the same probabilities reach the
+EKF, so the same trajectory, without the forward passes nobody reads (at a 100 Hz update rate on 500 Hz
+F/T, four in five). A decimated joint sample gets the probabilities last computed (it does not use them).
 
 :func:`stream_log` feeds a :class:`~serow_lcd.log.Log` through these calls in time order (at one stamp:
-IMU, then the feet's F/T, then joints; a foot's IMU interpolated onto its F/T stamps, as the batch
-contact sources read it) and returns the trajectory with one row per base-IMU stamp, the same rows as
+IMU, then the feet's F/T (``observe_foot``: the driver keeps no per-sample probability), then joints; a
+foot's IMU interpolated onto its F/T stamps, as the batch contact sources read it) and returns the trajectory with one row per base-IMU stamp, the same rows as
 :func:`serow_lcd.pipeline.run.run` (tests/unit/test_stream.py), and the loop's wall and CPU time.
 """
 from __future__ import annotations
@@ -58,13 +63,18 @@ class StreamingEstimator:
         self.source = get_source(contact, self.robot, model=model, **copts)
         self.ekf = ContactEKF(self.robot, weighting=weighting, backend=backend, **ekf_options)
         self.p_stable = {f: 1.0 for f in self.robot.feet}
+        self._unread: set = set()  # feet observed since their probability was last computed
         self._ekf_joints, self._source_step = self.ekf.joints, self.source.step  # bound once
+        self._source_observe, self._source_latest, self._due = self.source.observe, self.source.latest, \
+            self.ekf.kin_update_due
         self.imu = self.ekf.imu  # imu() is the EKF's own (same signature): no wrapper in the loop
 
     def initialize(self, init: InitialState) -> None:
         """Start at ``init`` (``init.omega_i``, the gyro reading then, gives the IMU's lever-arm velocity)."""
         self.source.reset()
-        self.p_stable = {f: 1.0 for f in self.robot.feet}
+        self.p_stable.clear()
+        self.p_stable.update({f: 1.0 for f in self.robot.feet})
+        self._unread.clear()
         self.ekf.initialize(init)
 
     def imu(self, t_ns: int, omega_i, accel_i, accel_saturated: bool = False, gyro_saturated: bool = False) -> None:
@@ -78,10 +88,23 @@ class StreamingEstimator:
         ``omega_foot`` rad/s; the latest reading when it runs on its own clock): returns P(stable)."""
         p = self._source_step(foot, t_ns, f_ft, tau_ft, accel_foot, omega_foot)
         self.p_stable[foot] = p
+        self._unread.discard(foot)
         return p
+
+    def observe_foot(self, foot: str, t_ns: int, f_ft, tau_ft, accel_foot=None, omega_foot=None) -> None:
+        """:meth:`foot` without its return value: the sample goes into the contact source's state, and its
+        P(stable) is computed when the next kinematic update reads it (module docstring)."""
+        self._source_observe(foot, t_ns, f_ft, tau_ft, accel_foot, omega_foot)
+        self._unread.add(foot)
 
     def joints(self, t_ns: int, q_j) -> None:
         """One joint-encoder sample ``q_j`` (nj,) rad in ``robot.joint_names`` order."""
+        unread = self._unread
+        if unread and self._due(t_ns):  # the probabilities of the feet observed since, now that they are read
+            latest, p = self._source_latest, self.p_stable
+            for f in unread:
+                p[f] = latest(f)
+            unread.clear()
         self._ekf_joints(t_ns, q_j, self.p_stable)  # (the EKF reads the probabilities, never keeps them)
 
     def estimate(self):
@@ -112,9 +135,11 @@ class StreamResult(Result):
 
 
 def stream_log(log, robot="talos", contact: str = "lcd", model: str | None = None, weighting: str = "prob",
-               backend: str | None = None, init: InitialState | None = None, **ekf_options) -> StreamResult:
+               backend: str | None = None, init: InitialState | None = None, contact_on_demand: bool = True,
+               **ekf_options) -> StreamResult:
     """Feed ``log`` (a :class:`~serow_lcd.log.Log` or a log path) through a :class:`StreamingEstimator`
-    sample by sample (see the module docstring)."""
+    sample by sample (see the module docstring): the F/T samples through ``observe_foot``, or, with
+    ``contact_on_demand=False``, through ``foot`` (P(stable) at every F/T sample; the same trajectory)."""
     from ..contact.base import foot_samples
 
     est = StreamingEstimator(robot, contact=contact, model=model, weighting=weighting, backend=backend,
@@ -143,7 +168,8 @@ def stream_log(log, robot="talos", contact: str = "lcd", model: str | None = Non
     t0 = int(init.t_ns)
     ni, nk = len(t_imu), len(t_kin)
     rows = ekf.row_buffer(inputs, t0)  # the rows est.estimate() gives, written in place
-    imu, foot, joints, add_row = est.imu, est.foot, est.joints, rows.add  # the online calls, bound once
+    # the online calls, bound once
+    imu, foot, joints, add_row = est.imu, est.observe_foot if contact_on_demand else est.foot, est.joints, rows.add
     pending = None
     i = k = 0
     t0w, t0c = time.perf_counter(), time.process_time()

@@ -124,6 +124,35 @@ def test_lcd_step_matches(robot, logs, kind):
     assert p0 == pytest.approx(p_first, abs=1e-12)
 
 
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+@pytest.mark.parametrize("kind", ["lcd-atlas", "lcd-reduced", "window", "schmitt"])
+def test_observe_then_latest_is_the_step(robot, logs, kind, backend):
+    """``observe`` (the state, no forward pass) then ``latest`` equals ``step`` bit for bit, read at every
+    sample or only at every fifth (the state moves on between reads): the LCD's own split (compiled and numpy,
+    a temporal model among them) and the base class's for a source without one; 1.0 before any sample."""
+    log = logs["slip"]
+    if kind == "schmitt":
+        if backend == "numpy":
+            pytest.skip("no back end")
+        make = lambda: get_source("schmitt", robot)  # noqa: E731
+    else:
+        model, name = (_window_model(), "lcd") if kind == "window" else \
+            ((None, "lcd-reduced") if kind == "lcd-reduced" else (kind, "lcd"))
+        make = lambda: get_source(name, robot, model=model, backend=backend)  # noqa: E731
+    a, b = make(), make()
+    for foot in robot.feet:
+        assert b.latest(foot) == 1.0
+        s = foot_samples(log, foot, need_imu=True)
+        for i, t in enumerate(s.t_ns):
+            x = [v[i] for v in (s.f_ft, s.tau_ft, s.accel_foot, s.omega_foot)]
+            p = a.step(foot, int(t), *x)
+            b.observe(foot, int(t), *x)
+            if i % 5 == 4 or i == len(s.t_ns) - 1:
+                assert b.latest(foot) == p, (kind, foot, i)
+    b.reset()
+    assert b.latest(robot.feet[0]) == 1.0
+
+
 def _truth(robot, log):
     return get_source("truth", robot).batch(log)
 

@@ -246,3 +246,38 @@ def test_one_call_kinematic_update_equals_the_kernels_one_by_one(robot, walk, fa
         assert tr.info == ref.info
         for name in ("t_ns", "p_wb", "quat_wb", "v_wb", "cov_diag", "b_g", "b_a"):
             assert np.array_equal(getattr(tr, name), getattr(ref, name)), name
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+@pytest.mark.parametrize("hz", [None, 100.0, 50.0], ids=["every-sample", "100Hz", "50Hz"])
+@pytest.mark.parametrize("fault", ["clean", "joint-gap"])
+def test_contact_on_demand_gives_the_same_trajectory(robot, walk, fault, hz, backend):
+    """stream_log with P(stable) computed only when a kinematic update reads it (observe_foot, the default)
+    against P(stable) at every F/T sample (foot): the same rows bit for bit, the same counters; and
+    ContactEKF.kin_update_due foretells every update joints() runs."""
+    if backend == "numba":
+        pytest.importorskip("numba")
+    log = FAULTS[fault](walk)
+    lazy = stream_log(log, robot=robot, contact="lcd", kin_update_hz=hz, backend=backend).trajectory
+    every = stream_log(log, robot=robot, contact="lcd", kin_update_hz=hz, backend=backend,
+                       contact_on_demand=False).trajectory
+    assert lazy.info == every.info and lazy.info["kin_updates"] > 10
+    for name in ("t_ns", "p_wb", "quat_wb", "v_wb", "cov_diag", "b_g", "b_a"):
+        assert np.array_equal(getattr(lazy, name), getattr(every, name)), name
+    from serow_lcd.contact import get_source
+    from serow_lcd.estimation.base import KinematicsSample, iter_samples
+    from serow_lcd.estimation.ekf import ContactEKF
+
+    inputs = prepare_inputs(log, robot, get_source("schmitt", robot).batch(log))
+    ekf = ContactEKF(robot, kin_update_hz=hz, backend=backend)
+    ekf.start(inputs)
+    due = []
+    for smp in iter_samples(inputs, saturation=ekf.saturation):
+        if smp.__class__ is KinematicsSample:
+            before = ekf.counters["kin_updates"]
+            foretold = ekf.kin_update_due(smp.t_ns)
+            ekf.step(smp)
+            due.append((foretold, ekf.counters["kin_updates"] > before))
+        else:
+            ekf.step(smp)
+    assert all(a == b for a, b in due) and sum(b for _, b in due) > 10
