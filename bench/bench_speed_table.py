@@ -13,10 +13,11 @@ Rows (the log is a 60 s simulated walk, ``--log``; make it with
 ``serow-lcd simulate --scenario mixed-friction --duration 60 --seed 11 --out /tmp/walk60.bag``):
 
 * ``stream``: the streaming EKF with the LCD contact source, CPU and wall us per 500 Hz IMU sample, with the
-  kinematic update at every joint sample and at 100 Hz (``pipeline.stream.stream_log``: the F/T samples through
-  ``observe_foot``, P(stable) computed when an update reads it), and ``stream/100Hz foot()``, the same at 100 Hz
-  with P(stable) at every F/T sample (``stream_log(..., contact_on_demand=False)``; a tree without that
-  option computes it at every sample anyway);
+  kinematic update at every joint sample and at 100 Hz (``pipeline.stream.stream_log``), P(stable) computed at
+  every F/T sample (``StreamingEstimator.foot``: ``contact_on_demand=False``), the work the issue's code and
+  the batch run do; and ``stream/100Hz on demand``, the same with the F/T samples through ``observe_foot``
+  (P(stable) computed only when a kinematic update reads it, ``stream_log``'s default; the same trajectory).
+  A tree without that option computes P(stable) at every sample in every row;
 * ``batch``: ``serow_lcd.run`` with the LCD contact source, the whole call per IMU sample, both rates;
 * ``lcd``: ``LcdSource.step`` alone, us per call (one foot's F/T and foot IMU sample);
 * ``graph`` / ``fixed-lag``: ``run(..., estimator="graph" | "graph-fixed-lag")``, real-time factor = log
@@ -47,7 +48,7 @@ BUNDLED = REPO / "data" / "talos_mixed_friction_20s.bag"
 ROWS = ("stream", "batch", "lcd", "graph", "fixed-lag", "simulate", "read")
 # the issue's "target" column
 TARGETS = {"stream/every": "<= 60 us", "stream/100Hz": "<= 30 us",
-           "stream/100Hz foot()": "(P(stable) at every F/T sample)", "batch/every": "<= streaming",
+           "stream/100Hz on demand": "(P(stable) only when read)", "batch/every": "<= streaming",
            "batch/100Hz": "<= streaming", "lcd": "<= 5 us", "graph": ">= 10x", "fixed-lag": ">= 20x",
            "simulate": ">= 5x", "read": "<= 15 s, <= 1 GB"}
 
@@ -100,7 +101,7 @@ def _p_wb(traj):
     return np.asarray(traj.p_wb).tolist()
 
 
-def probe_stream(log_path, hz, tree, every_p=False):
+def probe_stream(log_path, hz, tree, on_demand=False):
     robot, log = _robot_and_log(log_path)
     _, warm = _robot_and_log(BUNDLED)
     if _has("serow_lcd.pipeline.stream"):
@@ -109,8 +110,8 @@ def probe_stream(log_path, hz, tree, every_p=False):
         from serow_lcd.pipeline.stream import stream_log
 
         opts = {"kin_update_hz": hz}
-        if every_p and "contact_on_demand" in inspect.signature(stream_log).parameters:
-            opts["contact_on_demand"] = False
+        if "contact_on_demand" in inspect.signature(stream_log).parameters:
+            opts["contact_on_demand"] = on_demand
         stream_log(warm, contact="lcd", **opts)
         r = stream_log(log, contact="lcd", **opts)
         return {"n": r.n_imu, "wall_s": r.timings_s["wall_s"], "cpu_s": r.timings_s["cpu_s"],
@@ -188,7 +189,7 @@ def _probe_main(argv) -> int:
     kind, tree, arg = argv[0], argv[1], argv[2:]
     hz = None if (len(arg) > 1 and arg[1] == "every") else 100.0
     if kind == "stream":
-        out = probe_stream(arg[0], hz, tree, every_p=len(arg) > 2 and arg[2] == "foot")
+        out = probe_stream(arg[0], hz, tree, on_demand=len(arg) > 2 and arg[2] == "on-demand")
     elif kind == "batch":
         out = probe_batch(arg[0], hz)
     elif kind in ("graph", "fixed-lag"):
@@ -295,7 +296,7 @@ def main(argv=None) -> int:
         if r in ("stream", "batch"):
             plan += [(f"{r}/every", r, (args.log, "every")), (f"{r}/100Hz", r, (args.log, "100"))]
             if r == "stream":
-                plan.append(("stream/100Hz foot()", r, (args.log, "100", "foot")))
+                plan.append(("stream/100Hz on demand", r, (args.log, "100", "on-demand")))
         elif r == "read":
             plan.append((r, r, (_long_log(args.long_minutes),)))
         elif r == "simulate":
