@@ -138,8 +138,9 @@ def stream_log(log, robot="talos", contact: str = "lcd", model: str | None = Non
                backend: str | None = None, init: InitialState | None = None, contact_on_demand: bool = True,
                **ekf_options) -> StreamResult:
     """Feed ``log`` (a :class:`~serow_lcd.log.Log` or a log path) through a :class:`StreamingEstimator`
-    sample by sample (see the module docstring): the F/T samples through ``observe_foot``, or, with
-    ``contact_on_demand=False``, through ``foot`` (P(stable) at every F/T sample; the same trajectory)."""
+    sample by sample (see the module docstring): the F/T samples through ``observe_foot`` when the kinematic
+    update rate is limited (``kin_update_hz``), else, or with ``contact_on_demand=False``, through ``foot``
+    (P(stable) at every F/T sample; the same trajectory)."""
     from ..contact.base import foot_samples
 
     est = StreamingEstimator(robot, contact=contact, model=model, weighting=weighting, backend=backend,
@@ -168,13 +169,17 @@ def stream_log(log, robot="talos", contact: str = "lcd", model: str | None = Non
     t0 = int(init.t_ns)
     ni, nk = len(t_imu), len(t_kin)
     rows = ekf.row_buffer(inputs, t0)  # the rows est.estimate() gives, written in place
-    # the online calls, bound once
-    imu, foot, joints, add_row = est.imu, est.observe_foot if contact_on_demand else est.foot, est.joints, rows.add
+    # the online calls, bound once; with an update at every joint sample every probability is read anyway
+    # (F/T and joints at one rate): foot() then, one compiled call per sample instead of observe + latest
+    on_demand = contact_on_demand and ekf.kin_update_hz is not None
+    imu, foot, joints, add_row = est.imu, est.observe_foot if on_demand else est.foot, est.joints, rows.add
     pending = None
     i = k = 0
     t0w, t0c = time.perf_counter(), time.process_time()
     t_imu_l, t_kin_l, sat_a, sat_g = t_imu.tolist(), t_kin.tolist(), sat_a.tolist(), sat_g.tolist()
-    fts = [ts.tolist() for ts in fts]
+    # per foot: its name, F/T force and torque, foot IMU accel and rate (None without one), stamps, count
+    feeds = [(f, *ch, ts.tolist(), len(ts)) for f, ch, ts in zip(feet, fch, fts)]
+    nfeet = range(len(feet))
     while i < ni or k < nk:
         imu_next = k >= nk or (i < ni and t_imu_l[i] <= t_kin_l[k])
         t = t_imu_l[i] if imu_next else t_kin_l[k]
@@ -187,12 +192,19 @@ def stream_log(log, robot="talos", contact: str = "lcd", model: str | None = Non
             if t >= t0:
                 pending = t
         else:
-            for n, f in enumerate(feet):  # every F/T sample of this foot up to the joint stamp
-                (F, T, A, W), ts, j = fch[n], fts[n], jf[n]
-                while j < len(ts) and ts[j] <= t:
-                    foot(f, ts[j], F[j], T[j], None if A is None else A[j], None if W is None else W[j])
-                    j += 1
-                jf[n] = j
+            for n in nfeet:  # every F/T sample of this foot up to the joint stamp
+                f, F, T, A, W, ts, nts = feeds[n]
+                j = jf[n]
+                if j < nts and ts[j] <= t:
+                    if A is None:
+                        while j < nts and ts[j] <= t:
+                            foot(f, ts[j], F[j], T[j], None, None)
+                            j += 1
+                    else:
+                        while j < nts and ts[j] <= t:
+                            foot(f, ts[j], F[j], T[j], A[j], W[j])
+                            j += 1
+                    jf[n] = j
             joints(t, q[k])
             k += 1
             if ekf._blind and ekf.t == t:
