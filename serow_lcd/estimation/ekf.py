@@ -241,9 +241,17 @@ class ContactEKF(Estimator):
         # kernels.kin_step: the compiled kinematics with the chain, its scalars in two small arrays
         self._fused = self._k is not None and self.kin._chain is not None
         if self._fused:
-            nz = self.noise
-            self._fa = np.array([0.0, 1.0, self.slip_speed_floor ** 2, nz.gyro_noise_rad_s_sqrt_hz ** 2, 0.0])
-            self._ia = np.array([int(self.check_spd)], dtype=np.int64)
+            k, nz = self._k, self.noise
+            self._fa = fa = np.zeros(k.FA_SIZE)
+            fa[k.FA_FLOOR2], fa[k.FA_GYRO_VAR], fa[k.FA_PMIN] = (self.slip_speed_floor ** 2,
+                                                                 nz.gyro_noise_rad_s_sqrt_hz ** 2, nz.p_min)
+            if self.gate is not None:
+                fa[k.FA_GATE_D2], fa[k.FA_RELEASE_D2] = self._gate_d2, self._release_d2
+            self._ia = ia = np.zeros(k.IA_SIZE, dtype=np.int64)
+            ia[k.IA_SPD], ia[k.IA_BINARY], ia[k.IA_GATE] = self.check_spd, self.weighting == "binary", \
+                self.gate is not None
+            self._pv, self._wv = np.ones(nf), np.ones(nf)
+            self._q_fi = np.ascontiguousarray(self._q_foot, dtype=np.int64)
         # the posterior the slip gate starts from: p_wi (3), R_wi (9), P_vv (9), per foot p_if (3)
         self._post_x = np.zeros(21 + 3 * nf)
         self._pib = np.zeros(3)  # the previous joint sample's p_ib (IMU mount, IMU frame), m
@@ -476,57 +484,77 @@ class ContactEKF(Estimator):
         # IMU-mount velocity (torso joints), backward difference between joint samples
         pib_dt = (t - self._pib_t) * 1e-9 if self._pib_t is not None and t > self._pib_t else 0.0
         self._pib_t = t
-        weighting, p_min = self.weighting, self.noise.p_min
-        weights = {f: contact_scale(pv, weighting, p_min) for f, pv in zip(feet, ps)}
-        w_prev = self.w
-        if (self._fused and not (self._blind or kin_gap)
-                and not any(weights[f] >= 0.5 > w_prev[f] for f in feet)):
-            self._kin_step(q, weights, w_prev, pib_dt)  # the usual case, compiled in one call
-        else:
-            self._kin_update_steps(q, weights, w_prev, pib_dt, kin_gap)
+        if not (self._fused and not (self._blind or kin_gap) and self._kin_step(q, ps, pib_dt)):
+            # the step-by-step path (a touchdown, a joint gap, a silent IMU, no compiled kinematics)
+            weighting, p_min = self.weighting, self.noise.p_min
+            weights = {f: contact_scale(pv, weighting, p_min) for f, pv in zip(feet, ps)}
+            self._kin_update_steps(q, weights, self.w, pib_dt, kin_gap)
+            trust = self._trust
+            for i, f in enumerate(feet):
+                trust[i] = weights[f] >= 0.5
         self.counters["kin_updates"] += 1
         self._post_t = self.t
-        trust = self._trust
-        for i, f in enumerate(feet):
-            trust[i] = weights[f] >= 0.5
 
-    def _kin_step(self, q: np.ndarray, weights: dict, w_prev: dict, pib_dt: float) -> None:
-        """The kinematic update with no touchdown, no gap and the IMU alive (what :meth:`_kin_update_steps`
-        does then, the same arithmetic): the measurement, the slip gate's ratios and the update in one compiled
-        call (:func:`kernels.kin_step`); the gate's decision in Python only when a tested foot fails."""
-        self._support = None
-        if weights != w_prev:  # a new weights object only when a weight changed (the process noise is cached on it)
-            self.w = weights
-        feet, k, kin = self.feet, self._k, self.kin
-        tested, trusted = self._gate_tests(weights) if self.gate is not None else ((), 0)
-        sc = self._scale
+    def _kin_step(self, q: np.ndarray, ps: list, pib_dt: float) -> bool:
+        """The kinematic update with the IMU alive and no joint gap in one compiled call
+        (:func:`kernels.kin_step`: the weights of the probabilities ``ps``, the gate's tests, the measurement,
+        the gate's ratios, the update; what :meth:`_kin_update_steps` does then, the same arithmetic), the
+        gate's decision in Python when a tested foot fails. False, with nothing done, at a touchdown (a weight
+        crossing 0.5 upwards: the re-anchoring is the step-by-step path's)."""
+        feet, k, kin, w_prev = self.feet, self._k, self.kin, self.w
+        pv, wv, fa, ia = self._pv, self._wv, self._fa, self._ia
         for i, f in enumerate(feet):
-            sc[i] = 1.0 / weights[f]
-        fa = self._fa
-        fa[0] = kin._var_u  # (set_encoder_steps may change it)
-        fa[1] = (self.t - self._post_t) * 1e-9 if tested else 1.0
-        fa[4] = pib_dt
+            pv[i] = ps[i]
+            wv[i] = w_prev[f]
+        post_t = self._post_t
+        usable = (self.gate is not None and post_t is not None
+                  and post_t < self.t <= post_t + 3 * max(self._kin_period_ns, 2_000_000))
+        fa[k.FA_VAR_U] = kin._var_u  # (set_encoder_steps may change it)
+        fa[k.FA_GATE_DT] = (self.t - post_t) * 1e-9 if usable else 1.0
+        fa[k.FA_PIB_DT] = pib_dt
+        ia[k.IA_USABLE] = usable
+        ia[k.IA_QD] = self._q_dt is not None  # the process noise's cache holds a step's entries to update
         ch = kin._chain
         out = np.empty(kin._out_size)
-        status = k.kin_step(q, ch.ints, ch.floats, kin._cols, kin._leg_f, kin._meas_work, out, self._S, self._L, sc,
-                            self._work, self._post_x, self._pib, self._test, self._limits, self._ratio, kin.var_q,
-                            fa, self._ia)
+        status = k.kin_step(q, ch.ints, ch.floats, kin._cols, kin._leg_f, kin._meas_work, out, self._S, self._L,
+                            self._work, self._post_x, self._pib, pv, wv, self._trust, self._slip, self._test,
+                            self._limits, self._ratio, self._scale, kin.var_q, self._qd, self._q_unit, self._q_fi,
+                            fa, ia)
+        if status == k.STATUS_TOUCHDOWN:
+            return False
+        self._support = None
         frame = CompiledFrame(out, kin)
         self._frame = frame
         self._mount = frame.mount
         if status == k.STATUS_GATE:  # a tested foot moved: the gate decides (re-anchors), then the update
-            gated = self._gate_decide(frame, tested, trusted, self._ratio.tolist())
+            weighting, p_min = self.weighting, self.noise.p_min
+            weights = {f: contact_scale(pv, weighting, p_min) for f, pv in zip(feet, ps)}
+            if weights != w_prev:
+                self.w = weights
+            test = self._test
+            tested = [(i, f) for i, f in enumerate(feet) if test[i]]
+            gated = self._gate_decide(frame, tested, int(ia[k.IA_TRUSTED]), self._ratio.tolist())
+            sc = self._scale
             for i, f in enumerate(feet):
                 sc[i] = 1e6 if f in gated else 1.0 / weights[f]
             status = k.kin_update(self._S, self._L, frame.buf, sc, self._work, self.check_spd, self._post_x,
                                   self._pib, pib_dt)
-        else:  # every tested foot stood still (the gate's usual case)
-            self._all_gated_since = None
-            slip = self._slip
-            for i, _ in tested:
-                slip[i] = False
+            if status:
+                self._raise_status(status)
+            trust = self._trust
+            for i, f in enumerate(feet):
+                trust[i] = weights[f] >= 0.5
+            return True
+        if ia[k.IA_CHANGED]:  # a new weights object only when a weight changed (the process noise is cached on it)
+            self.w = dict(zip(feet, wv.tolist()))
+            if ia[k.IA_QD]:  # the kernel wrote the feet's process noise for the new weights
+                self._q_w = self.w
+                self._q_key = tuple(self.w.values())
+        if self.gate is not None:
+            self._all_gated_since = None  # every tested foot stood still (the gate's usual case)
         if status:
             self._raise_status(status)
+        return True
 
     def _kin_update_steps(self, q: np.ndarray, weights: dict, w_prev: dict, pib_dt: float, kin_gap: bool) -> None:
         """The kinematic update step by step: the measurement, the blind-support foot, the re-anchoring after a
@@ -1098,7 +1126,7 @@ class ContactEKF(Estimator):
         E[k.E_PERIOD], E[k.E_HALF] = self._kin_schedule.period_ns, self._kin_schedule.half_ns
         E[k.E_BINARY], E[k.E_GATE], E[k.E_SPD] = self.weighting == "binary", self.gate is not None, self.check_spd
         C = np.zeros(k.C_SIZE)
-        C[k.C_PMIN], C[k.C_FLOOR2], C[k.C_GYRO_VAR] = self.noise.p_min, self._fa[2], self._fa[3]
+        C[k.C_PMIN], C[k.C_FLOOR2], C[k.C_GYRO_VAR] = self.noise.p_min, self._fa[k.FA_FLOOR2], self._fa[k.FA_GYRO_VAR]
         if self.gate is not None:
             C[k.C_GATE_D2], C[k.C_RELEASE_D2] = self._gate_d2, self._release_d2
         return {"E": E, "C": C, "ti": np.ascontiguousarray(inputs.imu.t_ns, dtype=np.int64),

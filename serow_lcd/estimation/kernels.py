@@ -11,8 +11,8 @@ structure of the matrices written out instead of generic products:
   form evaluated in measurement space (``S K^T`` and ``K U^T + E K^T`` as BLAS products), the injection on
   SO(3) with the reset Jacobian, and the Cholesky positive-definiteness check;
 * :func:`estimate`: the base pose, velocity and covariance diagonal (``base_outputs`` for one row);
-* :func:`kin_step`: :func:`measure`, the slip gate's ratios and :func:`kin_update` in one call (the usual
-  kinematic update: no touchdown, no gap, no foot failing the gate);
+* :func:`kin_step`: the weights, the slip gate's tests, :func:`measure`, its ratios and :func:`kin_update` in
+  one call (the usual kinematic update: no touchdown, no gap, no foot failing the gate);
 * :func:`run_events`: the batch run's loop over IMU and joint samples, for as long as each event is a plain one
   (an IMU sample, a decimated joint sample, a usual kinematic update);
 * :func:`imu_rows`: a stretch of a log's plain IMU samples, each row's estimate and :func:`imu_step` in one
@@ -632,31 +632,77 @@ def kin_update(S, L, K, scale, Wk, check_spd, post, pib, pib_dt):
 
 
 STATUS_GATE = 4  # kin_step: a tested foot fails the slip gate (nothing changed: the EKF decides in Python)
+STATUS_TOUCHDOWN = 5  # kin_step: a foot's weight crosses 0.5 upwards (nothing changed: re-anchoring, in Python)
+# kin_step's scalars: ``fa`` (float64) and ``ia`` (int64)
+FA_VAR_U, FA_GATE_DT, FA_FLOOR2, FA_GYRO_VAR, FA_PIB_DT, FA_PMIN, FA_GATE_D2, FA_RELEASE_D2, FA_SIZE = range(9)
+IA_SPD, IA_BINARY, IA_GATE, IA_USABLE, IA_QD, IA_TRUSTED, IA_CHANGED, IA_SIZE = range(8)
 
 
 @njit
-def kin_step(q_j, chain_i, chain_f, cols, leg_f, mwork, K, S, L, scale, Wk, post, pib, test, limits, ratio,
-             var_q, fa, ia):
-    """One kinematic update in one call, for the usual case of ``ContactEKF.joints``: :func:`measure` of
-    ``q_j`` into ``K``, the slip gate's ratios (:func:`gate_ratios`) of the feet with ``test[i]`` into
-    ``ratio``, then, when no tested foot fails (every ratio at most 1), :func:`kin_update` with the feet's
-    covariance ``scale``. ``fa`` = ``[var_q_u, gate_dt, floor2, gyro_var, pib_dt]`` (``var_q_u`` the
-    measurement's encoder variance as in :func:`leg_kinematics`, ``gate_dt`` s since the posterior), ``ia``
-    = ``[check_spd]``, ``var_q`` (nj,) rad^2 the gate's per-joint variances. Returns :func:`kin_update`'s
-    status, or ``STATUS_GATE`` (the filter unchanged; ``K`` and ``ratio`` written) when a tested foot fails:
-    the same arithmetic as the three kernels called one after the other."""
-    measure(q_j, chain_i, chain_f, cols, leg_f, fa[0], mwork, K)
+def kin_step(q_j, chain_i, chain_f, cols, leg_f, mwork, K, S, L, Wk, post, pib, pv, w, trust, slip, test, limits,
+             ratio, scale, var_q, qd, qunit, qfoot, fa, ia):
+    """One kinematic update in one call, for the usual case of ``ContactEKF.joints`` (the IMU alive, no joint
+    gap): the feet's weights from their P(stable) ``pv`` (nf,) (``ia[IA_BINARY]``: binary, else prob with the
+    floor ``fa[FA_PMIN]``); the slip gate's tests (``ContactEKF._gate_tests``, ``ia[IA_GATE]`` on, the
+    posterior ``ia[IA_USABLE]``, ``trust``, ``slip``); :func:`measure` of ``q_j`` into ``K``;
+    :func:`gate_ratios` of the tested feet into ``ratio``; then, when none fails (every ratio at most 1), the
+    weights into ``w`` (``ia[IA_CHANGED]`` whether one changed; then, with ``ia[IA_QD]``, the feet's process noise
+    ``qd[NB:] = qunit / w[qfoot]``), :func:`kin_update` with the covariance ``scale = 1 / w``, and ``trust``
+    the feet trusted now. Returns :func:`kin_update`'s status; ``STATUS_TOUCHDOWN`` when a weight crosses 0.5
+    upwards (before anything is done: re-anchoring is the Python path's), ``STATUS_GATE`` when a tested foot
+    fails (the filter unchanged; ``K``, ``ratio``, ``test`` written, the number of trusted feet in
+    ``ia[IA_TRUSTED]``): the same arithmetic as ``joints``' steps one after the other."""
     nf = L[1]
+    wn = np.empty(nf)
+    for f in range(nf):
+        p = pv[f]
+        if ia[IA_BINARY]:
+            wn[f] = 1.0 if p >= 0.5 else fa[FA_PMIN]
+        else:
+            wn[f] = fa[FA_PMIN] if fa[FA_PMIN] > p else p
+        if wn[f] >= 0.5 > w[f]:
+            return STATUS_TOUCHDOWN
     tested = False
-    for i in range(nf):
-        if test[i]:
+    trusted = 0
+    for f in range(nf):
+        test[f] = False
+        if not ia[IA_GATE]:
+            continue
+        if wn[f] < 0.5:
+            slip[f] = False
+            continue
+        trusted += 1
+        if ia[IA_USABLE] and trust[f]:
+            test[f] = True
             tested = True
+            limits[f] = fa[FA_RELEASE_D2] if slip[f] else fa[FA_GATE_D2]
+    ia[IA_TRUSTED] = trusted
+    measure(q_j, chain_i, chain_f, cols, leg_f, fa[FA_VAR_U], mwork, K)
     if tested:
-        gate_ratios(S, L, K, len(q_j), var_q, post, test, fa[1], fa[2], fa[3], limits, ratio)
-        for i in range(nf):
-            if test[i] and ratio[i] > 1.0:
+        gate_ratios(S, L, K, len(q_j), var_q, post, test, fa[FA_GATE_DT], fa[FA_FLOOR2], fa[FA_GYRO_VAR], limits,
+                    ratio)
+        for f in range(nf):
+            if test[f] and ratio[f] > 1.0:
                 return STATUS_GATE
-    return kin_update(S, L, K, scale, Wk, ia[0] != 0, post, pib, fa[4])
+    changed = False
+    for f in range(nf):
+        if wn[f] != w[f]:
+            changed = True
+        w[f] = wn[f]
+        scale[f] = 1.0 / wn[f]
+        if test[f]:
+            slip[f] = False
+    ia[IA_CHANGED] = changed
+    if changed and ia[IA_QD]:
+        nb = len(qd) - len(qunit)
+        for r in range(len(qunit)):
+            qd[nb + r] = qunit[r] / w[qfoot[r]]
+    status = kin_update(S, L, K, scale, Wk, ia[IA_SPD] != 0, post, pib, fa[FA_PIB_DT])
+    if status:
+        return status
+    for f in range(nf):
+        trust[f] = w[f] >= 0.5
+    return STATUS_OK
 
 
 @njit
