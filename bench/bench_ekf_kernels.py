@@ -80,8 +80,12 @@ def _probe_calls(log_path: str, calls: int) -> dict:
     qd = ekf._process_noise(0.002)
     out = np.empty((1, 36))
     timed = {}
+    if k.estimate.py_func.__code__.co_argcount == 5:  # estimate(S, L, mount, out, row): 0.2.1 on
+        est_args = (S, ekf._L, np.ascontiguousarray(frame.mount), out, 0)
+    else:  # estimate(S, L, R_bi, p_bi, out, row): before
+        est_args = (S, ekf._L, frame.R_bi, frame.p_bi, out, 0)
     for name, call in (("imu_step", lambda: k.imu_step(S, ekf._L, qd, 1, 0.002, om[100], ac[100], om[101], ac[101], 0.5)),
-                       ("estimate", lambda: k.estimate(S, ekf._L, frame.R_bi, frame.p_bi, out, 0))):
+                       ("estimate", lambda: k.estimate(*est_args))):
         best = float("inf")
         for _ in range(5):
             c0 = time.process_time()
