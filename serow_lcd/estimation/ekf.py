@@ -1124,14 +1124,9 @@ class ContactEKF(Estimator):
         E = np.zeros(k.E_SIZE, dtype=np.int64)
         E[k.E_T0], E[k.E_KGAP], E[k.E_KPERIOD] = t0, self._kin_gap_ns, self._kin_period_ns
         E[k.E_PERIOD], E[k.E_HALF] = self._kin_schedule.period_ns, self._kin_schedule.half_ns
-        E[k.E_BINARY], E[k.E_GATE], E[k.E_SPD] = self.weighting == "binary", self.gate is not None, self.check_spd
-        C = np.zeros(k.C_SIZE)
-        C[k.C_PMIN], C[k.C_FLOOR2], C[k.C_GYRO_VAR] = self.noise.p_min, self._fa[k.FA_FLOOR2], self._fa[k.FA_GYRO_VAR]
-        if self.gate is not None:
-            C[k.C_GATE_D2], C[k.C_RELEASE_D2] = self._gate_d2, self._release_d2
-        return {"E": E, "C": C, "ti": np.ascontiguousarray(inputs.imu.t_ns, dtype=np.int64),
+        return {"E": E, "ti": np.ascontiguousarray(inputs.imu.t_ns, dtype=np.int64),
                 "tk": np.ascontiguousarray(inputs.t_kin_ns, dtype=np.int64), "q": inputs.q_j, "P": Pk,
-                "valid": valid, "plain": plain, "qfoot": np.ascontiguousarray(self._q_foot, dtype=np.int64),
+                "valid": valid, "plain": plain,
                 "K": np.empty(kin._out_size), "Kl": np.empty(kin._out_size), "w": np.empty(nf)}
 
     def _run_compiled(self, i, k, pending, ctx, ti, om, ac, buf):
@@ -1139,7 +1134,7 @@ class ContactEKF(Estimator):
         ``i - 1``, its row ``pending``): the filter's loop state into the kernel and back, the counters, the
         weights, the latest frame. Returns the next ``(i, k, pending)`` of :meth:`run`'s loop."""
         kk, kin, feet, sched = self._k, self.kin, self.feet, self._kin_schedule
-        E, C, w, Kl = ctx["E"], ctx["C"], ctx["w"], ctx["Kl"]
+        E, w, Kl = ctx["E"], ctx["w"], ctx["Kl"]
         span = ti[i] - ti[i - 1]
         nsub, dt, qd = self._substeps(span)
         last, pib_t, post_t = self._last_joint_ns, self._pib_t, self._post_t
@@ -1150,16 +1145,16 @@ class ContactEKF(Estimator):
         E[kk.E_POSTT], E[kk.E_HAS_POSTT] = post_t or 0, post_t is not None
         E[kk.E_ROW], E[kk.E_SPAN], E[kk.E_NSUB] = buf.row, span, nsub
         E[kk.E_NIMU] = E[kk.E_NUPD] = E[kk.E_NSKIP] = E[kk.E_STATUS] = 0
-        C[kk.C_DT], C[kk.C_VAR_U] = dt, kin._var_u
+        self._fa[kk.FA_VAR_U] = kin._var_u
         w0 = self.w
         for n, f in enumerate(feet):
             w[n] = w0[f]
         Kl[:] = self._frame.buf
         ch = kin._chain
-        kk.run_events(E, C, self._S, self._L, qd, self._q_unit, ctx["qfoot"], ctx["ti"], om, ac, ctx["tk"], ctx["q"],
+        kk.run_events(E, dt, self._S, self._L, qd, self._q_unit, self._q_fi, ctx["ti"], om, ac, ctx["tk"], ctx["q"],
                       ctx["P"], ctx["valid"], ctx["plain"], ch.ints, ch.floats, kin._cols, kin._leg_f, kin._meas_work,
                       ctx["K"], Kl, self._work, self._post_x, self._pib, w, self._trust, self._slip, self._test,
-                      self._limits, self._ratio, self._scale, kin.var_q, buf.t, buf.out)
+                      self._limits, self._ratio, self._scale, kin.var_q, self._fa, self._ia, buf.t, buf.out)
         i2, k2 = int(E[kk.E_I]), int(E[kk.E_K])
         n_imu, n_upd, n_skip = int(E[kk.E_NIMU]), int(E[kk.E_NUPD]), int(E[kk.E_NSKIP])
         c = self.counters

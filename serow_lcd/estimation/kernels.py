@@ -746,15 +746,13 @@ def imu_rows(S, L, qd, nsub, dt, ti, om, ac, r0, r1, mount, t_out, out, row):
 
 # run_events' loop state ``E`` (int64): where it is, the filter's clock, the scheduler, the counters
 (E_I, E_K, E_T, E_PEND, E_HAS_PEND, E_DUE, E_HAS_DUE, E_LAST, E_HAS_LAST, E_PIBT, E_HAS_PIBT, E_POSTT, E_HAS_POSTT,
- E_ROW, E_NIMU, E_NUPD, E_NSKIP, E_STATUS, E_T0, E_SPAN, E_PERIOD, E_HALF, E_KGAP, E_KPERIOD, E_BINARY, E_GATE,
- E_SPD, E_NSUB, E_SIZE) = range(29)
-# its constants ``C`` (float64)
-C_DT, C_PMIN, C_GATE_D2, C_RELEASE_D2, C_VAR_U, C_FLOOR2, C_GYRO_VAR, C_SIZE = range(8)
+ E_ROW, E_NIMU, E_NUPD, E_NSKIP, E_STATUS, E_T0, E_SPAN, E_PERIOD, E_HALF, E_KGAP, E_KPERIOD, E_NSUB,
+ E_SIZE) = range(26)
 
 
 @njit
-def run_events(E, C, S, L, qd, qunit, qfoot, ti, om, ac, tk, q, Pst, valid, plain, chain_i, chain_f, cols, leg_f,
-               mwork, K, Kl, Wk, post, pib, w, trust, slip, test, limits, ratio, scale, var_q, t_out, out):
+def run_events(E, dt, S, L, qd, qunit, qfoot, ti, om, ac, tk, q, Pst, valid, plain, chain_i, chain_f, cols, leg_f,
+               mwork, K, Kl, Wk, post, pib, w, trust, slip, test, limits, ratio, scale, var_q, fa, ia, t_out, out):
     """The batch ``ContactEKF.run`` loop in one call, over the base-IMU samples (``ti``, ``om``, ``ac``) and the
     joint samples (``tk``, ``q``, their feet's P(stable) ``Pst`` (nk, nf)) in time order (an IMU sample before
     a joint sample of the same stamp), from ``E[E_I]``, ``E[E_K]`` (the filter at IMU sample ``i - 1``), for
@@ -762,30 +760,27 @@ def run_events(E, C, S, L, qd, qunit, qfoot, ti, om, ac, tk, q, Pst, valid, plai
 
     * an IMU sample with ``plain[i]`` (``ContactEKF._plain_imu_rows``), ``E_SPAN`` ns after the previous one,
       the filter at the previous one: :func:`imu_step` with the process noise ``qd`` over ``E_NSUB`` substeps
-      of ``C_DT`` s;
+      of ``dt`` s;
     * a joint sample that passed the whole-log check (``valid[k]``): decimated by the rate scheduler (its
       due time ``E_DUE``, ``E_PERIOD``, ``E_HALF``), or a kinematic update at the filter's time with no
-      joint gap, no touchdown (a weight ``w`` (nf,) crossing 0.5 upwards) and no tested foot failing the
-      slip gate: the weights (prob or binary, ``C_PMIN``), the gate's tests (``ContactEKF._gate_tests``:
-      ``trust``, ``slip``), :func:`measure` into ``K``, :func:`gate_ratios`, :func:`kin_update`, the frame
-      copied into ``Kl`` (the latest frame: its IMU mount, ``Kl[0:12]``, is what the rows read), and the feet's
-      process noise ``qd[NB:] = qunit / w[qfoot]`` when a weight changed;
+      joint gap: :func:`kin_step` (``fa``, ``ia``, ``w``, ``trust``, ``slip``... as there, the slip gate's
+      posterior usable per ``E_POSTT``), then the frame copied into ``Kl`` (the latest frame: its IMU mount,
+      ``Kl[0:12]``, is what the rows read);
     * each trajectory row (:func:`estimate` into ``out[E_ROW]``, its stamp into ``t_out``) when the next event
       is later than the pending row's stamp.
 
-    Stops before the first event it does not do (``E_I``, ``E_K`` at it, nothing of it done: the Python loop
-    takes it) or at the end; ``E_STATUS`` a :func:`kin_update` failure (the update not done). The state in
-    ``E`` goes in and comes out (``ContactEKF._run_compiled`` copies it from and back to the filter)."""
-    n, nf = L[0], L[1]
+    Stops before the first event it does not do (``E_I``, ``E_K`` at it; nothing of it done but its pending
+    row: the Python loop takes it), among them a touchdown or a foot failing the slip gate (:func:`kin_step`'s
+    returns), or at the end; ``E_STATUS`` a :func:`kin_update` failure. The state in ``E`` goes in and comes
+    out (``ContactEKF._run_compiled`` copies it from and back to the filter)."""
     ni, nk = len(ti), len(tk)
     i, k, t = E[E_I], E[E_K], E[E_T]
-    span, nsub, dt = E[E_SPAN], E[E_NSUB], C[C_DT]
-    p_min = C[C_PMIN]
-    nb = n - len(qunit)
-    wn = np.empty(nf)
+    span, nsub = E[E_SPAN], E[E_NSUB]
+    ia[IA_QD] = 1  # qd holds the entries of this dt: kin_step updates the feet's when a weight changes
     while i < ni or k < nk:
         imu_next = k >= nk or (i < ni and ti[i] <= tk[k])
         te = ti[i] if imu_next else tk[k]
+        trigger = False
         if imu_next:
             if not (plain[i] and ti[i] - ti[i - 1] == span and t == ti[i - 1]):
                 break
@@ -793,27 +788,15 @@ def run_events(E, C, S, L, qd, qunit, qfoot, ti, om, ac, tk, q, Pst, valid, plai
             if not valid[k]:
                 break
             if te >= t:
-                kin_gap = E[E_KGAP] > 0 and E[E_HAS_LAST] != 0 and te - E[E_LAST] > E[E_KGAP]
-                if kin_gap:
-                    break
-                # the scheduler (schedule.RateScheduler.would_trigger / ready)
+                if E[E_KGAP] > 0 and E[E_HAS_LAST] != 0 and te - E[E_LAST] > E[E_KGAP]:
+                    break  # a joint gap: the Python path
+                # the scheduler (schedule.RateScheduler.would_trigger)
                 trigger = True
                 if E[E_PERIOD] > 0:
                     due = te if (E[E_HAS_DUE] == 0 or E[E_DUE] < te - E[E_HALF]) else E[E_DUE]
                     trigger = te >= due - E[E_HALF]
-                if trigger:
-                    if te > t:
-                        break  # the update would first predict to the joint stamp: the Python path
-                    for f in range(nf):
-                        p = Pst[k, f]
-                        if E[E_BINARY]:
-                            wn[f] = 1.0 if p >= 0.5 else p_min
-                        else:
-                            wn[f] = p_min if p_min > p else p
-                        if wn[f] >= 0.5 > w[f]:
-                            trigger = False  # a touchdown: re-anchoring, the Python path
-                    if not trigger:
-                        break
+                if trigger and te > t:
+                    break  # the update would first predict to the joint stamp: the Python path
         # the pending row, when this event is later (as the Python loop writes it)
         if E[E_HAS_PEND] and te > E[E_PEND]:
             row = E[E_ROW]
@@ -835,72 +818,34 @@ def run_events(E, C, S, L, qd, qunit, qfoot, ti, om, ac, tk, q, Pst, valid, plai
         if te < t:  # before the initial time: joints() ignores it
             k += 1
             continue
-        if E[E_PERIOD] > 0:
-            if E[E_HAS_DUE] == 0 or E[E_DUE] < te - E[E_HALF]:
-                due_new, has_new = te, 1
-            else:
-                due_new, has_new = E[E_DUE], 1
-            if not te >= due_new - E[E_HALF]:  # decimated
-                E[E_DUE], E[E_HAS_DUE] = due_new, has_new
-                E[E_LAST], E[E_HAS_LAST] = te, 1
-                E[E_NSKIP] += 1
-                k += 1
-                continue
-        # a kinematic update (the weights wn): the gate's tests, the measurement, the gate, the update
-        if E[E_GATE]:
-            usable = E[E_HAS_POSTT] != 0 and E[E_POSTT] < t <= E[E_POSTT] + 3 * max(E[E_KPERIOD], 2_000_000)
-            for f in range(nf):
-                test[f] = False
-                if wn[f] < 0.5:
-                    slip[f] = False
-                    continue
-                if usable and trust[f]:
-                    test[f] = True
-                    limits[f] = C[C_RELEASE_D2] if slip[f] else C[C_GATE_D2]
-        measure(q[k], chain_i, chain_f, cols, leg_f, C[C_VAR_U], mwork, K)
-        if E[E_GATE]:
-            tested = False
-            for f in range(nf):
-                if test[f]:
-                    tested = True
-            if tested:
-                gate_ratios(S, L, K, q.shape[1], var_q, post, test, (t - E[E_POSTT]) * 1e-9, C[C_FLOOR2],
-                            C[C_GYRO_VAR], limits, ratio)
-                failed = False
-                for f in range(nf):
-                    if test[f] and ratio[f] > 1.0:
-                        failed = True
-                if failed:
-                    break  # the gate decides in Python (this sample from the start)
-        # from here on the sample is done here: the scheduler, the mount velocity, the weights, the update
-        if E[E_PERIOD] > 0:
+        if not trigger:  # decimated (schedule.RateScheduler.ready: counted; a decimated sample never moves the due time)
+            E[E_LAST], E[E_HAS_LAST] = te, 1
+            E[E_NSKIP] += 1
+            k += 1
+            continue
+        # a kinematic update: kin_step, which returns before doing anything at a touchdown or a failing foot
+        usable = (ia[IA_GATE] != 0 and E[E_HAS_POSTT] != 0
+                  and E[E_POSTT] < t <= E[E_POSTT] + 3 * max(E[E_KPERIOD], 2_000_000))
+        ia[IA_USABLE] = usable
+        fa[FA_GATE_DT] = (t - E[E_POSTT]) * 1e-9 if usable else 1.0
+        fa[FA_PIB_DT] = (te - E[E_PIBT]) * 1e-9 if E[E_HAS_PIBT] != 0 and te > E[E_PIBT] else 0.0
+        status = kin_step(q[k], chain_i, chain_f, cols, leg_f, mwork, K, S, L, Wk, post, pib, Pst[k], w, trust, slip,
+                          test, limits, ratio, scale, var_q, qd, qunit, qfoot, fa, ia)
+        if status == STATUS_TOUCHDOWN or status == STATUS_GATE:
+            break  # the Python path (this sample from the start)
+        if E[E_PERIOD] > 0:  # the scheduler's update (RateScheduler.ready)
             if E[E_HAS_DUE] == 0 or E[E_DUE] < te - E[E_HALF]:
                 E[E_DUE] = te
             E[E_DUE] += E[E_PERIOD]
             E[E_HAS_DUE] = 1
         E[E_LAST], E[E_HAS_LAST] = te, 1
-        pib_dt = (te - E[E_PIBT]) * 1e-9 if E[E_HAS_PIBT] != 0 and te > E[E_PIBT] else 0.0
         E[E_PIBT], E[E_HAS_PIBT] = te, 1
-        changed = False
-        for f in range(nf):
-            if wn[f] != w[f]:
-                changed = True
-            w[f] = wn[f]
-            scale[f] = 1.0 / wn[f]
-            if E[E_GATE] and test[f]:
-                slip[f] = False
-        if changed:
-            for r in range(len(qunit)):
-                qd[nb + r] = qunit[r] / w[qfoot[r]]
-        status = kin_update(S, L, K, scale, Wk, E[E_SPD] != 0, post, pib, pib_dt)
         if status:
             E[E_STATUS] = status
             break
         Kl[:] = K
         E[E_NUPD] += 1
         E[E_POSTT], E[E_HAS_POSTT] = t, 1
-        for f in range(nf):
-            trust[f] = w[f] >= 0.5
         k += 1
     E[E_I], E[E_K], E[E_T] = i, k, t
 
