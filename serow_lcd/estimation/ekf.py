@@ -534,13 +534,7 @@ class ContactEKF(Estimator):
             test = self._test
             tested = [(i, f) for i, f in enumerate(feet) if test[i]]
             gated = self._gate_decide(frame, tested, int(ia[k.IA_TRUSTED]), self._ratio.tolist())
-            sc = self._scale
-            for i, f in enumerate(feet):
-                sc[i] = 1e6 if f in gated else 1.0 / weights[f]
-            status = k.kin_update(self._S, self._L, frame.buf, sc, self._work, self.check_spd, self._post_x,
-                                  self._pib, pib_dt)
-            if status:
-                self._raise_status(status)
+            self._compiled_update(frame, weights, gated, pib_dt)
             trust = self._trust
             for i, f in enumerate(feet):
                 trust[i] = weights[f] >= 0.5
@@ -555,6 +549,18 @@ class ContactEKF(Estimator):
         if status:
             self._raise_status(status)
         return True
+
+    def _compiled_update(self, frame, weights: dict, gated, pib_dt: float) -> None:
+        """:func:`kernels.kin_update` with the feet of the compiled ``frame`` at their ``weights``, a ``gated``
+        foot's rows dropped (covariance x 1e6: it was just re-anchored at this very measurement, it carries no
+        information now); a failure raises."""
+        sc = self._scale
+        for i, f in enumerate(self.feet):
+            sc[i] = 1e6 if f in gated else 1.0 / weights[f]
+        status = self._k.kin_update(self._S, self._L, frame.buf, sc, self._work, self.check_spd, self._post_x,
+                                    self._pib, pib_dt)
+        if status:
+            self._raise_status(status)
 
     def _kin_update_steps(self, q: np.ndarray, weights: dict, w_prev: dict, pib_dt: float, kin_gap: bool) -> None:
         """The kinematic update step by step: the measurement, the blind-support foot, the re-anchoring after a
@@ -583,14 +589,7 @@ class ContactEKF(Estimator):
         if k is not None and frame.__class__ is CompiledFrame:
             # compiled: the gate's tests, the update, the mount velocity and the posterior in two kernels
             gated = self._gate(frame, weights) if self.gate is not None and not self._blind else ()
-            sc = self._scale
-            for i, f in enumerate(feet):
-                # a gated foot was just re-anchored at this very measurement: it carries no information now
-                sc[i] = 1e6 if f in gated else 1.0 / weights[f]
-            status = k.kin_update(self._S, self._L, frame.buf, sc, self._work, self.check_spd, self._post_x,
-                                  self._pib, pib_dt)
-            if status:
-                self._raise_status(status)
+            self._compiled_update(frame, weights, gated, pib_dt)
         else:
             p_ib = -frame.R_bi.T @ frame.p_bi
             if pib_dt > 0.0:

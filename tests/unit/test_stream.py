@@ -129,13 +129,10 @@ def test_batch_run_equals_the_per_sample_loop_on_a_real_log(hz):
     _assert_run_is_the_per_sample_loop(robot, inputs, kin_update_hz=hz)
 
 
-def _assert_run_is_the_per_sample_loop(robot, inputs, **opts):
-    """ContactEKF(**opts).run(inputs) against step() over iter_samples, rows recorded as run() records them."""
+def _per_sample_loop(ekf, inputs):
+    """The trajectory of ``ekf`` stepped over iter_samples(inputs), rows recorded as run() records them."""
     from serow_lcd.estimation.base import ImuSample, iter_samples
-    from serow_lcd.estimation.ekf import ContactEKF
 
-    a = ContactEKF(robot, **opts).run(inputs)
-    ekf = ContactEKF(robot, **opts)
     init = ekf.start(inputs)
     t0 = int(init.t_ns)
     buf, pending = ekf.row_buffer(inputs, t0), None
@@ -151,7 +148,15 @@ def _assert_run_is_the_per_sample_loop(robot, inputs, **opts):
             buf.add(ekf)
     if pending is not None:
         buf.add(ekf)
-    b = ekf.rows_trajectory(buf, init, inputs.contact_source)
+    return ekf.rows_trajectory(buf, init, inputs.contact_source)
+
+
+def _assert_run_is_the_per_sample_loop(robot, inputs, **opts):
+    """ContactEKF(**opts).run(inputs) against step() over iter_samples, rows recorded as run() records them."""
+    from serow_lcd.estimation.ekf import ContactEKF
+
+    a = ContactEKF(robot, **opts).run(inputs)
+    b = _per_sample_loop(ContactEKF(robot, **opts), inputs)
     assert a.info == b.info and b.info["kin_updates"] > 10
     for name in ("t_ns", "p_wb", "quat_wb", "v_wb", "cov_diag", "b_g", "b_a"):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
@@ -205,7 +210,6 @@ def test_one_call_kinematic_update_equals_the_kernels_one_by_one(robot, walk, fa
     bit for bit, the same counters and gated feet. A tight slip gate (level 0.5) makes feet fail it, so the
     gate's decision in Python after a kernel's exit is exercised too."""
     from serow_lcd.contact import get_source
-    from serow_lcd.estimation.base import ImuSample, iter_samples
     from serow_lcd.estimation.ekf import ContactEKF
 
     pytest.importorskip("numba")
@@ -217,21 +221,7 @@ def test_one_call_kinematic_update_equals_the_kernels_one_by_one(robot, walk, fa
         ekf = ContactEKF(robot, **opts)
         assert ekf._fused
         ekf._fused = fused
-        init = ekf.start(inputs)
-        buf, pending = ekf.row_buffer(inputs, int(init.t_ns)), None
-        for smp in iter_samples(inputs, saturation=ekf.saturation):
-            if pending is not None and smp.t_ns > pending:
-                buf.add(ekf)
-                pending = None
-            ekf.step(smp)
-            if smp.__class__ is ImuSample:
-                if smp.t_ns >= init.t_ns:
-                    pending = smp.t_ns
-            elif ekf._blind and ekf.t == smp.t_ns:
-                buf.add(ekf)
-        if pending is not None:
-            buf.add(ekf)
-        return ekf.rows_trajectory(buf, init, inputs.contact_source), ekf.gated_at
+        return _per_sample_loop(ekf, inputs), ekf.gated_at
 
     ref, ref_gated = loop(False)
     one, one_gated = loop(True)
