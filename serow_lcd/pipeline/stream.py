@@ -21,7 +21,9 @@ F/T, four in five). A decimated joint sample gets the probabilities last compute
 
 :func:`stream_log` feeds a :class:`~serow_lcd.log.Log` through these calls in time order (at one stamp:
 IMU, then the feet's F/T (``observe_foot``: the driver keeps no per-sample probability), then joints; a
-foot's IMU interpolated onto its F/T stamps, as the batch contact sources read it) and returns the trajectory with one row per base-IMU stamp, the same rows as
+foot's IMU interpolated onto its F/T stamps, as the batch contact sources read it, and the log prepared as
+they prepare it: the LCD's virtual foot IMU for a foot without one, computed from the whole log as the batch
+computes it) and returns the trajectory with one row per base-IMU stamp, the same rows as
 :func:`serow_lcd.pipeline.run.run` (tests/unit/test_stream.py), and the loop's wall and CPU time.
 """
 from __future__ import annotations
@@ -153,6 +155,9 @@ def stream_log(log, robot="talos", contact: str = "lcd", model: str | None = Non
             raise LogError(f"{log}: no such log")
         log = read_log(Path(log), config=rob.config)
     inputs = prepare_inputs(log, rob, None)
+    prep = getattr(est.source, "prepare", None)
+    if prep is not None:  # the log as the source's batch reads it: foot IMUs (virtual where the log has none),
+        log = prep(log)   # the model that fits its F/T
     feet = rob.feet
     fs = [foot_samples(log, f, need_imu=est.source.needs_imu) for f in feet]
     fts = [s.t_ns for s in fs]

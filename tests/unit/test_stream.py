@@ -271,3 +271,48 @@ def test_contact_on_demand_gives_the_same_trajectory(robot, walk, fault, hz, bac
         else:
             ekf.step(smp)
     assert all(a == b for a, b in due) and sum(b for _, b in due) > 10
+
+
+@pytest.mark.parametrize("hz", [None, 100.0], ids=["every-sample", "100Hz"])
+def test_batch_run_raises_the_loops_error_when_an_update_fails(robot, walk, hz):
+    """Finite but absurd accelerations (1e160 m/s^2) from mid-log on: the covariance overflows and the next
+    kinematic update fails inside the compiled batch loop; run() raises the per-sample loop's error, naming the
+    same stamp."""
+    import dataclasses
+
+    from serow_lcd.contact import get_source
+    from serow_lcd.estimation.base import iter_samples
+    from serow_lcd.estimation.ekf import ContactEKF, EstimationError
+
+    pytest.importorskip("numba")
+    inputs = prepare_inputs(walk, robot, get_source("schmitt", robot).batch(walk))
+    ac = inputs.imu.accel.copy()
+    ac[len(ac) // 2:, 0] = 1e160
+    inputs = dataclasses.replace(inputs, imu=dataclasses.replace(inputs.imu, accel=ac))
+    with np.errstate(all="ignore"), pytest.raises(EstimationError) as batch:
+        ContactEKF(robot, kin_update_hz=hz).run(inputs)
+    ekf = ContactEKF(robot, kin_update_hz=hz)
+    ekf.start(inputs)
+    with np.errstate(all="ignore"), pytest.raises(EstimationError) as loop:
+        for smp in iter_samples(inputs, saturation=ekf.saturation):
+            ekf.step(smp)
+    assert str(batch.value) == str(loop.value) and "not positive definite" in str(batch.value)
+
+
+@pytest.mark.parametrize("hz", [None, 100.0], ids=["every-sample", "100Hz"])
+def test_stream_lcd_on_a_real_log_without_foot_imus(hz):
+    """The real iCub excerpt has no foot IMU: stream_log prepares the log as the LCD batch does (virtual foot
+    IMUs) and gives the batch run's rows (stamps kept, as the streaming driver feeds them) to round-off; the
+    probabilities on demand give the same rows bit for bit."""
+    from serow_lcd.io import read_log
+    from serow_lcd.pipeline.common import load_robot
+
+    pytest.importorskip("numba")
+    robot = load_robot("icub_genova04")
+    log = read_log(Path(__file__).resolve().parents[2] / "data" / "icub_com_sinusoid_6s.bag", config=robot.config)
+    s = stream_log(log, robot=robot, contact="lcd", kin_update_hz=hz).trajectory
+    e = stream_log(log, robot=robot, contact="lcd", kin_update_hz=hz, contact_on_demand=False).trajectory
+    b = run(log, robot=robot, contact="lcd", checks=False, stamps="keep", estimator_options={"kin_update_hz": hz}).trajectory
+    assert s.info == e.info == b.info and s.info["kin_updates"] > 50
+    assert np.array_equal(s.p_wb, e.p_wb) and np.array_equal(s.cov_diag, e.cov_diag)
+    assert np.array_equal(s.t_ns, b.t_ns) and np.allclose(s.p_wb, b.p_wb, atol=1e-9, rtol=0)
