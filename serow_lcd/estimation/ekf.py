@@ -324,11 +324,7 @@ class ContactEKF(Estimator):
                     and w.dtype is a.dtype is _F64 and w.shape == a.shape == (3,)
                     and not (accel_saturated or gyro_saturated or self._prev_sat[0] or self._prev_sat[1])
                     and not (self._imu_gap_ns and t - prev[0] > self._imu_gap_ns)):
-                sp = t - self.t
-                if sp == self._sub_span and self.w is self._q_w and self._sub[1] == self._q_dt:
-                    (nsub, dt), qd = self._sub, self._qd  # (the caches of _substeps, checked inline)
-                else:
-                    nsub, dt, qd = self._substeps(sp)
+                nsub, dt, qd = self._substeps(t - self.t)
                 span = t - prev[0]
                 alpha = (0.5 * (self.t + t) - prev[0]) / span if span > 0 else 1.0
                 if k.imu_step(self._S, self._L, qd, nsub, dt, prev[1], prev[2], w, a, alpha):
@@ -473,9 +469,7 @@ class ContactEKF(Estimator):
             return  # before the initial time
         last_joint = self._last_joint_ns
         kin_gap = bool(self._kin_gap_ns and last_joint is not None and t - last_joint > self._kin_gap_ns)
-        self._last_joint_ns = t  # (what _scheduled does, inline)
-        if not (self._kin_schedule.ready(t) or kin_gap):
-            self.counters["kin_skipped"] += 1
+        if not self._scheduled(t, kin_gap):
             return  # decimated: the kinematic update runs at kin_update_hz (schedule.RateScheduler)
         if t > self.t and self._imu_prev is not None:
             self._advance_without_imu(t)

@@ -642,8 +642,8 @@ IA_SPD, IA_BINARY, IA_GATE, IA_USABLE, IA_QD, IA_TRUSTED, IA_CHANGED, IA_SIZE = 
 def kin_step(q_j, chain_i, chain_f, cols, leg_f, mwork, K, S, L, Wk, post, pib, pv, w, trust, slip, test, limits,
              ratio, scale, var_q, qd, qunit, qfoot, fa, ia):
     """One kinematic update in one call, for the usual case of ``ContactEKF.joints`` (the IMU alive, no joint
-    gap): the feet's weights from their P(stable) ``pv`` (nf,) (``ia[IA_BINARY]``: binary, else prob with the
-    floor ``fa[FA_PMIN]``); the slip gate's tests (``ContactEKF._gate_tests``, ``ia[IA_GATE]`` on, the
+    gap): the feet's weights from their P(stable) ``pv`` (nf,) (``models.contact_scale``: ``ia[IA_BINARY]``
+    binary, else prob with the floor ``fa[FA_PMIN]``); the slip gate's tests (``ContactEKF._gate_tests``, ``ia[IA_GATE]`` on, the
     posterior ``ia[IA_USABLE]``, ``trust``, ``slip``); :func:`measure` of ``q_j`` into ``K``;
     :func:`gate_ratios` of the tested feet into ``ratio``; then, when none fails (every ratio at most 1), the
     weights into ``w`` (``ia[IA_CHANGED]`` whether one changed; then, with ``ia[IA_QD]``, the feet's process noise
