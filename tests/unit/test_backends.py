@@ -124,16 +124,14 @@ def test_lcd_step_matches(robot, logs, kind):
     assert p0 == pytest.approx(p_first, abs=1e-12)
 
 
-@pytest.mark.parametrize("backend", ["numba", "numpy"])
-@pytest.mark.parametrize("kind", ["lcd-atlas", "lcd-reduced", "window", "schmitt"])
+@pytest.mark.parametrize("kind, backend", [(k, b) for k in ("lcd-atlas", "lcd-reduced", "window")
+                                           for b in ("numba", "numpy")] + [("schmitt", None)])
 def test_observe_then_latest_is_the_step(robot, logs, kind, backend):
     """``observe`` (the state, no forward pass) then ``latest`` equals ``step`` bit for bit, read at every
     sample or only at every fifth (the state moves on between reads): the LCD's own split (compiled and numpy,
     a temporal model among them) and the base class's for a source without one; 1.0 before any sample."""
     log = logs["slip"]
-    if kind == "schmitt":
-        if backend == "numpy":
-            pytest.skip("no back end")
+    if kind == "schmitt":  # no back end: the base class's observe / latest
         make = lambda: get_source("schmitt", robot)  # noqa: E731
     else:
         model, name = (_window_model(), "lcd") if kind == "window" else \
