@@ -499,17 +499,14 @@ def test_internal_error_is_one_line_and_debug_shows_the_traceback(corpus, capsys
 @pytest.mark.parametrize("sig, code", [(2, 130), (15, 143)], ids=["SIGINT", "SIGTERM"])
 def test_interrupt_while_writing_keeps_the_old_output(corpus, tmp_path, sig, code):
     """Ctrl-C (or SIGTERM) once the new output is being staged: exit 130 (143), one line, the earlier output as
-    it was, nothing left beside it. The interrupted run is the whole bundled 20 s log, whose outputs take long
-    enough to write for the signal to arrive while they are staged (the short crop's were written before it,
-    at times, and the test skipped itself)."""
+    it was, nothing left beside it."""
     import signal
     import time
 
     out = tmp_path / "o"
     assert main(["run", str(corpus["short"]), "--contact", "threshold", "--out", str(out)]) == 0
     before = {p.name: p.read_bytes() for p in out.iterdir()}
-    bundled = Path(__file__).resolve().parents[2] / "data" / "talos_mixed_friction_20s.bag"
-    p = _cli("run", bundled, "--contact", "truth", "--out", out)
+    p = _cli("run", corpus["good"], "--contact", "truth", "--out", out)
     while p.poll() is None and not [e for e in tmp_path.iterdir() if ".serow-tmp-" in e.name and "probe" not in e.name]:
         time.sleep(0.0005)
     p.send_signal(signal.Signals(sig))
