@@ -132,6 +132,11 @@ class ContactSource:
     def step(self, foot: str, t_ns: int, f_ft, tau_ft, accel_foot=None, omega_foot=None) -> float:
         raise NotImplementedError
 
+    def prepare(self, log: Log) -> Log:
+        """The log as this source reads it (the LCD source adds virtual foot IMUs where the log has none); here
+        the log itself."""
+        return log
+
     def observe(self, foot: str, t_ns: int, f_ft, tau_ft, accel_foot=None, omega_foot=None) -> None:
         """One sample into the source's state, P(stable) left to :meth:`latest` (for when it is read less
         often than the samples come). Here the step itself, its result kept: sources whose step costs little

@@ -467,8 +467,7 @@ class ContactEKF(Estimator):
         t = t_ns
         if t < self.t:
             return  # before the initial time
-        last_joint = self._last_joint_ns
-        kin_gap = bool(self._kin_gap_ns and last_joint is not None and t - last_joint > self._kin_gap_ns)
+        kin_gap = self._kin_gap(t)
         if not self._scheduled(t, kin_gap):
             return  # decimated: the kinematic update runs at kin_update_hz (schedule.RateScheduler)
         if t > self.t and self._imu_prev is not None:
@@ -483,9 +482,7 @@ class ContactEKF(Estimator):
             weighting, p_min = self.weighting, self.noise.p_min
             weights = {f: contact_scale(pv, weighting, p_min) for f, pv in zip(feet, ps)}
             self._kin_update_steps(q, weights, self.w, pib_dt, kin_gap)
-            trust = self._trust
-            for i, f in enumerate(feet):
-                trust[i] = weights[f] >= 0.5
+            self._trust_from(weights)
         self.counters["kin_updates"] += 1
         self._post_t = self.t
 
@@ -500,11 +497,9 @@ class ContactEKF(Estimator):
         for i, f in enumerate(feet):
             pv[i] = ps[i]
             wv[i] = w_prev[f]
-        post_t = self._post_t
-        usable = (self.gate is not None and post_t is not None
-                  and post_t < self.t <= post_t + 3 * max(self._kin_period_ns, 2_000_000))
+        usable = self.gate is not None and self._post_usable()
         fa[k.FA_VAR_U] = kin._var_u  # (set_encoder_steps may change it)
-        fa[k.FA_GATE_DT] = (self.t - post_t) * 1e-9 if usable else 1.0
+        fa[k.FA_GATE_DT] = (self.t - self._post_t) * 1e-9 if usable else 1.0
         fa[k.FA_PIB_DT] = pib_dt
         ia[k.IA_USABLE] = usable
         ia[k.IA_QD] = self._q_dt is not None  # the process noise's cache holds a step's entries to update
@@ -529,15 +524,10 @@ class ContactEKF(Estimator):
             tested = [(i, f) for i, f in enumerate(feet) if test[i]]
             gated = self._gate_decide(frame, tested, int(ia[k.IA_TRUSTED]), self._ratio.tolist())
             self._compiled_update(frame, weights, gated, pib_dt)
-            trust = self._trust
-            for i, f in enumerate(feet):
-                trust[i] = weights[f] >= 0.5
+            self._trust_from(weights)
             return True
         if ia[k.IA_CHANGED]:  # a new weights object only when a weight changed (the process noise is cached on it)
-            self.w = dict(zip(feet, wv.tolist()))
-            if ia[k.IA_QD]:  # the kernel wrote the feet's process noise for the new weights
-                self._q_w = self.w
-                self._q_key = tuple(self.w.values())
+            self._weights_from_kernel(wv, bool(ia[k.IA_QD]))
         if self.gate is not None:
             self._all_gated_since = None  # every tested foot stood still (the gate's usual case)
         if status:
@@ -602,10 +592,34 @@ class ContactEKF(Estimator):
             return True
         if t_ns < self.t:
             return False
+        return self._kin_gap(t_ns) or self._kin_schedule.would_trigger(t_ns)
+
+    def _kin_gap(self, t_ns: int) -> bool:
+        """Whether a joint sample at ``t_ns`` ends a joint gap (more than ``kin_gap_s`` after the latest one)."""
         last = self._last_joint_ns
-        if self._kin_gap_ns and last is not None and t_ns - last > self._kin_gap_ns:
-            return True
-        return self._kin_schedule.would_trigger(t_ns)
+        return bool(self._kin_gap_ns and last is not None and t_ns - last > self._kin_gap_ns)
+
+    def _post_usable(self) -> bool:
+        """Whether the slip gate may test against the posterior of the previous kinematic update: one exists,
+        before the filter time and at most three update periods (or 6 ms) before it."""
+        post_t = self._post_t
+        return post_t is not None and post_t < self.t <= post_t + 3 * max(self._kin_period_ns, 2_000_000)
+
+    def _trust_from(self, weights: dict) -> None:
+        """The feet trusted at this update (weight at least 0.5), for the next update's slip gate."""
+        trust = self._trust
+        for i, f in enumerate(self.feet):
+            trust[i] = weights[f] >= 0.5
+
+    def _weights_from_kernel(self, wv: np.ndarray, qd_written: bool) -> None:
+        """Adopt the weights a kernel committed (``wv``, in ``self.feet`` order) when they changed: a new weights
+        object, and, when the kernel wrote the feet's process noise for them (``qd_written``), the process
+        noise's cache keyed on it."""
+        wd = dict(zip(self.feet, wv.tolist()))
+        if wd != self.w:
+            self.w = wd
+            if qd_written:
+                self._q_w, self._q_key = wd, tuple(wd.values())
 
     def _scheduled(self, t_ns: int, kin_gap: bool = False) -> bool:
         """A valid joint sample at ``t_ns`` (not before the filter time) meets the rate scheduler: its stamp
@@ -839,8 +853,7 @@ class ContactEKF(Estimator):
         test, limits, slip = self._test, self._limits, self._slip
         trusted = 0
         tested = []  # (index, foot) of the feet tested
-        post_t = self._post_t
-        usable = post_t is not None and post_t < self.t <= post_t + 3 * max(self._kin_period_ns, 2_000_000)
+        usable = self._post_usable()
         post_trusted = self._trust
         for i, f in enumerate(self.feet):
             test[i] = False
@@ -1052,7 +1065,7 @@ class ContactEKF(Estimator):
             for n, f in enumerate(feet):
                 if f in self.off:
                     valid &= (P[:, n] >= -1e-9) & (P[:, n] <= 1.0 + 1e-9)
-            ctx = self._events_context(inputs, fast, valid, t0) if self._fused and not self._blind else None
+            ctx = self._events_context(inputs, fast, valid, t0) if self._fused else None
             fast = (fast, valid.tolist())
         # Python ints, bools and floats once (vectorised), not a conversion per sample
         ti, tk, sat_a, sat_g, P = ti_a.tolist(), inputs.t_kin_ns.tolist(), sat_a.tolist(), sat_g.tolist(), P.tolist()
@@ -1120,14 +1133,14 @@ class ContactEKF(Estimator):
         return {"E": E, "ti": np.ascontiguousarray(inputs.imu.t_ns, dtype=np.int64),
                 "tk": np.ascontiguousarray(inputs.t_kin_ns, dtype=np.int64), "q": inputs.q_j, "P": Pk,
                 "valid": valid, "plain": plain,
-                "K": np.empty(kin._out_size), "Kl": np.empty(kin._out_size), "w": np.empty(nf)}
+                "K": np.empty(kin._out_size), "Kl": np.empty(kin._out_size)}
 
     def _run_compiled(self, i, k, pending, ctx, ti, om, ac, buf):
         """:func:`kernels.run_events` from IMU sample ``i`` and joint sample ``k`` (the filter at IMU sample
         ``i - 1``, its row ``pending``): the filter's loop state into the kernel and back, the counters, the
         weights, the latest frame. Returns the next ``(i, k, pending)`` of :meth:`run`'s loop."""
         kk, kin, feet, sched = self._k, self.kin, self.feet, self._kin_schedule
-        E, w, Kl = ctx["E"], ctx["w"], ctx["Kl"]
+        E, w, Kl = ctx["E"], self._wv, ctx["Kl"]
         span = ti[i] - ti[i - 1]
         nsub, dt, qd = self._substeps(span)
         last, pib_t, post_t = self._last_joint_ns, self._pib_t, self._post_t
@@ -1165,10 +1178,7 @@ class ContactEKF(Estimator):
         if n_upd:
             c["kin_updates"] += n_upd
             self._pib_t, self._post_t = int(E[kk.E_PIBT]), int(E[kk.E_POSTT])
-            wd = dict(zip(feet, w.tolist()))
-            if wd != w0:  # a new weights object, and the process noise's cache on it (the kernel wrote qd)
-                self.w = self._q_w = wd
-                self._q_key = tuple(wd.values())
+            self._weights_from_kernel(w, True)  # (run_events writes the feet's process noise)
             self._frame = CompiledFrame(Kl.copy(), kin)
             self._mount = self._frame.mount
             self._support = None

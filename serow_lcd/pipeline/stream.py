@@ -155,14 +155,9 @@ def stream_log(log, robot="talos", contact: str = "lcd", model: str | None = Non
             raise LogError(f"{log}: no such log")
         log = read_log(Path(log), config=rob.config)
     inputs = prepare_inputs(log, rob, None)
-    prep = getattr(est.source, "prepare", None)
-    if prep is not None:  # the log as the source's batch reads it: foot IMUs (virtual where the log has none),
-        log = prep(log)   # the model that fits its F/T
+    log = est.source.prepare(log)  # as the source's batch reads it (LCD: virtual foot IMUs, the model that fits)
     feet = rob.feet
     fs = [foot_samples(log, f, need_imu=est.source.needs_imu) for f in feet]
-    fts = [s.t_ns for s in fs]
-    # per foot (F/T, torque, foot IMU accel and rate), None where the log has no foot IMU
-    fch = [(s.f_ft, s.tau_ft, s.accel_foot, s.omega_foot) for s in fs]
     jf = [0] * len(feet)
     t_imu, om, ac = inputs.imu.t_ns, inputs.imu.omega, inputs.imu.accel
     t_kin, q = inputs.t_kin_ns, inputs.q_j
@@ -183,7 +178,7 @@ def stream_log(log, robot="talos", contact: str = "lcd", model: str | None = Non
     t0w, t0c = time.perf_counter(), time.process_time()
     t_imu_l, t_kin_l, sat_a, sat_g = t_imu.tolist(), t_kin.tolist(), sat_a.tolist(), sat_g.tolist()
     # per foot: its name, F/T force and torque, foot IMU accel and rate (None without one), stamps, count
-    feeds = [(f, *ch, ts.tolist(), len(ts)) for f, ch, ts in zip(feet, fch, fts)]
+    feeds = [(f, s.f_ft, s.tau_ft, s.accel_foot, s.omega_foot, s.t_ns.tolist(), len(s.t_ns)) for f, s in zip(feet, fs)]
     nfeet = range(len(feet))
     while i < ni or k < nk:
         imu_next = k >= nk or (i < ni and t_imu_l[i] <= t_kin_l[k])
@@ -200,16 +195,10 @@ def stream_log(log, robot="talos", contact: str = "lcd", model: str | None = Non
             for n in nfeet:  # every F/T sample of this foot up to the joint stamp
                 f, F, T, A, W, ts, nts = feeds[n]
                 j = jf[n]
-                if j < nts and ts[j] <= t:
-                    if A is None:
-                        while j < nts and ts[j] <= t:
-                            foot(f, ts[j], F[j], T[j], None, None)
-                            j += 1
-                    else:
-                        while j < nts and ts[j] <= t:
-                            foot(f, ts[j], F[j], T[j], A[j], W[j])
-                            j += 1
-                    jf[n] = j
+                while j < nts and ts[j] <= t:
+                    foot(f, ts[j], F[j], T[j], None if A is None else A[j], None if W is None else W[j])
+                    j += 1
+                jf[n] = j
             joints(t, q[k])
             k += 1
             if ekf._blind and ekf.t == t:
